@@ -1,0 +1,5 @@
+import sys
+
+from loganalytics.cli import main
+
+sys.exit(main())

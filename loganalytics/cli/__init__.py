@@ -1,0 +1,78 @@
+"""The ``loganalytics`` command line.
+
+Each command group lives in its own module under ``loganalytics.cli`` and exposes
+``register(app)``; heavy imports (JAX, polars) happen inside the commands so that
+``loganalytics --help`` stays fast. :func:`main` enforces the error contract: bad input
+prints one ``error:`` line and exits 2, Ctrl-C prints one line and exits 130.
+"""
+
+from __future__ import annotations
+
+import importlib
+import os
+import sys
+
+import click
+import typer
+
+from loganalytics.errors import EXIT_BAD_INPUT, EXIT_INTERRUPTED, InputError
+
+# Modules under loganalytics.cli that add commands; each defines register(app).
+COMMAND_MODULES = ("spec",)
+
+app = typer.Typer(
+    name="loganalytics",
+    help="Learn AV safety concepts from demonstrations, synthesize HJ value tables, and score driving logs.",
+    no_args_is_help=True,
+    pretty_exceptions_enable=False,
+    add_completion=False,
+)
+
+
+@app.callback()
+def _root(
+    version: bool = typer.Option(False, "--version", help="Print the version and exit.", is_eager=True),
+) -> None:
+    if version:
+        from loganalytics import __version__
+
+        typer.echo(__version__)
+        raise typer.Exit()
+
+
+for _name in COMMAND_MODULES:
+    importlib.import_module(f"{__name__}.{_name}").register(app)
+
+
+def fail(message: str, code: int = EXIT_BAD_INPUT) -> "typer.Exit":
+    """Print ``error: message`` (one line) to stderr and return the Exit to raise."""
+    typer.echo(f"error: {' '.join(message.split())}", err=True)
+    return typer.Exit(code)
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Console entry point; returns the process exit status."""
+    try:
+        result = app(args=argv, standalone_mode=False)
+        return int(result) if isinstance(result, int) else 0
+    except InputError as exc:
+        typer.echo(f"error: {exc.one_line()}", err=True)
+        return EXIT_BAD_INPUT
+    except (KeyboardInterrupt, click.exceptions.Abort):
+        typer.echo("error: interrupted; no partial output was written", err=True)
+        return EXIT_INTERRUPTED
+    except click.exceptions.Exit as exc:
+        return exc.exit_code
+    except click.exceptions.ClickException as exc:
+        exc.show()
+        return exc.exit_code
+    except Exception as exc:  # a bug, not bad input: one line unless debugging
+        if os.environ.get("LOGANALYTICS_DEBUG"):
+            raise
+        typer.echo(f"error: internal error: {exc.__class__.__name__}: {' '.join(str(exc).split())} "
+                   "(set LOGANALYTICS_DEBUG=1 for a traceback)", err=True)
+        return 1
+
+
+def _entry() -> None:  # pragma: no cover - used by python -m
+    sys.exit(main())
