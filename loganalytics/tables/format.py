@@ -1,0 +1,198 @@
+"""On-disk format of value tables: one compressed ``.npz`` per table, no pickle.
+
+A table file holds exactly two arrays:
+
+- ``values``: float32, shape ``(n_dx, n_dy, n_theta_a, n_v_a, n_theta_b, n_v_b)``;
+- ``header``: uint8, the UTF-8 bytes of one JSON object::
+
+    {"format": "loganalytics.value_table", "format_version": 1,
+     "concept": "wc-hj", "axes": [{"name": "dx", "unit": "m", "lo": -20.0, "hi": 20.0, "n": 41}, ...],
+     "spec": {...}, "params": {...} | null, "metadata": {...},
+     "values": {"dtype": "float32", "shape": [...]}, "checksum": "sha256:..."}
+
+The checksum (:attr:`ValueTable.checksum`) covers the values' bytes and the canonical JSON of
+``concept, axes, spec, params, metadata``. :func:`load` refuses, with one
+:class:`~loganalytics.errors.InputError` line naming the file, anything it cannot vouch for:
+a missing, truncated or non-npz file, a foreign or newer format, wrong dtype or shape, or a
+checksum that does not match.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import zipfile
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from loganalytics.atomic import atomic_path
+from loganalytics.errors import InputError
+from loganalytics.tables.table import AXIS_NAMES, NDIM, ValueTable
+
+FORMAT_NAME = "loganalytics.value_table"
+FORMAT_VERSION = 1
+SUFFIX = ".npz"
+ENV_VAR = "LOGANALYTICS_TABLES"
+
+
+def default_dir() -> Path:
+    """``$LOGANALYTICS_TABLES`` if set, else ``value_tables/`` at the repository root."""
+    env = os.environ.get(ENV_VAR)
+    if env:
+        return Path(env).expanduser()
+    return Path(__file__).resolve().parents[2] / "value_tables"
+
+
+def _header_bytes(table: ValueTable) -> bytes:
+    header = {
+        "format": FORMAT_NAME,
+        "format_version": FORMAT_VERSION,
+        **table.header(),
+        "values": {"dtype": "float32", "shape": list(table.shape)},
+        "checksum": table.checksum,
+    }
+    return json.dumps(header, sort_keys=True, indent=1, allow_nan=False).encode("utf-8")
+
+
+def save(table: ValueTable, path: str | os.PathLike) -> Path:
+    """Write ``table`` atomically; ``path`` is a ``*.npz`` file or a directory (-> ``<dir>/<concept>.npz``)."""
+    path = Path(path)
+    target = path if path.suffix == SUFFIX else path / f"{table.concept}{SUFFIX}"
+    header = np.frombuffer(_header_bytes(table), dtype=np.uint8)
+    with atomic_path(target) as tmp, open(tmp, "wb") as fh:
+        np.savez_compressed(fh, values=table.values.astype("<f4", copy=False), header=header)
+    return target
+
+
+def _table_files(directory: Path) -> list[Path]:
+    return sorted(p for p in directory.glob(f"*{SUFFIX}") if p.is_file() and not p.name.startswith("."))
+
+
+def load(path: str | os.PathLike) -> ValueTable:
+    """Load one table from a ``.npz`` file, or from a directory that holds exactly one."""
+    path = Path(path)
+    if path.is_dir():
+        files = _table_files(path)
+        if not files:
+            raise InputError(path, f"no value table (*{SUFFIX}) in this directory")
+        if len(files) > 1:
+            names = ", ".join(p.name for p in files)
+            raise InputError(path, f"holds {len(files)} value tables ({names}); name one file, or use load_dir")
+        path = files[0]
+    return _load_file(path)
+
+
+def load_dir(path: str | os.PathLike) -> dict[str, ValueTable]:
+    """Every table in a directory (not recursive), keyed by concept; an empty directory is an error."""
+    path = Path(path)
+    if not path.is_dir():
+        raise InputError(path, "no such directory" if not path.exists() else "not a directory of value tables")
+    files = _table_files(path)
+    if not files:
+        raise InputError(path, f"no value table (*{SUFFIX}) in this directory")
+    out: dict[str, ValueTable] = {}
+    origin: dict[str, Path] = {}
+    for file in files:
+        table = _load_file(file)
+        if table.concept in out:
+            raise InputError(file, f"concept {table.concept!r} is also in {origin[table.concept].name}; keep one")
+        out[table.concept] = table
+        origin[table.concept] = file
+    return out
+
+
+def read_header(path: str | os.PathLike) -> dict[str, Any]:
+    """The JSON header of a table file, validated for format and version (values not read)."""
+    path = Path(path)
+    with _open_npz(path) as npz:
+        return _parse_header(path, npz)
+
+
+def _open_npz(path: Path):
+    if not path.exists():
+        raise InputError(path, "no such file")
+    if path.is_dir():
+        raise InputError(path, "is a directory, expected a value table file")
+    try:
+        return np.load(path, allow_pickle=False)
+    except (zipfile.BadZipFile, EOFError, ValueError, OSError) as exc:
+        raise InputError(path, f"not a value table: not a readable .npz file ({_reason(exc)})") from None
+
+
+def _reason(exc: BaseException) -> str:
+    text = " ".join(str(exc).split())
+    return f"{type(exc).__name__}: {text}" if text else type(exc).__name__
+
+
+def _parse_header(path: Path, npz) -> dict[str, Any]:
+    names = set(npz.files)
+    if "header" not in names or "values" not in names:
+        raise InputError(path, f"not a value table: the .npz lacks 'header'/'values' (has {sorted(names)})")
+    try:
+        raw = npz["header"]
+        if raw.dtype != np.uint8 or raw.ndim != 1:
+            raise ValueError(f"header array has dtype {raw.dtype} and {raw.ndim} dims, expected 1-D uint8")
+        header = json.loads(raw.tobytes().decode("utf-8"))
+    except (zipfile.BadZipFile, EOFError, OSError, ValueError, UnicodeDecodeError) as exc:
+        raise InputError(path, f"not a value table: unreadable header ({_reason(exc)})") from None
+    if not isinstance(header, dict) or header.get("format") != FORMAT_NAME:
+        got = header.get("format") if isinstance(header, dict) else None
+        raise InputError(path, f"not a value table: format is {got!r}, expected {FORMAT_NAME!r}")
+    version = header.get("format_version")
+    if not isinstance(version, int) or isinstance(version, bool) or version < 1:
+        raise InputError(path, f"unknown value-table format version {version!r}")
+    if version > FORMAT_VERSION:
+        raise InputError(path, f"value-table format version {version} is newer than this loganalytics reads "
+                               f"({FORMAT_VERSION}); upgrade loganalytics or rebuild the table")
+    return header
+
+
+def _axes_from_header(path: Path, header: dict[str, Any]) -> tuple[np.ndarray, ...]:
+    records = header.get("axes")
+    if not isinstance(records, list) or len(records) != NDIM:
+        raise InputError(path, f"header 'axes' must list {NDIM} axes {AXIS_NAMES}")
+    axes = []
+    for d, rec in enumerate(records):
+        try:
+            if rec["name"] != AXIS_NAMES[d]:
+                raise ValueError(f"axis {d} is {rec['name']!r}, expected {AXIS_NAMES[d]!r}")
+            lo, hi, n = float(rec["lo"]), float(rec["hi"]), rec["n"]
+            if not isinstance(n, int) or isinstance(n, bool) or n < 2 or not lo < hi:
+                raise ValueError(f"axis {AXIS_NAMES[d]!r} needs lo < hi and an integer n >= 2, got {rec}")
+        except (KeyError, TypeError, ValueError) as exc:
+            raise InputError(path, f"bad axis record in header: {exc}") from None
+        axes.append(np.linspace(lo, hi, n))
+    return tuple(axes)
+
+
+def _load_file(path: Path) -> ValueTable:
+    with _open_npz(path) as npz:
+        header = _parse_header(path, npz)
+        axes = _axes_from_header(path, header)
+        try:
+            values = npz["values"]
+        except (zipfile.BadZipFile, EOFError, OSError, ValueError) as exc:
+            raise InputError(path, f"value table is truncated or corrupt ({_reason(exc)})") from None
+    shape = tuple(a.size for a in axes)
+    if values.dtype != np.float32:
+        raise InputError(path, f"values have dtype {values.dtype}, expected float32")
+    if values.shape != shape:
+        raise InputError(path, f"values have shape {values.shape}, the header's axes need {shape}")
+    try:
+        table = ValueTable(
+            concept=header.get("concept"),
+            axes=axes,
+            values=values,
+            spec=header.get("spec"),
+            params=header.get("params"),
+            metadata=header.get("metadata") or {},
+        )
+    except ValueError as exc:
+        raise InputError(path, f"invalid value table: {exc}") from None
+    stored = header.get("checksum")
+    if stored != table.checksum:
+        raise InputError(path, f"checksum mismatch (header says {str(stored)[:23]}..., content gives "
+                               f"{table.checksum[:23]}...): the table is corrupt or was edited")
+    return table

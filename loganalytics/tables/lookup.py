@@ -1,0 +1,217 @@
+"""Fused multilinear lookups on the uniform 6-D grid: numba kernels and a numpy reference.
+
+For each state the kernel locates the cell arithmetically (uniform axes: ``u = (s - lo) / h``,
+``i = min(floor(u), n - 2)``, ``t = u - i``) and blends the cell's 64 corners with weights
+``prod_d (t_d if corner_d else 1 - t_d)``, in one ``prange`` pass that also writes the inside
+flag. No index arrays or corner gathers are materialized, which is what makes it ~30x faster
+than ``scipy.interpolate.RegularGridInterpolator`` (benchmarks/bench_lookup.py).
+
+Out-of-grid policy: a state is *inside* when all six coordinates are finite and within the
+closed grid box ``[lo, hi]``, widened by ``BOUND_RTOL`` of each axis' span so that a bound
+rounded to float32 (pair frames are float32) still counts as on the boundary. Outside
+states get value NaN and gradient NaN; inside states are clamped into the box.
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+import numba
+import numpy as np
+
+if TYPE_CHECKING:  # pragma: no cover
+    from loganalytics.tables.table import ValueTable
+
+NDIM = 6
+BOUND_RTOL = 1e-6
+
+
+def as_states(states) -> np.ndarray:
+    """Validate ``states`` as a C-contiguous (N, 6) float32/float64 array (other numbers -> float64)."""
+    arr = np.asarray(states)
+    if arr.ndim != 2 or arr.shape[1] != NDIM:
+        raise ValueError(f"states must have shape (N, {NDIM}) in the order (dx, dy, theta_a, v_a, theta_b, v_b), "
+                         f"got shape {arr.shape}")
+    if arr.dtype not in (np.float32, np.float64):
+        if not (np.issubdtype(arr.dtype, np.number) or arr.dtype == np.bool_):
+            raise ValueError(f"states must be numeric, got dtype {arr.dtype}")
+        arr = arr.astype(np.float64)
+    return np.ascontiguousarray(arr)
+
+
+def grid_params(table: "ValueTable"):
+    """(lo, hi, inv_h, n - 1, element strides, flat values) as the kernels take them."""
+    lo, hi = table.lo, table.hi
+    tol = BOUND_RTOL * (hi - lo)
+    nm1 = np.array([a.size - 1 for a in table.axes], dtype=np.int64)
+    inv_h = nm1 / (hi - lo)
+    strides = np.array(table.values.strides, dtype=np.int64) // table.values.itemsize
+    return lo, hi, lo - tol, hi + tol, inv_h, nm1, strides, table.values.reshape(-1)
+
+
+@numba.njit(inline="always")
+def _locate(x, lo, lo_tol, hi_tol, inv_h, nm1):
+    """(inside, cell index, fractional position) of coordinate ``x`` on one axis."""
+    if not (x >= lo_tol and x <= hi_tol):  # False for NaN
+        return False, 0, 0.0
+    u = (x - lo) * inv_h
+    u = min(max(u, 0.0), float(nm1))
+    i = min(int(u), nm1 - 1)
+    return True, i, u - i
+
+
+@numba.njit(parallel=True, cache=True, nogil=True)
+def _lookup_kernel(states, values, lo, lo_tol, hi_tol, inv_h, nm1, strides, out_v, out_in):
+    s0, s1, s2, s3, s4, s5 = strides[0], strides[1], strides[2], strides[3], strides[4], strides[5]
+    for k in numba.prange(states.shape[0]):
+        ok0, i0, t0 = _locate(states[k, 0], lo[0], lo_tol[0], hi_tol[0], inv_h[0], nm1[0])
+        ok1, i1, t1 = _locate(states[k, 1], lo[1], lo_tol[1], hi_tol[1], inv_h[1], nm1[1])
+        ok2, i2, t2 = _locate(states[k, 2], lo[2], lo_tol[2], hi_tol[2], inv_h[2], nm1[2])
+        ok3, i3, t3 = _locate(states[k, 3], lo[3], lo_tol[3], hi_tol[3], inv_h[3], nm1[3])
+        ok4, i4, t4 = _locate(states[k, 4], lo[4], lo_tol[4], hi_tol[4], inv_h[4], nm1[4])
+        ok5, i5, t5 = _locate(states[k, 5], lo[5], lo_tol[5], hi_tol[5], inv_h[5], nm1[5])
+        if not (ok0 and ok1 and ok2 and ok3 and ok4 and ok5):
+            out_v[k] = np.nan
+            out_in[k] = False
+            continue
+        base = i0 * s0 + i1 * s1 + i2 * s2 + i3 * s3 + i4 * s4 + i5 * s5
+        acc = 0.0
+        for a in range(2):
+            wa = t0 if a else 1.0 - t0
+            oa = base + a * s0
+            for b in range(2):
+                wb = wa * (t1 if b else 1.0 - t1)
+                ob = oa + b * s1
+                for c in range(2):
+                    wc = wb * (t2 if c else 1.0 - t2)
+                    oc = ob + c * s2
+                    for d in range(2):
+                        wd = wc * (t3 if d else 1.0 - t3)
+                        od = oc + d * s3
+                        for e in range(2):
+                            we = wd * (t4 if e else 1.0 - t4)
+                            oe = od + e * s4
+                            acc += we * ((1.0 - t5) * values[oe] + t5 * values[oe + s5])
+        out_v[k] = acc
+        out_in[k] = True
+
+
+@numba.njit(parallel=True, cache=True, nogil=True)
+def _inside_kernel(states, lo_tol, hi_tol, out_in):
+    for k in numba.prange(states.shape[0]):
+        ok = True
+        for d in range(6):
+            x = states[k, d]
+            if not (x >= lo_tol[d] and x <= hi_tol[d]):
+                ok = False
+        out_in[k] = ok
+
+
+@numba.njit(parallel=True, cache=True, nogil=True)
+def _gradient_kernel(states, values, lo, lo_tol, hi_tol, inv_h, nm1, strides, out_g):
+    for k in numba.prange(states.shape[0]):
+        t = np.empty(6)
+        base = 0
+        ok = True
+        for d in range(6):
+            okd, i, td = _locate(states[k, d], lo[d], lo_tol[d], hi_tol[d], inv_h[d], nm1[d])
+            ok = ok and okd
+            t[d] = td
+            base += i * strides[d]
+        if not ok:
+            for d in range(6):
+                out_g[k, d] = np.nan
+            continue
+        g = np.zeros(6)
+        f = np.empty(6)
+        for corner in range(64):
+            off = base
+            for d in range(6):
+                bit = (corner >> d) & 1
+                f[d] = t[d] if bit else 1.0 - t[d]
+                off += bit * strides[d]
+            v = values[off]
+            for d in range(6):
+                w = 1.0 if (corner >> d) & 1 else -1.0
+                for e in range(6):
+                    if e != d:
+                        w *= f[e]
+                g[d] += w * v
+        for d in range(6):
+            out_g[k, d] = g[d] * inv_h[d]
+
+
+def lookup(table: "ValueTable", states) -> tuple[np.ndarray, np.ndarray]:
+    """(N,6) -> (values (N,) float32, inside (N,) bool); NaN value where not inside."""
+    states = as_states(states)
+    lo, _, lo_tol, hi_tol, inv_h, nm1, strides, flat = grid_params(table)
+    out_v = np.empty(states.shape[0], dtype=np.float32)
+    out_in = np.empty(states.shape[0], dtype=np.bool_)
+    if states.shape[0]:
+        _lookup_kernel(states, flat, lo, lo_tol, hi_tol, inv_h, nm1, strides, out_v, out_in)
+    return out_v, out_in
+
+
+def inside(table: "ValueTable", states) -> np.ndarray:
+    """(N,6) -> (N,) bool: finite and within the (float32-tolerant) closed grid box."""
+    states = as_states(states)
+    _, _, lo_tol, hi_tol, *_ = grid_params(table)
+    out_in = np.empty(states.shape[0], dtype=np.bool_)
+    if states.shape[0]:
+        _inside_kernel(states, lo_tol, hi_tol, out_in)
+    return out_in
+
+
+def gradient(table: "ValueTable", states) -> np.ndarray:
+    """(N,6) -> (N,6) float64: the exact gradient of the multilinear interpolant (per-cell).
+
+    Inside a cell, dV/ds_d is the multilinear blend of the cell's forward differences along d
+    (divided by the spacing); on a cell face the cell of lower index wins, except at the upper
+    bound where the last cell is used. NaN rows where the state is not inside.
+    """
+    states = as_states(states)
+    lo, _, lo_tol, hi_tol, inv_h, nm1, strides, flat = grid_params(table)
+    out_g = np.empty((states.shape[0], NDIM), dtype=np.float64)
+    if states.shape[0]:
+        _gradient_kernel(states, flat, lo, lo_tol, hi_tol, inv_h, nm1, strides, out_g)
+    return out_g
+
+
+# -- pure-numpy reference (tests; slow but obviously correct) ---------------------------------
+def _locate_numpy(table: "ValueTable", states: np.ndarray):
+    lo, hi, lo_tol, hi_tol, inv_h, nm1, _, _ = grid_params(table)
+    with np.errstate(invalid="ignore"):
+        ok = np.all((states >= lo_tol) & (states <= hi_tol), axis=1)
+    u = np.clip((np.nan_to_num(states.astype(np.float64)) - lo) * inv_h, 0.0, nm1.astype(np.float64))
+    idx = np.minimum(np.floor(u).astype(np.int64), nm1 - 1)
+    return ok, idx, u - idx
+
+
+def lookup_numpy(table: "ValueTable", states) -> tuple[np.ndarray, np.ndarray]:
+    """Reference for :func:`lookup`: an explicit loop over the 64 corners, vectorized over N."""
+    states = as_states(states)
+    ok, idx, t = _locate_numpy(table, states)
+    acc = np.zeros(states.shape[0])
+    for corner in range(2**NDIM):
+        bits = np.array([(corner >> d) & 1 for d in range(NDIM)])
+        weight = np.prod(np.where(bits == 1, t, 1.0 - t), axis=1)
+        acc += weight * table.values[tuple((idx + bits).T)]
+    return np.where(ok, acc, np.nan).astype(np.float32), ok
+
+
+def gradient_numpy(table: "ValueTable", states) -> np.ndarray:
+    """Reference for :func:`gradient`: per-axis difference of the two facet interpolants."""
+    states = as_states(states)
+    ok, idx, t = _locate_numpy(table, states)
+    _, _, _, _, inv_h, _, _, _ = grid_params(table)
+    grad = np.zeros((states.shape[0], NDIM))
+    for corner in range(2**NDIM):
+        bits = np.array([(corner >> d) & 1 for d in range(NDIM)])
+        f = np.where(bits == 1, t, 1.0 - t)
+        v = table.values[tuple((idx + bits).T)].astype(np.float64)
+        for d in range(NDIM):
+            others = np.prod(np.delete(f, d, axis=1), axis=1)
+            grad[:, d] += (1.0 if bits[d] else -1.0) * others * v
+    grad *= inv_h
+    grad[~ok] = np.nan
+    return grad
