@@ -66,7 +66,8 @@ def save(table: ValueTable, path: str | os.PathLike) -> Path:
     return target
 
 
-def _table_files(directory: Path) -> list[Path]:
+def table_files(directory: Path) -> list[Path]:
+    """The table files of a directory: ``*.npz``, not hidden (atomic temp files are hidden), sorted."""
     return sorted(p for p in directory.glob(f"*{SUFFIX}") if p.is_file() and not p.name.startswith("."))
 
 
@@ -74,7 +75,7 @@ def load(path: str | os.PathLike) -> ValueTable:
     """Load one table from a ``.npz`` file, or from a directory that holds exactly one."""
     path = Path(path)
     if path.is_dir():
-        files = _table_files(path)
+        files = table_files(path)
         if not files:
             raise InputError(path, f"no value table (*{SUFFIX}) in this directory")
         if len(files) > 1:
@@ -89,7 +90,7 @@ def load_dir(path: str | os.PathLike) -> dict[str, ValueTable]:
     path = Path(path)
     if not path.is_dir():
         raise InputError(path, "no such directory" if not path.exists() else "not a directory of value tables")
-    files = _table_files(path)
+    files = table_files(path)
     if not files:
         raise InputError(path, f"no value table (*{SUFFIX}) in this directory")
     out: dict[str, ValueTable] = {}
