@@ -162,7 +162,7 @@ def render(records: list[dict]):
 
     table = Table(title="loganalytics bench (ratios against baselines measured in the same run)")
     for col, kw in (("benchmark", {}), ("comparison", {}), ("ours s", {"justify": "right"}),
-                    ("baseline s", {"justify": "right"}), ("ratio", {"justify": "right"}),
+                    ("baseline s", {"justify": "right"}), ("ratio / figure", {"justify": "right"}),
                     ("target", {"justify": "right"}), ("met", {}), ("wall s", {"justify": "right"})):
         table.add_column(col, **kw)
     for rec in records:
