@@ -1,0 +1,206 @@
+"""What the three NGSIM layouts share: checked table parsing and the conversion to the frame.
+
+Each layout reader parses its file into a *core* table, one row per source line, in SI units and
+the road frame of DESIGN.md §2 but still at the FRONT centre of the vehicle:
+
+    line (source line, 1-based), log_id, agent_id, frame, x_front, y_front, length, width,
+    speed, accel, lane
+
+:func:`finish` then checks it (nulls, plausibility, duplicate and conflicting rows), estimates
+heading and steering from smoothed positions (:mod:`.kinematics`), moves the position back by
+half the vehicle length along the heading to the vehicle centre, and returns the validated
+agent-state frame with its metadata.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import polars as pl
+
+from loganalytics.errors import InputError
+from loganalytics.io import frame as fr
+from loganalytics.io import kinematics as kin
+
+FT = 0.3048  # m per international foot (NGSIM's US survey foot differs by 2 ppm)
+NGSIM_DT = 0.1  # s, 10 Hz
+
+CORE_VALUES = ("x_front", "y_front", "length", "width", "speed", "accel", "lane")
+
+
+@dataclasses.dataclass
+class ImportedLog:
+    """A normalized agent-state frame and what is known about it."""
+
+    frame: pl.DataFrame
+    meta: dict[str, Any]
+    warnings: list[str] = dataclasses.field(default_factory=list)
+
+
+# --------------------------------------------------------------------------------------------
+# parsing with line/column diagnostics
+
+
+def _fail_on_line(path: Path, lines: pl.DataFrame, message: str, col: int | None = None) -> None:
+    line = int(lines["line"][0])
+    raise InputError(path, message, line=line, column=col)
+
+
+def cast_checked(path: Path, raw: pl.LazyFrame | pl.DataFrame, dtypes: Mapping[str, pl.DataType],
+                 positions: Mapping[str, int], clean_thousands: bool = False, keep: Sequence[str] = ()) -> pl.DataFrame:
+    """Cast the string columns of ``raw`` (which has a ``line`` column) to ``dtypes``; collect.
+
+    Lazy and streaming: the strings are only looked at again for the first bad line, which
+    raises InputError at its line and (1-based) field: a value that is not a number, or a
+    non-finite float. ``clean_thousands`` removes ``,`` inside values ("1,156" -> 1156) first.
+    Empty strings become null (the caller decides whether a column may be missing). ``keep``
+    columns are passed through unchanged.
+    """
+    raw = raw.lazy()
+    casts, bad = [], []
+    for name, dtype in dtypes.items():
+        text = pl.col(name).str.strip_chars()
+        if clean_thousands:
+            text = text.str.replace_all(",", "", literal=True)
+        value = text.cast(dtype, strict=False)
+        casts.append(value.alias(name))
+        flag = value.is_null() & (text.fill_null("") != "")
+        if dtype.is_float():
+            flag = flag | ~value.is_finite().fill_null(True)
+        bad.append(flag)
+    out = raw.select("line", *keep, *casts, pl.any_horizontal(bad).alias("_bad")).collect(engine="streaming")
+    if out.height and out["_bad"].any():
+        line = int(out.filter(pl.col("_bad"))["line"][0])
+        row = raw.filter(pl.col("line") == line).select(*dtypes).collect()
+        typed = out.filter(pl.col("line") == line)
+        for name, dtype in dtypes.items():
+            text = row[name][0]
+            val = typed[name][0]
+            if text is not None and text.strip() != "" and (val is None or (dtype.is_float() and not np.isfinite(val))):
+                kind = "an integer" if dtype.is_integer() else "a finite number"
+                raise InputError(path, f"field {name!r} is not {kind}: {text[:40]!r}", line=line, column=positions.get(name))
+        raise InputError(path, "unparseable values", line=line)
+    return out.drop("_bad")
+
+
+def require(path: Path, table: pl.DataFrame, columns: Sequence[str], positions: Mapping[str, int],
+            names: Mapping[str, str] | None = None) -> None:
+    """Every listed column is present (non-null) on every line."""
+    names = names or {}
+    for name in columns:
+        bad = table.filter(pl.col(name).is_null())
+        if bad.height:
+            _fail_on_line(path, bad, f"field {names.get(name, name)!r} is missing", positions.get(name))
+
+
+def check_plausible(path: Path, core: pl.DataFrame, names: Mapping[str, str], positions: Mapping[str, int]) -> None:
+    """Negative or absurd speeds, accelerations and sizes are errors (SI limits from frame.py)."""
+    checks = (
+        ("speed", (pl.col("speed") < 0) | (pl.col("speed") > fr.MAX_SPEED), f"outside [0, {fr.MAX_SPEED}] m/s"),
+        ("accel", pl.col("accel").abs() > fr.MAX_ACCEL, f"outside +-{fr.MAX_ACCEL} m/s^2"),
+        ("length", (pl.col("length") <= 0) | (pl.col("length") > fr.MAX_DIMENSION), f"outside (0, {fr.MAX_DIMENSION}] m"),
+        ("width", (pl.col("width") <= 0) | (pl.col("width") > fr.MAX_DIMENSION), f"outside (0, {fr.MAX_DIMENSION}] m"),
+        ("frame", pl.col("frame") < 0, "negative"),
+    )
+    for col, mask, what in checks:
+        bad = core.filter(mask)
+        if bad.height:
+            src = names.get(col, col)
+            _fail_on_line(path, bad, f"{src} = {bad[col][0]:.6g} ({col} in SI) is {what}", positions.get(col))
+
+
+# --------------------------------------------------------------------------------------------
+# duplicates, conflicts, single-frame vehicles
+
+
+def dedupe(path: Path, core: pl.DataFrame, value_columns: Sequence[str]) -> tuple[pl.DataFrame, int]:
+    """Sort by (log_id, agent_id, frame, line); drop exact duplicate rows (counted); a second row
+    for one (vehicle, frame) that differs in any value is an error naming both lines."""
+    core = core.sort("log_id", "agent_id", "frame", "line")
+    key_same = pl.all_horizontal(pl.col(k) == pl.col(k).shift(1) for k in ("log_id", "agent_id", "frame")).fill_null(False)
+    vals_same = pl.all_horizontal(pl.col(c).eq_missing(pl.col(c).shift(1)) for c in value_columns)
+    flagged = core.with_columns(_dup=key_same, _same=vals_same, _prev=pl.col("line").shift(1))
+    conflict = flagged.filter(pl.col("_dup") & ~pl.col("_same"))
+    if conflict.height:
+        r = conflict.row(0, named=True)
+        raise InputError(path, f"conflicting rows for vehicle {r['agent_id']} in frame {r['frame']} "
+                               f"(also on line {r['_prev']})", line=int(r["line"]))
+    n_dup = int(flagged["_dup"].sum())
+    return flagged.filter(~pl.col("_dup")).drop("_dup", "_same", "_prev"), n_dup
+
+
+# --------------------------------------------------------------------------------------------
+# core -> frame
+
+
+def finish(path: Path, core: pl.DataFrame, *, fmt: str, site_of: Mapping[str, str | None], smoothing: kin.Smoothing,
+           names: Mapping[str, str], positions: Mapping[str, int], dt: float = NGSIM_DT,
+           extra_meta: Mapping[str, Any] | None = None, notes: Sequence[str] = ()) -> ImportedLog:
+    """Check the core table and turn it into the agent-state frame (see module docstring)."""
+    from loganalytics.io import sites
+
+    if core.height == 0:
+        raise InputError(path, "no data rows")
+    require(path, core, ("agent_id", "frame", "x_front", "y_front", "length", "width", "speed", "accel"), positions, names)
+    check_plausible(path, core, names, positions)
+    core, n_dup = dedupe(path, core, [c for c in core.columns if c not in ("line",)])
+
+    group = core.select(pl.struct("log_id", "agent_id").rank("dense")).to_series().to_numpy()
+    k = kin.estimate(group, core["frame"].to_numpy(), core["x_front"].to_numpy(), core["y_front"].to_numpy(), dt, smoothing)
+    half = 0.5 * core["length"].to_numpy()
+    per_vehicle = core.group_by("log_id", "agent_id").len()
+    n_single_vehicles = int((per_vehicle["len"] == 1).sum())
+
+    frame = core.select(
+        "log_id", "agent_id", "frame",
+        ((pl.col("frame") - pl.col("frame").min().over("log_id")) * dt).alias("t"),
+        pl.Series("x", core["x_front"].to_numpy() - half * np.cos(k.heading)),
+        pl.Series("y", core["y_front"].to_numpy() - half * np.sin(k.heading)),
+        pl.Series("heading", k.heading),
+        "speed", "accel",
+        pl.Series("steer", k.steer),
+        pl.col("lane").cast(pl.Int64),
+        "length", "width",
+    )
+    frame = fr.validate_frame(frame, path)
+
+    warnings: list[str] = []
+    if n_dup:
+        warnings.append(f"{path}: {n_dup} exact duplicate row(s) dropped (kept the first of each)")
+    if n_single_vehicles:
+        warnings.append(f"{path}: {n_single_vehicles} vehicle(s) appear in a single frame: kept, heading 0 "
+                        "(road direction) and steer 0 since neither can be estimated")
+    logs = {}
+    for row in frame.group_by("log_id").agg(pl.len().alias("rows"), pl.col("agent_id").n_unique().alias("agents"),
+                                            pl.col("frame").min().alias("first_frame"),
+                                            pl.col("frame").max().alias("last_frame")).sort("log_id").iter_rows(named=True):
+        site = site_of.get(row["log_id"])
+        logs[row["log_id"]] = {**{k: v for k, v in row.items() if k != "log_id"}, "site": site,
+                               "lanes": sites.lane_meanings(site)}
+    meta = {
+        "source": str(path),
+        "format": fmt,
+        "units": {"x": "m", "y": "m", "t": "s", "heading": "rad", "speed": "m/s", "accel": "m/s^2",
+                  "steer": "tan(delta)", "length": "m", "width": "m"},
+        "source_units": "ft, ft/s, ft/s^2 (converted with 0.3048 m/ft)" if fmt != "ngsim-tidy" else "SI (m, m/s, m/s^2)",
+        "frame_rate_hz": round(1.0 / dt, 9),
+        "road_frame": "x = Local_Y (along travel), y = -Local_X (to the left); positions moved from the front "
+                      "centre to the vehicle centre by length/2 along the heading",
+        "heading_source": "Savitzky-Golay derivative of the front-centre positions",
+        "speed_source": "the log's speed column",
+        "accel_source": "the log's acceleration column",
+        "steer_source": "tan(delta) = wheelbase * yaw_rate / speed from smoothed positions",
+        "smoothing": smoothing.to_meta(dt),
+        "warnings": {"duplicate_rows": n_dup, "single_frame_vehicles": n_single_vehicles},
+        "frame_gaps": k.n_gaps,
+        "steer_clipped": k.n_steer_clipped,
+        "logs": logs,
+        "notes": list(notes),
+        **fr.frame_summary(frame),
+        **dict(extra_meta or {}),
+    }
+    return ImportedLog(frame=frame, meta=meta, warnings=warnings)

@@ -1,0 +1,166 @@
+"""The normalized agent-state frame (DESIGN.md §8) and its parquet form ("frame" format).
+
+One row per agent per frame, SI units, road frame (x along travel, y to the left, heading
+from +x). Columns and dtypes are :data:`FRAME_SCHEMA`; rows are sorted by
+``(log_id, agent_id, frame)`` and that key is unique. :func:`validate_frame` enforces all of
+this and raises :class:`~loganalytics.errors.InputError` naming the first offending row.
+
+A frame written with :func:`write_parquet` carries its import metadata as JSON under the
+parquet key ``b"loganalytics"``; such a file is itself an importable format, ``"frame"``, so a
+log is parsed once and scored many times.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+import polars as pl
+
+from loganalytics.atomic import atomic_path
+from loganalytics.errors import InputError
+
+FRAME_SCHEMA: dict[str, pl.DataType] = {
+    "log_id": pl.String(),
+    "agent_id": pl.Int64(),
+    "frame": pl.Int64(),
+    "t": pl.Float64(),  # s from the log's first frame
+    "x": pl.Float64(),  # m, vehicle centre, along travel
+    "y": pl.Float64(),  # m, vehicle centre, to the left
+    "heading": pl.Float64(),  # rad from +x
+    "speed": pl.Float64(),  # m/s
+    "accel": pl.Float64(),  # m/s^2
+    "steer": pl.Float64(),  # tan(delta), dimensionless
+    "lane": pl.Int64(),  # nullable
+    "length": pl.Float64(),  # m
+    "width": pl.Float64(),  # m
+}
+FRAME_COLUMNS = tuple(FRAME_SCHEMA)
+KEY = ("log_id", "agent_id", "frame")
+NULLABLE = frozenset({"lane"})
+FLOAT_COLUMNS = tuple(c for c, d in FRAME_SCHEMA.items() if d == pl.Float64())
+
+#: Physical plausibility limits (SI). A speed above MAX_SPEED (250 km/h) is an input error.
+MAX_SPEED = 70.0
+MAX_ACCEL = 30.0
+MAX_DIMENSION = 40.0
+
+PARQUET_META_KEY = "loganalytics"
+FRAME_FORMAT_VERSION = 1
+
+
+def _first_row(frame: pl.DataFrame, mask: pl.Expr) -> int | None:
+    hit = frame.select(mask.fill_null(True).arg_true().first()).item() if frame.height else None
+    return None if hit is None else int(hit)
+
+
+def validate_frame(frame: pl.DataFrame, source: str | Path | None = None) -> pl.DataFrame:
+    """Check ``frame`` against the agent-state contract and return it cast, ordered and sorted.
+
+    Raises InputError (naming ``source`` and the 1-based row) for a missing column, a value that
+    cannot be cast, a null outside ``lane``, a non-finite number, a negative or absurd speed
+    (> MAX_SPEED m/s), |accel| > MAX_ACCEL, a non-positive or absurd length/width, or a repeated
+    ``(log_id, agent_id, frame)``. An empty frame is an error too.
+    """
+    missing = [c for c in FRAME_COLUMNS if c not in frame.columns]
+    if missing:
+        raise InputError(source, f"agent-state frame lacks column(s) {', '.join(missing)}")
+    if frame.height == 0:
+        raise InputError(source, "no agent rows")
+    try:
+        cast = frame.select(pl.col(c).cast(d, strict=True) for c, d in FRAME_SCHEMA.items())
+    except (pl.exceptions.InvalidOperationError, pl.exceptions.ComputeError) as exc:
+        raise InputError(source, f"agent-state frame has a column of the wrong type: {exc}") from None
+    for c in FRAME_COLUMNS:
+        if c in NULLABLE:
+            continue
+        row = _first_row(cast, pl.col(c).is_null())
+        if row is not None:
+            raise InputError(source, f"row {row + 1}: column {c!r} is null")
+    for c in FLOAT_COLUMNS:
+        row = _first_row(cast, ~pl.col(c).is_finite())
+        if row is not None:
+            raise InputError(source, f"row {row + 1}: column {c!r} is not finite ({cast[c][row]})")
+    checks = (
+        ((pl.col("speed") < 0) | (pl.col("speed") > MAX_SPEED), "speed", f"outside [0, {MAX_SPEED}] m/s"),
+        (pl.col("accel").abs() > MAX_ACCEL, "accel", f"outside +-{MAX_ACCEL} m/s^2"),
+        ((pl.col("length") <= 0) | (pl.col("length") > MAX_DIMENSION), "length", f"outside (0, {MAX_DIMENSION}] m"),
+        ((pl.col("width") <= 0) | (pl.col("width") > MAX_DIMENSION), "width", f"outside (0, {MAX_DIMENSION}] m"),
+    )
+    for mask, col, what in checks:
+        row = _first_row(cast, mask)
+        if row is not None:
+            raise InputError(source, f"row {row + 1}: {col} {cast[col][row]} is {what}")
+    cast = cast.sort(KEY, maintain_order=True)
+    same = (pl.col("log_id") == pl.col("log_id").shift(1)) & (pl.col("agent_id") == pl.col("agent_id").shift(1)) & (
+        pl.col("frame") == pl.col("frame").shift(1)
+    )
+    row = _first_row(cast, same.fill_null(False))
+    if row is not None:
+        r = cast.row(row, named=True)
+        raise InputError(source, f"agent {r['agent_id']} of log {r['log_id']!r} appears twice in frame {r['frame']}")
+    return cast
+
+
+def frame_summary(frame: pl.DataFrame) -> dict[str, Any]:
+    """Counts for messages and metadata: rows, agents (per log), logs, frames."""
+    return {
+        "rows": frame.height,
+        "n_logs": frame["log_id"].n_unique(),
+        "agents": frame.select(pl.struct("log_id", "agent_id").n_unique()).item(),
+        "frames": frame.select(pl.struct("log_id", "frame").n_unique()).item(),
+    }
+
+
+def _json_default(obj: Any) -> Any:
+    if hasattr(obj, "tolist"):
+        return obj.tolist()
+    if isinstance(obj, Path):
+        return str(obj)
+    raise TypeError(f"not JSON serializable: {type(obj).__name__}")
+
+
+def meta_json(meta: Mapping[str, Any]) -> str:
+    """Canonical JSON for import metadata (sorted keys, paths as strings)."""
+    return json.dumps(dict(meta), sort_keys=True, default=_json_default)
+
+
+def write_parquet(frame: pl.DataFrame, meta: Mapping[str, Any], out_path: str | Path) -> Path:
+    """Write the frame to ``out_path`` (atomic) with ``meta`` as JSON under key ``loganalytics``."""
+    import pyarrow.parquet as pq
+
+    table = frame.to_arrow()
+    payload = {"format": "frame", "format_version": FRAME_FORMAT_VERSION, **dict(meta)}
+    table = table.replace_schema_metadata({**(table.schema.metadata or {}), PARQUET_META_KEY.encode(): meta_json(payload).encode()})
+    with atomic_path(out_path) as tmp:
+        pq.write_table(table, tmp, compression="zstd")
+    return Path(out_path)
+
+
+def parquet_meta(path: str | Path) -> dict[str, Any] | None:
+    """The ``loganalytics`` JSON metadata of a parquet file, or None when it has none."""
+    import pyarrow.parquet as pq
+
+    raw = (pq.read_schema(path).metadata or {}).get(PARQUET_META_KEY.encode())
+    return None if raw is None else json.loads(raw)
+
+
+def is_parquet(head: bytes) -> bool:
+    return head[:4] == b"PAR1"
+
+
+def read_parquet_frame(path: str | Path) -> tuple[pl.DataFrame, dict[str, Any]]:
+    """Read a previously imported frame: validated frame + its stored metadata."""
+    import pyarrow as pa
+
+    path = Path(path)
+    try:
+        meta = parquet_meta(path) or {}
+        frame = pl.read_parquet(path)
+    except (OSError, pa.ArrowException, pl.exceptions.PolarsError, ValueError) as exc:
+        raise InputError(path, f"unreadable parquet: {exc}") from None
+    if meta.get("format_version", FRAME_FORMAT_VERSION) > FRAME_FORMAT_VERSION:
+        raise InputError(path, f"frame format version {meta['format_version']} is newer than this tool ({FRAME_FORMAT_VERSION})")
+    return validate_frame(frame, path), meta

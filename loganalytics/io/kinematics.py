@@ -1,0 +1,198 @@
+"""Heading, speed, acceleration and steering from noisy positions (Savitzky-Golay).
+
+NGSIM carries positions (and a speed and acceleration) but no heading or steering. We fit a
+local polynomial of order ``polyorder`` to each ``window``-sample stretch of one vehicle's
+positions (Savitzky-Golay) and read the first and second derivatives off it:
+
+- heading  = atan2(y', x')
+- yaw rate = (x' y'' - y' x'') / (x'^2 + y'^2)
+- steer    = tan(delta) = L * yaw_rate / v    (L = the default ConceptSpec wheelbase)
+
+Windows never straddle a gap in the frame sequence or another vehicle: each run of
+consecutive frames ("segment") is filtered on its own. Near a segment's ends the window is
+shifted inward and the polynomial evaluated off-centre (scipy's ``mode="interp"``); a segment
+shorter than the window uses one window as long as the segment (order reduced to fit); a
+one-sample segment gets zero derivatives. Below ``min_speed`` the heading is not observable:
+it is carried over from the nearest moving sample of the same vehicle (0 = along the road
+when the vehicle never moves) and the steer is 0. Steer estimates beyond ``max_steer`` (position
+noise amplified by 1/v^2 at low speed) are clipped and counted. Nothing here produces NaN from finite input.
+
+All functions are vectorized numpy over the rows of a frame sorted by (vehicle, frame); the
+only Python loop is over the (at most ``window``) distinct window lengths.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from functools import lru_cache
+
+import numpy as np
+
+DEFAULT_WINDOW = 15  # samples (1.5 s at 10 Hz)
+DEFAULT_POLYORDER = 3
+DEFAULT_MIN_SPEED = 1.0  # m/s
+DEFAULT_MAX_STEER = 1.0  # |tan delta| (45 deg), beyond any road car's lock
+
+
+@dataclasses.dataclass(frozen=True)
+class Smoothing:
+    """Filter settings, recorded in the frame's metadata."""
+
+    window: int = DEFAULT_WINDOW
+    polyorder: int = DEFAULT_POLYORDER
+    min_speed: float = DEFAULT_MIN_SPEED
+    max_steer: float = DEFAULT_MAX_STEER
+    wheelbase: float | None = None  # None: ConceptSpec().wheelbase
+
+    def __post_init__(self) -> None:
+        if int(self.window) != self.window or self.window < 3 or self.window % 2 == 0:
+            raise ValueError(f"smoothing window must be an odd integer >= 3, got {self.window}")
+        if not 1 <= self.polyorder < self.window:
+            raise ValueError(f"polyorder must be in [1, window), got {self.polyorder}")
+        if not (math.isfinite(self.min_speed) and self.min_speed > 0):
+            raise ValueError(f"min_speed must be positive, got {self.min_speed}")
+
+    def resolved_wheelbase(self) -> float:
+        if self.wheelbase is not None:
+            return float(self.wheelbase)
+        from loganalytics.spec import ConceptSpec
+
+        return ConceptSpec().wheelbase
+
+    def to_meta(self, dt: float) -> dict:
+        return {
+            "filter": "savitzky-golay",
+            "window_samples": self.window,
+            "window_s": round(self.window * dt, 9),
+            "polyorder": self.polyorder,
+            "min_speed_m_s": self.min_speed,
+            "max_abs_steer": self.max_steer,
+            "wheelbase_m": self.resolved_wheelbase(),
+            "edges": "window shifted inside each gap-free segment (scipy mode='interp')",
+        }
+
+
+@lru_cache(maxsize=64)
+def savgol_matrix(window: int, polyorder: int, deriv: int) -> np.ndarray:
+    """(window, window) matrix M: ``M[o] @ samples`` is the ``deriv``-th derivative (per sample
+    step) at window position ``o`` of the order-``polyorder`` least-squares polynomial."""
+    p = min(polyorder, window - 1)
+    half = max((window - 1) / 2.0, 0.5)
+    z = (np.arange(window) - (window - 1) / 2.0) / half  # in [-1, 1] for conditioning
+    vander = z[:, None] ** np.arange(p + 1)[None, :]
+    pinv = np.linalg.pinv(vander)  # (p+1, window)
+    q = np.arange(p + 1)
+    falling = np.ones(p + 1)
+    for k in range(deriv):
+        falling = falling * (q - k)
+    power = np.clip(q - deriv, 0, None)
+    basis = np.where(q >= deriv, falling * z[:, None] ** power, 0.0)  # (window, p+1)
+    out = basis @ pinv / half**deriv
+    out.setflags(write=False)
+    return out
+
+
+def segments(group: np.ndarray, frame: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Per row: start and end (exclusive) of its gap-free run. Rows sorted by (group, frame)."""
+    n = len(frame)
+    brk = np.ones(n, dtype=bool)
+    if n > 1:
+        brk[1:] = (group[1:] != group[:-1]) | (frame[1:] - frame[:-1] != 1)
+    starts = np.flatnonzero(brk)
+    ends = np.append(starts[1:], n)
+    seg = np.cumsum(brk) - 1
+    return starts[seg], ends[seg]
+
+
+def _apply(values: np.ndarray, start: np.ndarray, end: np.ndarray, window: int, polyorder: int, derivs: tuple[int, ...]):
+    """Savitzky-Golay derivatives of ``values`` (per sample step), one segment at a time."""
+    n = len(values)
+    idx = np.arange(n)
+    length = end - start
+    w_row = np.minimum(length, window)
+    half = window // 2
+    ws = np.where(length >= window, np.clip(idx - half, start, end - window), start)
+    off = idx - ws
+    out = [np.zeros(n) for _ in derivs]
+    for w in np.unique(w_row):
+        rows = np.flatnonzero(w_row == w)
+        if w < 2:
+            continue  # one-sample segments: derivatives 0, value itself
+        for k, d in enumerate(derivs):
+            m = savgol_matrix(int(w), polyorder, d)[off[rows]]  # (rows, w)
+            acc = np.zeros(len(rows))
+            for j in range(int(w)):
+                acc += m[:, j] * values[ws[rows] + j]
+            out[k][rows] = acc
+    for k, d in enumerate(derivs):
+        if d == 0:
+            single = w_row < 2
+            out[k][single] = values[single]
+    return out
+
+
+def _carry(values: np.ndarray, valid: np.ndarray, first: np.ndarray, last: np.ndarray, default: float) -> np.ndarray:
+    """Fill invalid entries from the nearest valid one inside [first, last] (previous first)."""
+    n = len(values)
+    idx = np.arange(n)
+    prev = np.maximum.accumulate(np.where(valid, idx, -1))
+    nxt = np.minimum.accumulate(np.where(valid, idx, n)[::-1])[::-1]
+    out = np.full(n, default, dtype=float)
+    use_prev = (prev >= first) & (prev >= 0)
+    use_next = ~use_prev & (nxt < last)
+    out[use_prev] = values[prev[use_prev]]
+    out[use_next] = values[nxt[use_next]]
+    out[valid] = values[valid]
+    return out
+
+
+@dataclasses.dataclass(frozen=True)
+class Kinematics:
+    x: np.ndarray  # smoothed positions, m
+    y: np.ndarray
+    heading: np.ndarray  # rad
+    speed: np.ndarray  # m/s, |(x', y')|
+    accel: np.ndarray  # m/s^2, d speed / dt
+    steer: np.ndarray  # tan(delta)
+    n_segments: int
+    n_gaps: int  # breaks inside one vehicle's frame sequence
+    n_single: int  # one-sample segments
+    n_steer_clipped: int  # |steer| estimates above max_steer (noise at low speed), clipped
+
+
+def estimate(group: np.ndarray, frame: np.ndarray, x: np.ndarray, y: np.ndarray, dt: float, smoothing: Smoothing = Smoothing()) -> Kinematics:
+    """Smoothed kinematics for rows sorted by (group, frame). ``group`` identifies a vehicle
+    (any integer code), ``frame`` is the integer sample index, ``x``/``y`` in m, ``dt`` in s."""
+    group = np.asarray(group)
+    frame = np.asarray(frame, dtype=np.int64)
+    x = np.asarray(x, dtype=float)
+    y = np.asarray(y, dtype=float)
+    start, end = segments(group, frame)
+    w, p = smoothing.window, smoothing.polyorder
+    xs, vx, ax = _apply(x, start, end, w, p, (0, 1, 2))
+    ys, vy, ay = _apply(y, start, end, w, p, (0, 1, 2))
+    vx, vy, ax, ay = vx / dt, vy / dt, ax / dt**2, ay / dt**2
+    speed = np.hypot(vx, vy)
+    moving = speed >= smoothing.min_speed
+    # the same vehicle, across gaps: first/last row of the group
+    n = len(frame)
+    gbrk = np.ones(n, dtype=bool)
+    if n > 1:
+        gbrk[1:] = group[1:] != group[:-1]
+    gstarts = np.flatnonzero(gbrk)
+    gends = np.append(gstarts[1:], n)
+    gid = np.cumsum(gbrk) - 1
+    heading = _carry(np.arctan2(vy, vx), moving, gstarts[gid], gends[gid], 0.0)
+    safe = np.where(moving, speed, 1.0)
+    steer = np.where(moving, smoothing.resolved_wheelbase() * (vx * ay - vy * ax) / safe**3, 0.0)
+    n_clipped = int(np.count_nonzero(np.abs(steer) > smoothing.max_steer))
+    steer = np.clip(steer, -smoothing.max_steer, smoothing.max_steer)
+    accel = np.where(moving, (vx * ax + vy * ay) / safe, 0.0)
+    seg_starts = np.unique(start)
+    return Kinematics(
+        x=xs, y=ys, heading=heading, speed=speed, accel=accel, steer=steer,
+        n_segments=len(seg_starts), n_gaps=len(seg_starts) - len(gstarts),
+        n_single=int(np.count_nonzero(end[seg_starts] - seg_starts == 1)),
+        n_steer_clipped=n_clipped,
+    )

@@ -1,0 +1,97 @@
+"""The tidy metric NGSIM I-80 car-following layout (``ngsim-tidy``).
+
+A comma-separated file with a header naming at least ``pair_id, vehicle_id, frame_id, local_x,
+local_y, v_length, v_width, v_vel, v_acc, lane_id`` (metres, m/s, m/s^2, 10 Hz), one row per
+follower vehicle per frame, with the leader's values in ``preceding_*`` columns. This is the
+layout of the EMD-reconstructed I-80 excerpt in ``examples/data/`` (see its PROVENANCE).
+
+Options:
+
+- ``leaders=True``: also emit the leaders (``preceding`` ids) in frames where they are not
+  followers themselves, from ``preceding_local_y/length/width/vel/acc``. Their lateral position is
+  not in the file: they get the follower's ``local_x`` (same lane by construction), which the
+  metadata says. ``leaders=False`` keeps only the followers' own rows.
+- ``site`` (default ``"i-80"``), ``log_id`` (default: the file stem), ``smoothing``.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import polars as pl
+
+from loganalytics.errors import InputError
+from loganalytics.io import _ngsim
+from loganalytics.io import kinematics as kin
+
+NAME = "ngsim-tidy"
+REQUIRED = ("pair_id", "vehicle_id", "frame_id", "local_x", "local_y", "v_length", "v_width", "v_vel", "v_acc", "lane_id")
+LEADER = ("preceding", "preceding_local_y", "preceding_length", "preceding_width", "preceding_vel", "preceding_acc")
+_INT = {"vehicle_id", "frame_id", "lane_id", "preceding"}
+
+
+def _header(head: bytes) -> list[str]:
+    first = head.split(b"\n", 1)[0].decode("utf-8-sig", errors="replace").strip("\r\n ")
+    return [c.strip().strip('"').lower() for c in first.split(",")]
+
+
+def sniff(path: Path, head: bytes) -> bool:
+    cols = _header(head)
+    return set(REQUIRED) <= set(cols) and "location" not in cols
+
+
+def read(path: str | Path, *, leaders: bool = True, site: str = "i-80", log_id: str | None = None,
+         smoothing: kin.Smoothing | None = None, **_ignored) -> _ngsim.ImportedLog:
+    path = Path(path)
+    smoothing = smoothing or kin.Smoothing()
+    try:
+        raw = pl.read_csv(path, infer_schema=False, row_index_name="line", row_index_offset=2, quote_char='"',
+                          encoding="utf8", raise_if_empty=True)
+    except pl.exceptions.NoDataError:
+        raise InputError(path, "empty file") from None
+    except pl.exceptions.PolarsError as exc:
+        raise InputError(path, f"not a readable CSV: {str(exc).splitlines()[0]}") from None
+    raw = raw.rename({c: c.strip().lower() for c in raw.columns if c != "line"})
+    missing = [c for c in REQUIRED if c not in raw.columns]
+    if missing:
+        raise InputError(path, f"tidy NGSIM header lacks {', '.join(missing)}", line=1)
+    if raw.height == 0:
+        raise InputError(path, "header only, no data rows", line=2)
+    raw = raw.filter(~pl.all_horizontal(pl.exclude("line").is_null()))  # blank lines
+    if raw.height == 0:
+        raise InputError(path, "no data rows", line=2)
+    positions = {c: i + 1 for i, c in enumerate(c for c in raw.columns if c != "line")}
+    use_leaders = leaders and all(c in raw.columns for c in LEADER)
+    numeric = [c for c in REQUIRED[1:] + (LEADER if use_leaders else ()) if c in raw.columns]
+    vals = _ngsim.cast_checked(path, raw, {c: (pl.Int64() if c in _INT else pl.Float64()) for c in numeric}, positions)
+    log_id = log_id or path.stem
+
+    names = {"agent_id": "vehicle_id", "frame": "frame_id", "x_front": "local_y", "y_front": "local_x",
+             "length": "v_length", "width": "v_width", "speed": "v_vel", "accel": "v_acc", "lane": "lane_id"}
+    pos = {k: positions[v] for k, v in names.items()}
+    followers = vals.select(
+        "line", pl.lit(log_id).alias("log_id"), pl.col("vehicle_id").alias("agent_id"), pl.col("frame_id").alias("frame"),
+        pl.col("local_y").alias("x_front"), (-pl.col("local_x")).alias("y_front"), pl.col("v_length").alias("length"),
+        pl.col("v_width").alias("width"), pl.col("v_vel").alias("speed"), pl.col("v_acc").alias("accel"),
+        pl.col("lane_id").alias("lane"),
+    )
+    notes = []
+    n_leader_rows = 0
+    core = followers
+    if use_leaders:
+        lead = vals.filter(pl.col("preceding") > 0).select(
+            "line", pl.lit(log_id).alias("log_id"), pl.col("preceding").alias("agent_id"), pl.col("frame_id").alias("frame"),
+            pl.col("preceding_local_y").alias("x_front"), (-pl.col("local_x")).alias("y_front"),
+            pl.col("preceding_length").alias("length"), pl.col("preceding_width").alias("width"),
+            pl.col("preceding_vel").alias("speed"), pl.col("preceding_acc").alias("accel"), pl.col("lane_id").alias("lane"),
+        )
+        # a leader row only where that vehicle is not a follower in that frame; one row per (leader, frame)
+        lead = lead.join(followers.select("agent_id", "frame"), on=["agent_id", "frame"], how="anti")
+        lead = lead.sort("agent_id", "frame", "line").unique(["agent_id", "frame"], keep="first", maintain_order=True)
+        n_leader_rows = lead.height
+        core = pl.concat([followers, lead])
+        notes.append(f"{n_leader_rows} rows of {lead['agent_id'].n_unique()} leader vehicles added from the preceding_* "
+                     "columns where the leader is not itself a follower; their lateral position is the follower's local_x")
+    out = _ngsim.finish(path, core, fmt=NAME, site_of={log_id: site}, smoothing=smoothing, names=names, positions=pos,
+                        extra_meta={"leader_rows": n_leader_rows, "leaders": use_leaders}, notes=notes)
+    return out
