@@ -1,9 +1,9 @@
 """Fused multilinear lookups on the uniform 6-D grid: numba kernels and a numpy reference.
 
 For each state the kernel locates the cell arithmetically (uniform axes: ``u = (s - lo) / h``,
-``i = min(floor(u), n - 2)``, ``t = u - i``) and blends the cell's 64 corners with weights
-``prod_d (t_d if corner_d else 1 - t_d)``, in one ``prange`` pass that also writes the inside
-flag. No index arrays or corner gathers are materialized, which is what makes it ~30x faster
+``i = min(floor(u), n - 2)``, ``t = u - i``) and blends the cell's 64 corners (the weight of a
+corner is ``prod_d (t_d if corner_d else 1 - t_d)``, evaluated as 63 nested lerps in float64),
+in one ``prange`` pass that also writes the inside flag. No index arrays or corner gathers are materialized, which is what makes it ~30x faster
 than ``scipy.interpolate.RegularGridInterpolator`` (benchmarks/bench_lookup.py).
 
 Out-of-grid policy: a state is *inside* when all six coordinates are finite and within the
@@ -60,6 +60,37 @@ def _locate(x, lo, lo_tol, hi_tol, inv_h, nm1):
     return True, i, u - i
 
 
+@numba.njit(inline="always")
+def _lerp(a, b, t):
+    return a + t * (b - a)
+
+
+# The 64-corner blend as nested lerps, innermost axis first. inline="always" unrolls it into
+# straight-line code (64 independent loads, 63 lerps, no branches), so the CPU can keep many
+# cache misses in flight; that is most of the speed on tables larger than the cache.
+@numba.njit(inline="always")
+def _blend2(v, o, s4, s5, t4, t5):
+    # float64 before subtracting: b - a in float32 would round
+    a, b = np.float64(v[o]), np.float64(v[o + s5])
+    c, d = np.float64(v[o + s4]), np.float64(v[o + s4 + s5])
+    return _lerp(_lerp(a, b, t5), _lerp(c, d, t5), t4)
+
+
+@numba.njit(inline="always")
+def _blend3(v, o, s3, s4, s5, t3, t4, t5):
+    return _lerp(_blend2(v, o, s4, s5, t4, t5), _blend2(v, o + s3, s4, s5, t4, t5), t3)
+
+
+@numba.njit(inline="always")
+def _blend4(v, o, s2, s3, s4, s5, t2, t3, t4, t5):
+    return _lerp(_blend3(v, o, s3, s4, s5, t3, t4, t5), _blend3(v, o + s2, s3, s4, s5, t3, t4, t5), t2)
+
+
+@numba.njit(inline="always")
+def _blend5(v, o, s1, s2, s3, s4, s5, t1, t2, t3, t4, t5):
+    return _lerp(_blend4(v, o, s2, s3, s4, s5, t2, t3, t4, t5), _blend4(v, o + s1, s2, s3, s4, s5, t2, t3, t4, t5), t1)
+
+
 @numba.njit(parallel=True, cache=True, nogil=True)
 def _lookup_kernel(states, values, lo, lo_tol, hi_tol, inv_h, nm1, strides, out_v, out_in):
     s0, s1, s2, s3, s4, s5 = strides[0], strides[1], strides[2], strides[3], strides[4], strides[5]
@@ -74,25 +105,9 @@ def _lookup_kernel(states, values, lo, lo_tol, hi_tol, inv_h, nm1, strides, out_
             out_v[k] = np.nan
             out_in[k] = False
             continue
-        base = i0 * s0 + i1 * s1 + i2 * s2 + i3 * s3 + i4 * s4 + i5 * s5
-        acc = 0.0
-        for a in range(2):
-            wa = t0 if a else 1.0 - t0
-            oa = base + a * s0
-            for b in range(2):
-                wb = wa * (t1 if b else 1.0 - t1)
-                ob = oa + b * s1
-                for c in range(2):
-                    wc = wb * (t2 if c else 1.0 - t2)
-                    oc = ob + c * s2
-                    for d in range(2):
-                        wd = wc * (t3 if d else 1.0 - t3)
-                        od = oc + d * s3
-                        for e in range(2):
-                            we = wd * (t4 if e else 1.0 - t4)
-                            oe = od + e * s4
-                            acc += we * ((1.0 - t5) * values[oe] + t5 * values[oe + s5])
-        out_v[k] = acc
+        o = i0 * s0 + i1 * s1 + i2 * s2 + i3 * s3 + i4 * s4 + i5 * s5
+        out_v[k] = _lerp(_blend5(values, o, s1, s2, s3, s4, s5, t1, t2, t3, t4, t5),
+                         _blend5(values, o + s0, s1, s2, s3, s4, s5, t1, t2, t3, t4, t5), t0)
         out_in[k] = True
 
 

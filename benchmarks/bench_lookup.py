@@ -1,0 +1,81 @@
+"""Table lookup: ``ValueTable.value()`` (fused numba kernel) vs ``scipy.interpolate.RegularGridInterpolator``.
+
+Same table, same states, measured in the same run:
+
+- table: seeded random float32 values on the 21 x 9 x 7 x 15 x 7 x 15 grid (2,083,725 points, 8.3 MB)
+  spanning dx [-20, 20] m, dy [-8, 8] m, headings [-0.4 pi, 0.4 pi], speeds [0, 30] m/s; random values
+  are the worst case for the cache (a real table is smoother, the arithmetic is the same);
+- states: 1,000,000 uniform in-grid float64 states (seeded);
+- ours: the best of 3 warm calls (the numba kernel is compiled, and cached on disk, before timing);
+  baseline: ``RegularGridInterpolator(axes, values, method="linear")`` built once, one call.
+
+Prints both times, the ratio and the max absolute difference. Never asserts a timing.
+
+    python benchmarks/bench_lookup.py            # the recorded figure (about 10 s on 2 cores)
+    python benchmarks/bench_lookup.py --quick    # smoke run
+"""
+
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+from _common import comparison, emit, parser
+from scipy.interpolate import RegularGridInterpolator
+
+from loganalytics.tables import ValueTable
+
+GRID = (21, 9, 7, 15, 7, 15)
+QUICK_GRID = (9, 5, 5, 5, 5, 5)
+LO = (-20.0, -8.0, -0.4 * math.pi, 0.0, -0.4 * math.pi, 0.0)
+HI = (20.0, 8.0, 0.4 * math.pi, 30.0, 0.4 * math.pi, 30.0)
+
+
+def make_table(shape, rng) -> ValueTable:
+    axes = tuple(np.linspace(lo, hi, n) for lo, hi, n in zip(LO, HI, shape))
+    values = rng.normal(scale=10.0, size=shape).astype(np.float32)
+    return ValueTable("wc-hj", axes, values, {}, metadata={"benchmark": "synthetic random values"})
+
+
+def main() -> None:
+    p = parser(__doc__.splitlines()[0])
+    p.add_argument("--n", type=int, default=None, help="number of states [1,000,000; --quick 100,000]")
+    args = p.parse_args()
+    shape = QUICK_GRID if args.quick else GRID
+    n = args.n or (100_000 if args.quick else 1_000_000)
+    rng = np.random.default_rng(args.seed)
+    table = make_table(shape, rng)
+    states = rng.uniform(table.lo, table.hi, size=(n, 6))
+
+    table.value(states[:10])  # compile (or load the on-disk numba cache) outside the timing
+    times = []
+    for _ in range(3):
+        t0 = time.perf_counter()
+        ours = table.value(states)
+        times.append(time.perf_counter() - t0)
+    ours_s = min(times)
+
+    rgi = RegularGridInterpolator(table.axes, table.values, method="linear")
+    t0 = time.perf_counter()
+    base = rgi(states)
+    base_s = time.perf_counter() - t0
+
+    diff = float(np.max(np.abs(ours.astype(np.float64) - base)))
+    ratio = base_s / ours_s
+    print(f"grid {'x'.join(map(str, shape))} ({table.values.size:,} points), {n:,} in-grid states, seed {args.seed}")
+    print(f"ours  ValueTable.value():          {ours_s * 1e3:9.1f} ms  (best of 3)")
+    print(f"scipy RegularGridInterpolator:     {base_s * 1e3:9.1f} ms")
+    print(f"ratio {ratio:.1f}x faster, max abs difference {diff:.3g}")
+    emit({
+        "benchmark": "lookup",
+        "quick": bool(args.quick),
+        "params": {"n_states": n, "seed": args.seed, "grid": list(shape)},
+        "comparisons": [comparison("value() vs RegularGridInterpolator", ratio, 20, ">=", ours_s=ours_s,
+                                   baseline_s=base_s, unit="x faster", max_abs_diff=diff)],
+        "metrics": {"ours_runs_s": times, "states_per_s": n / ours_s},
+    }, args.json)
+
+
+if __name__ == "__main__":
+    main()
