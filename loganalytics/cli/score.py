@@ -1,0 +1,74 @@
+"""``loganalytics score``: score driving logs against value tables into one parquet file."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import typer
+
+
+def _concept_list(text: str | None) -> list[str] | None:
+    if text is None:
+        return None
+    names = [c.strip() for c in text.split(",") if c.strip()]
+    return names or None
+
+
+def _progress_reporter(console):
+    """A rich progress bar over logs and their chunks, as a :data:`loganalytics.score.Progress` callback."""
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
+    bar = Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(),
+                   TextColumn("{task.fields[pairs]:,} pair states"), TimeElapsedColumn(),
+                   console=console, transient=True)
+    state = {"task": None}
+
+    def report(event: str, info) -> None:
+        if event == "log":
+            name = Path(info["path"]).name
+            state["task"] = bar.add_task(f"log {info['index'] + 1}/{info['n_logs']} {name}: importing",
+                                         total=None, pairs=0)
+        elif event == "plan":
+            bar.update(state["task"], total=max(1, info["n_chunks"]),
+                       description=f"log {info['index'] + 1} {Path(info['path']).name}: scoring")
+        elif event == "chunk":
+            task = state["task"]
+            pairs = bar.tasks[task].fields["pairs"] + info["pairs"]
+            bar.update(task, advance=1, pairs=pairs)
+
+    return bar, report
+
+
+def register(app: typer.Typer) -> None:
+    @app.command("score")
+    def score_command(
+        logs: list[Path] = typer.Argument(..., help="Driving logs (any importable format, or imported .parquet frames)."),
+        out: Path = typer.Option(..., "--out", "-o", help="Scored pair states, a .parquet file (written atomically)."),
+        format: str = typer.Option("auto", "--format", help="Log format, or 'auto' to detect it per file."),
+        tables: Path = typer.Option(None, "--tables", help="Directory of value tables [default: $LOGANALYTICS_TABLES "
+                                                          "or the shipped value_tables/]."),
+        concepts: str = typer.Option(None, "--concepts", help="Comma-separated concepts to score [default: every "
+                                                             "table in --tables], e.g. wc-hj,brake."),
+        chunk_frames: int = typer.Option(600, "--chunk-frames", min=1, help="Frames per scoring chunk (bounds memory)."),
+        per_ego: Path = typer.Option(None, "--per-ego", help="Also write the per-ego-per-frame minimum over "
+                                                            "contenders to this .parquet."),
+    ) -> None:
+        """Score every ordered vehicle pair of every frame under each concept's value table."""
+        from rich.console import Console
+
+        from loganalytics import score
+        from loganalytics.errors import InputError
+
+        for target in [out] + ([per_ego] if per_ego is not None else []):
+            if target.suffix != ".parquet":
+                raise InputError(target, "the output must be a .parquet file")
+            if target.is_dir():
+                raise InputError(target, "is a directory; give a .parquet file name")
+        console = Console(stderr=True)
+        bar, report = _progress_reporter(console)
+        with bar:
+            meta = score.write_scored(logs, out, tables_dir=tables, concepts=_concept_list(concepts), format=format,
+                                      chunk_frames=chunk_frames, per_ego=per_ego, progress=report)
+        n_logs = sum(len(r["log_ids"]) for r in meta["logs"])
+        typer.echo(f"scored {meta['pair_states']:,} pair states from {n_logs} log(s) in {len(meta['logs'])} file(s) "
+                   f"under {', '.join(meta['concepts'])} -> {out}" + (f" (per ego: {per_ego})" if per_ego else ""))

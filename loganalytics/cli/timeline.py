@@ -1,0 +1,51 @@
+"""``loganalytics timeline``: a rerun recording of a scored log (road view, score series, unsafe onsets)."""
+
+from __future__ import annotations
+
+import os
+import sys
+from pathlib import Path
+
+import typer
+
+
+def _headless() -> bool:
+    return sys.platform.startswith("linux") and not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
+
+
+def register(app: typer.Typer) -> None:
+    @app.command("timeline")
+    def timeline_command(
+        scored: Path = typer.Argument(..., help="A scored .parquet from `loganalytics score`."),
+        log: Path = typer.Option(None, "--log", help="The log itself, for vehicle positions and sizes [default: ego "
+                                                    "positions from the pair frame]."),
+        log_id: str = typer.Option(None, "--log-id", help="Which log of the scored file [default: the log of --log, "
+                                                          "else the first]."),
+        concept: str = typer.Option("wc-hj", "--concept", help="Concept for unsafe colouring and onset events."),
+        format: str = typer.Option("auto", "--format", help="Format of --log."),
+        save: Path = typer.Option(None, "--save", help="Write the recording to this .rrd (atomically) [default on a "
+                                                      "headless machine: SCORED with suffix .rrd]."),
+        spawn: bool = typer.Option(False, "--spawn", help="Open a rerun viewer and stream to it."),
+        serve: bool = typer.Option(False, "--serve", help="Serve the recording to a web viewer until Ctrl-C."),
+        max_world_rows: int = typer.Option(3_000_000, "--max-world-rows", min=1,
+                                           help="Decimate the road view (every k-th frame) above this many boxes."),
+    ) -> None:
+        """Write or show a rerun timeline: world/ vehicles, scores/<concept>/ series, events/unsafe onsets."""
+        from loganalytics.errors import InputError
+        from loganalytics.viz import timeline
+
+        chosen = [m for m, on in (("save", save is not None), ("spawn", spawn), ("serve", serve)) if on]
+        if len(chosen) > 1:
+            raise InputError(None, f"choose one of --save, --spawn, --serve (got {', '.join('--' + m for m in chosen)})")
+        mode = chosen[0] if chosen else ("save" if _headless() else "spawn")
+        if mode == "save" and save is None:
+            save = scored.with_suffix(".rrd")
+        if save is not None and save.suffix != ".rrd":
+            raise InputError(save, "the recording must be a .rrd file")
+        result = timeline.write_timeline(scored, log=log, log_id=log_id, concept=concept, format=format, mode=mode,
+                                  out=save, max_world_rows=max_world_rows,
+                                  notify=lambda msg: typer.echo(msg, err=True))
+        where = {"save": f"-> {save}", "spawn": "-> viewer", "serve": "served"}[mode]
+        decim = "" if result["stride"] == 1 else f", road view every {result['stride']}th frame"
+        typer.echo(f"timeline of log {result['log_id']}: {result['frames']:,} frames, {result['boxes']:,} boxes, "
+                   f"{result['onsets']:,} unsafe onsets under {concept}{decim} {where}")

@@ -1,0 +1,187 @@
+"""Report tables and the dashboard of a scored file (paper Tables II and III, DESIGN.md §7-8).
+
+- :func:`percentile_table`: per concept, mean and the 0/5/50/95/100th percentiles of ``V`` over
+  the in-grid pair states (numpy's default linear interpolation between order statistics), and
+  their count ``n`` (paper Table III);
+- :func:`log_confusion`: Table II's safe/unsafe cross-classification against the reference
+  (WC-HJ), counted over the log's own pair states inside both grids, in percent;
+- :func:`write_report`: ``percentiles.csv``, ``percentiles.md``, ``confusion.csv`` (the tables'
+  volumetric matrix, :func:`loganalytics.tables.confusion`), ``log_confusion.csv`` and
+  ``dashboard.html`` into one directory, atomically.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import polars as pl
+
+from loganalytics.errors import InputError
+from loganalytics.score import inside_column, unsafe_column, value_column
+
+PERCENTILES = (0, 5, 50, 95, 100)
+PERCENTILE_COLUMNS = ("concept", "mean", *(f"p{q}" for q in PERCENTILES), "n")
+CONFUSION_COLUMNS = ("concept", "ref_safe_safe", "ref_safe_unsafe", "ref_unsafe_safe", "ref_unsafe_unsafe")
+REPORT_FILES = ("percentiles.csv", "percentiles.md", "confusion.csv", "log_confusion.csv", "dashboard.html")
+
+
+def percentile_table(scored: pl.DataFrame | pl.LazyFrame, concepts: Sequence[str]) -> pl.DataFrame:
+    """One row per concept: ``concept, mean, p0, p5, p50, p95, p100, n`` over non-null ``value_<c>``.
+
+    Statistics are computed in float64 from the stored float32 values; a concept without any
+    in-grid state gets nulls and ``n = 0``.
+    """
+    lazy = scored.lazy()
+    rows = []
+    for c in concepts:
+        v = pl.col(value_column(c)).cast(pl.Float64).drop_nulls()
+        stats = [v.mean().alias("mean"), *(v.quantile(q / 100, interpolation="linear").alias(f"p{q}") for q in PERCENTILES),
+                 v.len().cast(pl.Int64).alias("n")]
+        rows.append(lazy.select(stats).collect().with_columns(pl.lit(c).alias("concept")))
+    schema = {"concept": pl.String, **{k: pl.Float64 for k in PERCENTILE_COLUMNS[1:-1]}, "n": pl.Int64}
+    if not rows:
+        return pl.DataFrame(schema=schema)
+    return pl.concat(rows).select(PERCENTILE_COLUMNS).cast(schema)
+
+
+def percentiles_markdown(table: pl.DataFrame, labels: Mapping[str, str] | None = None, digits: int = 2) -> str:
+    """Paper Table III as a markdown table (values rounded to ``digits``)."""
+    labels = labels or {}
+    head = "| concept | mean | " + " | ".join(f"p{q}" for q in PERCENTILES) + " | n |"
+    rule = "| --- " * (len(PERCENTILES) + 3) + "|"
+    lines = [head, rule]
+    for row in table.iter_rows(named=True):
+        cells = [labels.get(row["concept"], row["concept"])]
+        cells += ["" if row[k] is None else f"{row[k]:.{digits}f}" for k in PERCENTILE_COLUMNS[1:-1]]
+        cells.append(f"{row['n']:,}")
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def log_confusion(scored: pl.DataFrame | pl.LazyFrame, concepts: Sequence[str], reference: str = "wc-hj") -> pl.DataFrame:
+    """Table II's form over the log's pair states (percent), the reference concept first.
+
+    Counted over the pair states inside both the reference's and the concept's grid
+    (``n_pairs``); ``not_covered`` is the percent of the reference's in-grid states that lie
+    outside the concept's grid. ``ref_<reference class>_<concept class>``; safe means ``V >= 0``.
+    """
+    if reference not in concepts:
+        raise ValueError(f"log_confusion needs the reference concept {reference!r}; scored: {', '.join(concepts)}")
+    lazy = scored.lazy()
+    ref_u, ref_in = pl.col(unsafe_column(reference)), pl.col(inside_column(reference))
+    order = [reference] + [c for c in concepts if c != reference]
+    rows = []
+    for c in order:
+        u, both = pl.col(unsafe_column(c)), ref_in & pl.col(inside_column(c))
+        n = both.sum()
+        pct = lambda mask: pl.when(n > 0).then(100.0 * (both & mask).sum() / n)  # noqa: E731
+        rows.append(lazy.select(
+            pl.lit(c).alias("concept"),
+            pct(~ref_u & ~u).alias("ref_safe_safe"),
+            pct(~ref_u & u).alias("ref_safe_unsafe"),
+            pct(ref_u & ~u).alias("ref_unsafe_safe"),
+            pct(ref_u & u).alias("ref_unsafe_unsafe"),
+            pl.when(ref_in.sum() > 0).then(100.0 * (ref_in & ~pl.col(inside_column(c))).sum() / ref_in.sum())
+              .alias("not_covered"),
+            n.cast(pl.Int64).alias("n_pairs"),
+        ).collect())
+    schema = {"concept": pl.String, **{k: pl.Float64 for k in CONFUSION_COLUMNS[1:]},
+              "not_covered": pl.Float64, "n_pairs": pl.Int64}
+    return pl.concat(rows).cast(schema)
+
+
+def report_columns(meta: Mapping[str, Any], available: Sequence[str]) -> list[str]:
+    """The scored columns the report reads (keys, time, lanes, ego position, per-concept triples)."""
+    want = ["log_id", "frame", "t", "ego_id", "other_id", "ego_lane", "other_lane", "lane_relation", "x_a", "y_a"]
+    for c in meta["concepts"]:
+        want += [value_column(c), unsafe_column(c), inside_column(c)]
+    return [c for c in want if c in available]
+
+
+def resolve_tables_dir(meta: Mapping[str, Any], tables_dir: str | os.PathLike | None) -> Path:
+    """``tables_dir`` if given, else the directory the scores were made from (if it still exists), else the default."""
+    from loganalytics import tables as tables_mod
+
+    if tables_dir is not None:
+        return Path(tables_dir)
+    recorded = meta.get("tables_dir")
+    if recorded and Path(recorded).is_dir():
+        return Path(recorded)
+    return tables_mod.default_dir()
+
+
+def _csv(frame: pl.DataFrame) -> str:
+    return frame.write_csv(float_precision=6)
+
+
+def _check_replaceable(out_dir: Path) -> None:
+    """The report replaces ``out_dir`` whole: refuse a file, or a directory holding anything but a report."""
+    if out_dir.exists() and not out_dir.is_dir():
+        raise InputError(out_dir, "exists and is not a directory")
+    if out_dir.is_dir():
+        foreign = sorted(p.name for p in out_dir.iterdir() if p.name not in (*REPORT_FILES, "png"))
+        if foreign:
+            raise InputError(out_dir, f"is not empty and not a previous report (holds {', '.join(foreign[:3])}"
+                                      f"{', ...' if len(foreign) > 3 else ''}); choose a new directory")
+
+
+def write_report(scored_path: str | os.PathLike, out_dir: str | os.PathLike, tables_dir=None,
+                 dashboard: str | os.PathLike | None = None, png: bool = False, reference: str = "wc-hj",
+                 notify=None) -> list[Path]:
+    """Write the report files into ``out_dir`` (replaced atomically); returns their paths.
+
+    The tables (``tables_dir``, see :func:`resolve_tables_dir`) must be the ones the scores were
+    made with (checksums are compared). ``png`` also exports each dashboard panel as a PNG when
+    kaleido and a Chromium are available; otherwise ``notify`` gets a one-line reason.
+    """
+    import pyarrow.parquet as pq
+
+    from loganalytics import score, tables as tables_mod
+    from loganalytics.atomic import atomic_dir
+    from loganalytics.viz import dashboard as dash
+
+    scored_path = Path(scored_path)
+    meta = score.read_scored_metadata(scored_path)
+    definition = dash.load_definition(dashboard)
+    concepts = list(meta["concepts"])
+    if reference not in concepts:
+        raise InputError(scored_path, f"was not scored with the reference concept {reference!r} (has "
+                                      f"{', '.join(concepts)}); re-score with it to compare against it")
+    directory = resolve_tables_dir(meta, tables_dir)
+    tables = tables_mod.load_dir(directory)
+    score.check_tables_match(scored_path, meta, tables, directory)
+    tables = {c: tables[c] for c in concepts}
+    available = pq.read_schema(scored_path).names
+    frame, _ = score.read_scored(scored_path, columns=report_columns(meta, available))
+
+    percentiles = percentile_table(frame, concepts)
+    labels = {c: dash.concept_style(definition, c, i)["label"] for i, c in enumerate(concepts)}
+    table_confusion = tables_mod.confusion(tables, reference=reference)
+    own_confusion = log_confusion(frame, concepts, reference)
+    context = dash.Context(scored=frame, meta=meta, tables=tables, percentiles=percentiles,
+                           log_confusion=own_confusion, table_confusion=table_confusion,
+                           definition=definition, reference=reference)
+    figures = dash.build_figures(context)
+    html = dash.render_html(context, figures)
+
+    out_dir = Path(out_dir)
+    _check_replaceable(out_dir)
+    with atomic_dir(out_dir) as tmp:
+        (tmp / "percentiles.csv").write_text(_csv(percentiles), encoding="utf-8")
+        (tmp / "percentiles.md").write_text(percentiles_markdown(percentiles, labels), encoding="utf-8")
+        (tmp / "confusion.csv").write_text(_csv(table_confusion), encoding="utf-8")
+        (tmp / "log_confusion.csv").write_text(_csv(own_confusion), encoding="utf-8")
+        (tmp / "dashboard.html").write_text(html, encoding="utf-8")
+        if png:
+            reason = dash.export_png(figures, tmp / "png")
+            if reason and notify:
+                notify(f"PNG export skipped: {reason}")
+    return sorted(p for p in out_dir.rglob("*") if p.is_file())
+
+
+__all__ = ["CONFUSION_COLUMNS", "PERCENTILES", "PERCENTILE_COLUMNS", "REPORT_FILES", "log_confusion",
+           "percentile_table", "percentiles_markdown", "report_columns", "resolve_tables_dir", "write_report"]
+

@@ -1,0 +1,616 @@
+"""Batch scoring of driving logs against value tables (DESIGN.md §8).
+
+The scored frame is *wide*: one row per ordered pair ``(ego, contender)`` per frame, the pair
+frame's columns (:func:`loganalytics.pairs.extract_pairs`) and, for every concept ``c``
+(column suffix ``c`` with ``-`` spelled ``_``, e.g. ``wc_hj``):
+
+- ``value_<c>``  float32, the table's ``V(s)`` (dimensionless level of the collision ellipse);
+  null where the state lies outside that table's grid (never clipped or extrapolated);
+- ``unsafe_<c>`` bool, ``value_<c> < 0``; null where outside;
+- ``inside_<c>`` bool, whether the state lay inside the table's closed grid box (NaN states are not).
+
+Rows are sorted by ``log_id, frame, ego_id, other_id``. Pairs live within one frame, so a log
+is scored in independent chunks of consecutive frames (no overlap): :func:`plan_chunks` cuts an
+agent frame into :class:`Chunk` windows and :func:`score_chunk` is a pure function
+``(agent rows of one chunk, tables, window) -> scored rows`` that any worker can run.
+:func:`write_scored` streams chunks into one parquet file (one row group per chunk), so memory
+is bounded by one log's agent frame plus one chunk's pairs, not by the number of pair states.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import hashlib
+import json
+import os
+from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+import polars as pl
+
+from loganalytics.atomic import atomic_path
+from loganalytics.errors import InputError
+
+if TYPE_CHECKING:  # pragma: no cover
+    from loganalytics.tables import ValueTable
+
+SCORED_FORMAT = "loganalytics.scored"
+SCORED_FORMAT_VERSION = 1
+METADATA_KEY = b"loganalytics"
+
+STATE_COLUMNS = ("dx", "dy", "theta_a", "v_a", "theta_b", "v_b")
+KEY_COLUMNS = ("log_id", "frame", "ego_id", "other_id")
+DEFAULT_CHUNK_FRAMES = 600
+# Upper bound on candidate ordered pairs sum_f n_f (n_f - 1) per chunk before the pair window
+# is applied; a chunk also ends after ``chunk_frames`` frames. One frame is never split.
+DEFAULT_MAX_CANDIDATES = 4_000_000
+
+Progress = Callable[[str, Mapping[str, Any]], None]
+
+
+# -- column names -----------------------------------------------------------------------------
+def suffix(concept: str) -> str:
+    """Column suffix of a concept: ``"wc-hj" -> "wc_hj"``."""
+    return concept.replace("-", "_")
+
+
+def value_column(concept: str) -> str:
+    return f"value_{suffix(concept)}"
+
+
+def unsafe_column(concept: str) -> str:
+    return f"unsafe_{suffix(concept)}"
+
+
+def inside_column(concept: str) -> str:
+    return f"inside_{suffix(concept)}"
+
+
+def scored_suffixes(columns: Iterable[str]) -> list[str]:
+    """Concept suffixes present in a scored frame's columns, in column order."""
+    return [c[len("value_"):] for c in columns if c.startswith("value_")]
+
+
+# -- the pure scoring kernel -------------------------------------------------------------------
+def pair_window(tables: Mapping[str, "ValueTable"]) -> tuple[tuple[float, float], tuple[float, float]]:
+    """``((dx_lo, dx_hi), (dy_lo, dy_hi))`` in m: the union of the tables' dx-dy extents."""
+    if not tables:
+        raise ValueError("pair_window needs at least one table")
+    lo = np.min([t.lo[:2] for t in tables.values()], axis=0)
+    hi = np.max([t.hi[:2] for t in tables.values()], axis=0)
+    return (float(lo[0]), float(hi[0])), (float(lo[1]), float(hi[1]))
+
+
+def joint_states(pairs: pl.DataFrame) -> np.ndarray:
+    """(N, 6) C-contiguous float64 joint states ``(dx, dy, theta_a, v_a, theta_b, v_b)``; nulls -> NaN."""
+    if pairs.height == 0:
+        return np.empty((0, 6), dtype=np.float64)
+    cols = [pairs.get_column(c).cast(pl.Float64).fill_null(float("nan")).to_numpy() for c in STATE_COLUMNS]
+    return np.ascontiguousarray(np.column_stack(cols))
+
+
+def score_pairs(pairs: pl.DataFrame, tables: Mapping[str, "ValueTable"]) -> pl.DataFrame:
+    """Add ``value_/unsafe_/inside_<c>`` for every table to a pair frame (one batched lookup per table).
+
+    The row order is kept. ``value`` is float32 and null where the state is outside the grid;
+    ``unsafe`` is ``value < 0`` and null there too; ``inside`` is never null.
+    """
+    states = joint_states(pairs)
+    new: list[pl.Series] = []
+    for concept, table in tables.items():
+        values, inside = table.lookup(states)
+        values = np.asarray(values, dtype=np.float32)
+        inside = np.asarray(inside, dtype=bool) & np.isfinite(values)
+        new += [
+            pl.Series(value_column(concept), values, dtype=pl.Float32),
+            pl.Series(inside_column(concept), inside, dtype=pl.Boolean),
+        ]
+    out = pairs.with_columns(new)
+    exprs = []
+    for concept in tables:
+        v, ins = pl.col(value_column(concept)), pl.col(inside_column(concept))
+        exprs += [pl.when(ins).then(v).otherwise(None).alias(value_column(concept)),
+                  pl.when(ins).then(v < 0).otherwise(None).alias(unsafe_column(concept))]
+    ordered = [c for c in pairs.columns]
+    for concept in tables:
+        ordered += [value_column(concept), unsafe_column(concept), inside_column(concept)]
+    return out.with_columns(exprs).select(ordered)
+
+
+def score_chunk(frame_chunk: pl.DataFrame, tables: Mapping[str, "ValueTable"], window=None) -> pl.DataFrame:
+    """Score the agent rows of whole frames: pairs within ``window`` (default: the tables'), sorted by key.
+
+    Pure: the result depends only on the arguments, so chunks can run on any worker and in any
+    order; concatenating the chunks of a log in frame order gives the log's scored frame.
+    """
+    from loganalytics import pairs as pairs_mod
+
+    if window is None:
+        window = pair_window(tables)
+    pair_frame = pairs_mod.extract_pairs(frame_chunk, window=window)
+    return score_pairs(pair_frame, tables).sort(list(KEY_COLUMNS))
+
+
+def score_frame(frame: pl.DataFrame, tables: Mapping[str, "ValueTable"], window=None,
+                chunk_frames: int = DEFAULT_CHUNK_FRAMES) -> pl.DataFrame:
+    """Score a whole agent-state frame in memory (all its logs); see the module docstring for columns."""
+    if window is None:
+        window = pair_window(tables)
+    ordered = order_for_chunks(frame)
+    parts = [score_chunk(chunk_rows(ordered, c), tables, window) for c in plan_chunks(ordered, chunk_frames)]
+    if not parts:  # no agent rows: the schema of an empty pair frame
+        return score_chunk(frame.head(0), tables, window)
+    return pl.concat(parts, how="vertical")
+
+
+# -- chunk planning ----------------------------------------------------------------------------
+@dataclasses.dataclass(frozen=True)
+class Chunk:
+    """A window of whole frames of one log: rows ``[offset, offset + length)`` of the ordered frame."""
+
+    log_id: str
+    first_frame: int
+    last_frame: int
+    offset: int
+    length: int
+    candidates: int  # sum over its frames of n_f (n_f - 1): ordered pairs before the window
+
+
+def order_for_chunks(frame: pl.DataFrame) -> pl.DataFrame:
+    """The agent frame sorted by ``log_id, frame, agent_id``: the order :func:`plan_chunks` slices."""
+    return frame.sort(["log_id", "frame", "agent_id"])
+
+
+def plan_chunks(ordered: pl.DataFrame, chunk_frames: int = DEFAULT_CHUNK_FRAMES,
+                max_candidates: int = DEFAULT_MAX_CANDIDATES) -> list[Chunk]:
+    """Cut a frame sorted by :func:`order_for_chunks` into windows of whole frames.
+
+    A chunk holds at most ``chunk_frames`` frames of one log and, beyond its first frame, fewer
+    than ``max_candidates`` candidate ordered pairs, so a frame with thousands of vehicles gets
+    a chunk of its own instead of blowing up memory. The plan depends only on the data.
+    """
+    if chunk_frames < 1:
+        raise ValueError(f"chunk_frames must be >= 1, got {chunk_frames}")
+    if ordered.height == 0:
+        return []
+    per_frame = (
+        ordered.lazy()
+        .group_by(["log_id", "frame"], maintain_order=True)
+        .agg(pl.len().alias("n"))
+        .with_columns(
+            pl.col("n").cum_sum().over("log_id").alias("end"),
+            (pl.col("n") * (pl.col("n") - 1)).alias("cand"),
+            pl.int_range(pl.len()).over("log_id").alias("rank"),
+        )
+        .with_columns(
+            (pl.col("rank") // chunk_frames).alias("by_frames"),
+            (pl.col("cand").cum_sum().over("log_id") // max(1, max_candidates)).alias("by_pairs"),
+        )
+        .with_columns(
+            (
+                (pl.col("log_id") != pl.col("log_id").shift(1))
+                | (pl.col("by_frames") != pl.col("by_frames").shift(1))
+                | (pl.col("by_pairs") != pl.col("by_pairs").shift(1))
+            ).fill_null(True).cum_sum().alias("chunk")
+        )
+        .collect()
+    )
+    groups = (
+        per_frame.group_by("chunk", maintain_order=True)
+        .agg(
+            pl.col("log_id").first(),
+            pl.col("frame").first().alias("first_frame"),
+            pl.col("frame").last().alias("last_frame"),
+            pl.col("n").sum().alias("length"),
+            pl.col("cand").sum().alias("candidates"),
+        )
+        .with_columns((pl.col("length").cum_sum() - pl.col("length")).alias("offset"))
+    )
+    return [
+        Chunk(str(r["log_id"]), int(r["first_frame"]), int(r["last_frame"]), int(r["offset"]),
+              int(r["length"]), int(r["candidates"]))
+        for r in groups.iter_rows(named=True)
+    ]
+
+
+def chunk_rows(ordered: pl.DataFrame, chunk: Chunk) -> pl.DataFrame:
+    """The agent rows of ``chunk`` (a zero-copy slice of the ordered frame)."""
+    return ordered.slice(chunk.offset, chunk.length)
+
+
+# -- per-ego safety ----------------------------------------------------------------------------
+def ego_safety(scored: pl.DataFrame | pl.LazyFrame) -> pl.DataFrame | pl.LazyFrame:
+    """Per ``(log_id, frame, ego_id)``: the minimum over contenders, per concept.
+
+    Columns: ``log_id, frame, t, ego_id, n_contenders`` and per concept suffix ``c``:
+    ``min_value_<c>`` (null when no contender was inside the grid), ``worst_other_<c>`` (the
+    contender attaining it, lowest id on ties), ``unsafe_<c>`` (``min_value_<c> < 0``),
+    ``n_unsafe_<c>`` and ``n_inside_<c>``. Returns the same kind (eager or lazy) it was given.
+    """
+    lazy = scored.lazy()
+    names = lazy.collect_schema().names()
+    aggs: list[pl.Expr] = [pl.col("t").first(), pl.len().cast(pl.UInt32).alias("n_contenders")]
+    post: list[pl.Expr] = []
+    suffixes = scored_suffixes(names)
+    for s in suffixes:
+        v = pl.col(f"value_{s}")
+        aggs += [
+            v.min().alias(f"min_value_{s}"),
+            pl.col("other_id").sort_by(v, nulls_last=True, maintain_order=True).first().alias(f"worst_other_{s}"),
+            pl.col(f"unsafe_{s}").sum().cast(pl.UInt32).alias(f"n_unsafe_{s}"),
+            pl.col(f"inside_{s}").sum().cast(pl.UInt32).alias(f"n_inside_{s}"),
+        ]
+        post += [
+            pl.when(pl.col(f"min_value_{s}").is_not_null()).then(pl.col(f"worst_other_{s}")).alias(f"worst_other_{s}"),
+            (pl.col(f"min_value_{s}") < 0).alias(f"unsafe_{s}"),
+        ]
+    out = (
+        lazy.sort(list(KEY_COLUMNS))
+        .group_by(["log_id", "frame", "ego_id"], maintain_order=True)
+        .agg(aggs)
+        .with_columns(post)
+        .select(["log_id", "frame", "t", "ego_id", "n_contenders",
+                 *[f"{k}_{s}" for s in suffixes for k in ("min_value", "worst_other", "unsafe", "n_unsafe", "n_inside")]])
+    )
+    return out.collect() if isinstance(scored, pl.DataFrame) else out
+
+
+# -- logs -> scored parquet --------------------------------------------------------------------
+def select_tables(tables_dir: str | os.PathLike | None = None,
+                  concepts: Sequence[str] | None = None) -> tuple[Path, dict[str, "ValueTable"]]:
+    """Load the tables of ``tables_dir`` (default :func:`tables.default_dir`), keep ``concepts``.
+
+    Concepts are ordered as listed, or as in the paper (WC-HJ, HOCBF-HJ, Brake, Constant, then
+    others by name) when all are taken.
+    """
+    from loganalytics import tables as tables_mod
+
+    directory = Path(tables_dir) if tables_dir is not None else tables_mod.default_dir()
+    found = tables_mod.load_dir(directory)
+    if concepts is None or len(concepts) == 0:
+        known = [c for c in tables_mod.KNOWN_CONCEPTS if c in found]
+        return directory, {c: found[c] for c in known + sorted(set(found) - set(known))}
+    missing = [c for c in concepts if c not in found]
+    if missing:
+        raise InputError(directory, f"no table for concept(s) {', '.join(missing)}; "
+                                    f"this directory has {', '.join(sorted(found))}")
+    return directory, {c: found[c] for c in dict.fromkeys(concepts)}
+
+
+def content_sha256(path: str | os.PathLike) -> str:
+    """``sha256:<hex>`` of a file's bytes, or of a directory's files (relative names and bytes, sorted)."""
+    path = Path(path)
+    digest = hashlib.sha256()
+    files = [path] if path.is_file() else sorted(p for p in path.rglob("*") if p.is_file())
+    for file in files:
+        if file is not path:
+            digest.update(str(file.relative_to(path)).encode("utf-8") + b"\0")
+        with open(file, "rb") as fh:
+            for block in iter(lambda: fh.read(1 << 20), b""):
+                digest.update(block)
+    return "sha256:" + digest.hexdigest()
+
+
+def table_record(table: "ValueTable") -> dict[str, Any]:
+    """What the scored file records about a table: checksum and grid."""
+    return {
+        "checksum": table.checksum,
+        "grid": {"lo": [float(x) for x in table.lo], "hi": [float(x) for x in table.hi],
+                 "shape": [int(n) for n in table.shape]},
+        "horizon": table.spec.get("horizon"),
+    }
+
+
+def _jsonable(obj: Any) -> Any:
+    return json.loads(json.dumps(obj, default=lambda o: o.item() if isinstance(o, np.generic) else str(o)))
+
+
+def _import(path: Path, fmt: str):
+    from loganalytics import io
+
+    if not path.exists():
+        raise InputError(path, "no such file")
+    return io.import_log(path, format=fmt)
+
+
+def log_record(path: Path, imported, format: str, log_ids: Sequence[str]) -> dict[str, Any]:
+    """What the scored file records about one input file (``pair_states`` is filled in while scoring)."""
+    meta = dict(imported.meta or {})
+    return {
+        "source": str(Path(path).resolve()),
+        "format": meta.get("format", meta.get("detected_format", format)),
+        "sha256": content_sha256(path),
+        "log_ids": list(log_ids),
+        "agent_rows": int(imported.frame.height),
+        "pair_states": 0,
+        "import": _jsonable(meta),
+    }
+
+
+def iter_scored(paths: Sequence[str | os.PathLike], tables: Mapping[str, "ValueTable"], *, format: str = "auto",
+                chunk_frames: int = DEFAULT_CHUNK_FRAMES, window=None,
+                progress: Progress | None = None) -> Iterator[tuple[dict[str, Any], pl.DataFrame | None]]:
+    """Import, chunk and score each log in turn.
+
+    Yields ``(log_record, scored_chunk)`` for every non-empty chunk and, once a log is done,
+    ``(log_record, None)`` with the record complete (source, detected format, sha256, log ids,
+    row and pair counts, the importer's metadata).
+    """
+    if window is None:
+        window = pair_window(tables)
+    seen: dict[str, Path] = {}
+    for index, raw in enumerate(paths):
+        path = Path(raw)
+        if progress:
+            progress("log", {"index": index, "n_logs": len(paths), "path": str(path)})
+        imported = _import(path, format)
+        frame = imported.frame
+        log_ids = sorted(str(x) for x in frame.get_column("log_id").unique().to_list()) if frame.height else []
+        for lid in log_ids:
+            if lid in seen:
+                raise InputError(path, f"log_id {lid!r} is also in {seen[lid]}; score each log once")
+            seen[lid] = path
+        record = log_record(path, imported, format, log_ids)
+        ordered = order_for_chunks(frame)
+        plan = plan_chunks(ordered, chunk_frames)
+        if progress:
+            progress("plan", {"index": index, "n_chunks": len(plan), "path": str(path)})
+        for chunk in plan:
+            scored = score_chunk(chunk_rows(ordered, chunk), tables, window)
+            record["pair_states"] += scored.height
+            if progress:
+                progress("chunk", {"index": index, "chunk": chunk, "pairs": scored.height})
+            if scored.height:
+                yield record, scored
+        yield record, None
+
+
+def scored_metadata(tables: Mapping[str, "ValueTable"], logs: list[dict[str, Any]], window,
+                    tables_dir: Path | None = None) -> dict[str, Any]:
+    """The JSON stored under parquet key ``b"loganalytics"`` (see docs/score.md)."""
+    from loganalytics import __version__
+
+    (dx_lo, dx_hi), (dy_lo, dy_hi) = window
+    return {
+        "format": SCORED_FORMAT,
+        "format_version": SCORED_FORMAT_VERSION,
+        "tool": "loganalytics",
+        "tool_version": __version__,
+        "concepts": list(tables),
+        "columns": {c: suffix(c) for c in tables},
+        "tables_dir": None if tables_dir is None else str(Path(tables_dir).resolve()),
+        "tables": {c: table_record(t) for c, t in tables.items()},
+        "window": {"dx": [dx_lo, dx_hi], "dy": [dy_lo, dy_hi]},
+        "logs": logs,
+        "pair_states": int(sum(r["pair_states"] for r in logs)),
+        "seed": None,  # scoring draws no random numbers
+    }
+
+
+def score_logs(paths: Sequence[str | os.PathLike], tables_dir: str | os.PathLike | None = None,
+               concepts: Sequence[str] | None = None, format: str = "auto",
+               chunk_frames: int = DEFAULT_CHUNK_FRAMES, window=None,
+               progress: Progress | None = None) -> tuple[pl.DataFrame, dict[str, Any]]:
+    """Score logs in memory: ``(scored frame sorted by key, metadata)``. See :func:`write_scored` for files."""
+    directory, tables = select_tables(tables_dir, concepts)
+    window = pair_window(tables) if window is None else window
+    parts, logs = [], []
+    for record, scored in iter_scored(paths, tables, format=format, chunk_frames=chunk_frames,
+                                      window=window, progress=progress):
+        if scored is None:
+            logs.append(record)
+        else:
+            parts.append(scored)
+    if parts:
+        frame = pl.concat(parts, how="vertical").sort(list(KEY_COLUMNS), maintain_order=True)
+    else:
+        frame = _empty_scored(tables, window)
+    return frame, scored_metadata(tables, logs, window, directory)
+
+
+def _empty_scored(tables, window) -> pl.DataFrame:
+    """A zero-row scored frame with the full schema (from an empty agent frame)."""
+    empty = pl.DataFrame(schema={"log_id": pl.String, "agent_id": pl.Int64, "frame": pl.Int64, "t": pl.Float64,
+                                 "x": pl.Float64, "y": pl.Float64, "heading": pl.Float64, "speed": pl.Float64,
+                                 "accel": pl.Float64, "steer": pl.Float64, "lane": pl.Int64,
+                                 "length": pl.Float64, "width": pl.Float64})
+    return score_chunk(empty, tables, window)
+
+
+def write_scored(paths: Sequence[str | os.PathLike], out: str | os.PathLike, tables_dir=None,
+                 concepts: Sequence[str] | None = None, format: str = "auto",
+                 chunk_frames: int = DEFAULT_CHUNK_FRAMES, window=None, per_ego: str | os.PathLike | None = None,
+                 progress: Progress | None = None) -> dict[str, Any]:
+    """Score logs into one parquet file, chunk by chunk; returns the metadata written.
+
+    The file appears atomically (temporary file + rename) and only when every log scored;
+    rows are sorted by ``log_id, frame, ego_id, other_id`` whatever the order of ``paths``.
+    Data pages carry CRC checksums, verified by :func:`read_scored`. With ``per_ego``, the
+    :func:`ego_safety` summary is written alongside (per chunk, so it costs no extra pass).
+    """
+    out = Path(out)
+    directory, tables = select_tables(tables_dir, concepts)
+    window = pair_window(tables) if window is None else window
+    logs: list[dict[str, Any]] = []
+    with contextlib.ExitStack() as stack:
+        writers = [_ChunkWriter(stack.enter_context(atomic_path(out)))]
+        if per_ego is not None:
+            writers.append(_ChunkWriter(stack.enter_context(atomic_path(per_ego))))
+        try:
+            for record, scored in iter_scored(paths, tables, format=format, chunk_frames=chunk_frames,
+                                              window=window, progress=progress):
+                if scored is None:
+                    logs.append(record)
+                    continue
+                writers[0].write(scored)
+                if per_ego is not None:
+                    writers[1].write(ego_safety(scored))
+            meta = scored_metadata(tables, logs, window, directory)
+            empty = _empty_scored(tables, window)
+            writers[0].finish(meta, empty)
+            if per_ego is not None:
+                writers[1].finish({**meta, "kind": "ego_safety"}, ego_safety(empty))
+        except BaseException:
+            for w in writers:
+                w.abort()
+            raise
+    return meta
+
+
+def save_scored(scored: pl.DataFrame, meta: Mapping[str, Any], out: str | os.PathLike,
+                chunk_rows: int = 1 << 20) -> Path:
+    """Write an in-memory scored frame (sorted by key) and its metadata atomically, as :func:`write_scored` does."""
+    out = Path(out)
+    with atomic_path(out) as tmp:
+        writer = _ChunkWriter(tmp)
+        try:
+            for start in range(0, scored.height, chunk_rows):
+                writer.write(scored.slice(start, chunk_rows))
+            writer.finish(meta, scored.head(0))
+        except BaseException:
+            writer.abort()
+            raise
+    return out
+
+
+class _ChunkWriter:
+    """Parquet writer of sorted chunks, one row group each; reorders the groups by key on finish."""
+
+    def __init__(self, path: Path):
+        self.path, self.writer, self.groups = path, None, []
+
+    def _open(self, schema):
+        import pyarrow.parquet as pq
+
+        self.writer = pq.ParquetWriter(self.path, schema, compression="zstd", write_page_checksum=True)
+
+    def write(self, chunk: pl.DataFrame) -> None:
+        if chunk.height == 0:
+            return
+        table = chunk.to_arrow()
+        if self.writer is None:
+            self._open(table.schema)
+        self.writer.write_table(table, row_group_size=table.num_rows)
+        self.groups.append((str(chunk["log_id"][0]), int(chunk["frame"][0])))
+
+    def finish(self, meta: Mapping[str, Any], empty: pl.DataFrame) -> None:
+        if self.writer is None:
+            self._open(empty.to_arrow().schema)
+            self.writer.write_table(empty.to_arrow())
+        raw = json.dumps(meta, sort_keys=True).encode("utf-8")
+        self.writer.add_key_value_metadata({METADATA_KEY: raw})
+        self.writer.close()
+        self.writer = None
+        if self.groups != sorted(self.groups):
+            _reorder_row_groups(self.path, self.groups, raw)
+
+    def abort(self) -> None:
+        if self.writer is not None:
+            with contextlib.suppress(Exception):
+                self.writer.close()
+            self.writer = None
+
+
+def _reorder_row_groups(path: Path, groups: list[tuple[str, int]], meta: bytes) -> None:
+    """Rewrite ``path`` with its row groups sorted by (log_id, first frame): one group in memory at a time."""
+    import pyarrow.parquet as pq
+
+    order = sorted(range(len(groups)), key=groups.__getitem__)
+    with atomic_path(path) as tmp:
+        with pq.ParquetFile(path) as source:
+            schema = source.schema_arrow.remove_metadata()
+            with pq.ParquetWriter(tmp, schema, compression="zstd", write_page_checksum=True) as writer:
+                for i in order:
+                    group = source.read_row_group(i).replace_schema_metadata(None)
+                    writer.write_table(group, row_group_size=group.num_rows)
+                writer.add_key_value_metadata({METADATA_KEY: meta})
+
+
+# -- reading scored files ----------------------------------------------------------------------
+def read_scored_metadata(path: str | os.PathLike) -> dict[str, Any]:
+    """The validated metadata of a scored parquet file; :class:`InputError` if it is not one we can read."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    path = Path(path)
+    if not path.exists():
+        raise InputError(path, "no such file")
+    if path.is_dir():
+        raise InputError(path, "is a directory, expected a scored .parquet file")
+    try:
+        file_meta = pq.read_metadata(path)
+        schema = file_meta.schema.to_arrow_schema()
+    except (pa.ArrowException, OSError, ValueError) as exc:
+        raise InputError(path, f"not a readable parquet file ({' '.join(str(exc).split())[:160]})") from None
+    raw = (file_meta.metadata or {}).get(METADATA_KEY)
+    if raw is None:
+        raise InputError(path, "not a scored file: no 'loganalytics' metadata (make one with `loganalytics score`)")
+    try:
+        meta = json.loads(raw.decode("utf-8"))
+    except (UnicodeDecodeError, ValueError):
+        raise InputError(path, "scored file metadata is not valid JSON (corrupt file?)") from None
+    if not isinstance(meta, dict) or meta.get("format") != SCORED_FORMAT:
+        got = meta.get("format") if isinstance(meta, dict) else None
+        raise InputError(path, f"not a scored file: format is {got!r}, expected {SCORED_FORMAT!r}")
+    version = meta.get("format_version")
+    if not isinstance(version, int) or isinstance(version, bool) or version < 1:
+        raise InputError(path, f"unknown scored-file format version {version!r}")
+    if version > SCORED_FORMAT_VERSION:
+        raise InputError(path, f"scored-file format version {version} is newer than this loganalytics reads "
+                               f"({SCORED_FORMAT_VERSION}); upgrade loganalytics or re-score")
+    concepts = meta.get("concepts")
+    if not isinstance(concepts, list) or not concepts or not all(isinstance(c, str) for c in concepts):
+        raise InputError(path, "scored file metadata lists no concepts")
+    names = set(schema.names)
+    need = set(KEY_COLUMNS) | {"t", *STATE_COLUMNS}
+    for c in concepts:
+        need |= {value_column(c), unsafe_column(c), inside_column(c)}
+    missing = sorted(need - names)
+    if missing:
+        raise InputError(path, f"scored file lacks column(s) {', '.join(missing)}")
+    return meta
+
+
+def read_scored(path: str | os.PathLike, columns: Sequence[str] | None = None,
+                filters=None) -> tuple[pl.DataFrame, dict[str, Any]]:
+    """Read a scored file, verifying page checksums; ``(frame, metadata)``.
+
+    ``columns`` selects columns, ``filters`` rows (pyarrow DNF, e.g. ``[("log_id", "=", "0750")]``).
+    """
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    path = Path(path)
+    meta = read_scored_metadata(path)
+    try:
+        table = pq.read_table(path, columns=None if columns is None else list(columns), filters=filters,
+                              page_checksum_verification=True)
+    except (pa.ArrowException, OSError, ValueError) as exc:
+        raise InputError(path, f"scored file is corrupt or truncated ({' '.join(str(exc).split())[:160]})") from None
+    return pl.from_arrow(table), meta
+
+
+def check_tables_match(path: str | os.PathLike, meta: Mapping[str, Any],
+                       tables: Mapping[str, "ValueTable"], tables_dir: str | os.PathLike) -> None:
+    """Refuse tables that differ from the ones a scored file was made with (by checksum)."""
+    for concept in meta["concepts"]:
+        if concept not in tables:
+            raise InputError(tables_dir, f"has no table for concept {concept!r}, which {Path(path).name} was scored with")
+        want = meta.get("tables", {}).get(concept, {}).get("checksum")
+        if want != tables[concept].checksum:
+            raise InputError(tables_dir, f"the {concept!r} table (checksum {tables[concept].checksum[:19]}...) is not "
+                                         f"the one {Path(path).name} was scored with ({str(want)[:19]}...); "
+                                         "pass --tables with the original tables or re-score")
+
+
+__all__ = [
+    "Chunk", "DEFAULT_CHUNK_FRAMES", "KEY_COLUMNS", "METADATA_KEY", "SCORED_FORMAT", "SCORED_FORMAT_VERSION",
+    "STATE_COLUMNS", "check_tables_match", "chunk_rows", "content_sha256", "ego_safety", "inside_column",
+    "iter_scored", "joint_states", "order_for_chunks", "pair_window", "plan_chunks", "read_scored",
+    "read_scored_metadata", "save_scored", "score_chunk", "score_frame", "score_logs", "score_pairs", "scored_metadata",
+    "scored_suffixes", "select_tables", "suffix", "unsafe_column", "value_column", "write_scored",
+]
+
