@@ -1,0 +1,68 @@
+"""``loganalytics tables build``: synthesize one concept's value table (added to the ``tables`` group)."""
+
+from __future__ import annotations
+
+import json
+import shlex
+import sys
+from pathlib import Path
+
+import typer
+
+
+def register(app: typer.Typer) -> None:
+    from loganalytics.cli.tables import tables_app
+
+    @tables_app.command("build")
+    def build_command(
+        concept: str = typer.Option(..., "--concept", help="wc-hj | hocbf-hj | brake | constant"),
+        out: Path = typer.Option(..., "--out", help="Directory to write <concept>.npz into (atomically)."),
+        grid: str = typer.Option("default", "--grid", help="A preset (test, default) or 6 node counts, e.g. 11,7,5,5,5,5."),
+        params: Path = typer.Option(None, "--params", help="Learned HOCBF parameters JSON (hocbf-hj); "
+                                    "default: value_tables/hocbf_params.json."),
+        accuracy: str = typer.Option("high", "--accuracy", help="low | medium | high (WENO3+RK3) | very_high (WENO5+RK3)."),
+        horizon: float = typer.Option(None, "--horizon", help="Horizon T in s (default: the spec's, 2 s)."),
+        spec_path: Path = typer.Option(None, "--spec", help="A concept-spec JSON (default: the built-in spec)."),
+        progress: bool = typer.Option(True, "--progress/--no-progress", help="Show a progress bar per time step."),
+    ) -> None:
+        """Solve the backward reachable tube of one safety concept and write its value table."""
+        from loganalytics.cli import fail
+        from loganalytics.errors import InputError
+        from loganalytics.spec import ConceptSpec
+
+        from loganalytics import reach, tables
+
+        if concept not in reach.CONCEPTS:
+            raise fail(f"--concept {concept!r}: choose one of {', '.join(reach.CONCEPTS)}")
+        if accuracy not in reach.ACCURACIES:
+            raise fail(f"--accuracy {accuracy!r}: choose one of {', '.join(reach.ACCURACIES)}")
+        if horizon is not None and not horizon > 0:
+            raise fail(f"--horizon must be positive, got {horizon}")
+        try:
+            reach.parse_grid(grid)
+        except ValueError as exc:
+            raise fail(f"--grid: {exc}") from None
+        spec = None
+        if spec_path is not None:
+            try:
+                spec = ConceptSpec.from_dict(json.loads(spec_path.read_text(encoding="utf-8")))
+            except FileNotFoundError:
+                raise InputError(spec_path, "no such file") from None
+            except (ValueError, TypeError, AttributeError) as exc:
+                raise InputError(spec_path, f"not a valid concept spec: {exc}") from None
+        if concept == "hocbf-hj" and params is None:
+            params = reach.synthesize_module.default_params_path()
+            if not params.exists():
+                raise InputError(params, "no such file (give --params)")
+        table = reach.synthesize(concept, spec=spec, grid=grid, params=params if concept == "hocbf-hj" else None,
+                                 accuracy=accuracy, progress=progress, horizon=horizon)
+        command = "loganalytics tables build " + " ".join(shlex.quote(a) for a in sys.argv[sys.argv.index("build") + 1:]) \
+            if "build" in sys.argv else None
+        if command is not None:
+            table = tables.ValueTable(concept=table.concept, axes=table.axes, values=table.values, spec=table.spec,
+                                      params=table.params, metadata={**table.metadata, "build_command": command})
+        path = tables.save(table, out)
+        meta = table.metadata
+        extra = f", fallback states {meta['fallback_states']}" if "fallback_states" in meta else ""
+        typer.echo(f"wrote {path}: {table.concept} on {'x'.join(map(str, table.shape))}, unsafe "
+                   f"{100 * float((table.values < 0).mean()):.2f}% of points, {meta['wall_time_s']:.1f} s{extra}")

@@ -1,0 +1,160 @@
+"""HOCBF-HJ: the constrained game of paper eq. (hji with cbf constraint), DESIGN.md §6.
+
+The contender acts first, and only among controls that leave the ego a feasible reply::
+
+    H(s, p) = p.f + min_{u_B in U~_B(s)} max_{u_A in U_A, G u_A >= -(c + H u_B)} (p.g u_A + p.h u_B)
+    U~_B(s) = { u_B in U_B : H u_B >= -c - max_{u_A in U_A} G u_A }
+
+with ``G u_A + H u_B + c >= 0`` the learned HOCBF constraint at ``s``
+(:func:`loganalytics.hocbf.constraint_terms`). Solved exactly by vertex enumeration:
+
+- inner (ego) LP over a box cut by one half-plane: if the box optimum violates the cut,
+  the optimum is the end of the cut's chord through the box in the objective's direction;
+- the inner optimum is concave in ``u_B``, so the outer minimum sits at a vertex of the
+  polygon ``U~_B``: one of the 4 box corners (if feasible) or the 2 ends of the chord
+  ``H u_B = -c - max G u_A`` (if it crosses the box) -- 6 candidates, masked.
+
+Where ``U~_B(s)`` is empty (``s`` lies outside the learned invariant set) the WC-HJ
+Hamiltonian applies; :func:`fallback_mask` marks those states. Everything is written for
+one state; the solver vmaps over the grid, so there are no Python loops over states.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Mapping
+from typing import Any
+
+import jax.numpy as jnp
+
+from loganalytics import hocbf
+from loganalytics.reach import boxes
+from loganalytics.reach.games import PairwiseGame
+
+
+def _perp(w):
+    return jnp.stack([-w[..., 1], w[..., 0]], axis=-1)
+
+
+def _chord(w, rhs, lo, hi):
+    """Ends of the chord ``{u in [lo, hi] : w.u = rhs}`` of a 2-D box.
+
+    Returns ``(start (2,), end (2,), nonempty)``, ordered along ``perp(w) = (-w1, w0)``.
+    """
+    ww = w @ w
+    u0 = rhs * w / jnp.where(ww > 0, ww, 1.0)
+    d = _perp(w)
+    moving = d != 0
+    d_safe = jnp.where(moving, d, 1.0)
+    t1, t2 = (lo - u0) / d_safe, (hi - u0) / d_safe
+    t_lo = jnp.max(jnp.where(moving, jnp.minimum(t1, t2), -jnp.inf))
+    t_hi = jnp.min(jnp.where(moving, jnp.maximum(t1, t2), jnp.inf))
+    scale = jnp.max(hi - lo)
+    fixed_ok = jnp.all(moving | ((u0 >= lo - 1e-6 * scale) & (u0 <= hi + 1e-6 * scale)))
+    nonempty = (ww > 0) & fixed_ok & (t_lo <= t_hi)
+    start = jnp.clip(u0 + t_lo * d, lo, hi)
+    end = jnp.clip(u0 + t_hi * d, lo, hi)
+    return start, end, nonempty
+
+
+def cut_box_max(q, lo, hi, w, r):
+    """``max q.u`` over ``{lo <= u <= hi, w.u + r >= 0}`` for a batch of offsets ``r`` (K,).
+
+    ``q, lo, hi, w`` are (2,). The feasible set must be nonempty (``max_box w.u + r >= 0``).
+    Returns ``(value (K,), argmax (K, 2))``.
+    """
+    best, u_box = boxes.box_max(q, lo, hi)
+    box_ok = w @ u_box + r >= 0
+    # Otherwise the cut is active: walk the line w.u = -r in the direction that raises q.u,
+    # to where it leaves the box.
+    ww = w @ w
+    d = _perp(w)
+    e = jnp.where(q @ d >= 0, d, -d)
+    u0 = (-r / jnp.where(ww > 0, ww, 1.0))[:, None] * w  # (K, 2): foot of the line
+    moving = e != 0
+    bound = jnp.where(e > 0, hi, lo)
+    t = jnp.min(jnp.where(moving, (bound - u0) / jnp.where(moving, e, 1.0), jnp.inf), axis=-1)
+    t = jnp.where(jnp.isfinite(t), t, 0.0)
+    u_cut = jnp.clip(u0 + t[:, None] * e, lo, hi)
+    u = jnp.where(box_ok[:, None], u_box, u_cut)
+    return u @ q, u
+
+
+def reply_slack(box_a, box_b, G, H, c):
+    """``(max G u_A, corners of U_B (4, 2), slack (4,))``; ``slack >= 0`` where the corner
+    leaves the ego a feasible reply. ``U~_B`` is empty iff every slack is negative."""
+    (lo_a, hi_a), (lo_b, hi_b) = box_a, box_b
+    g_max = boxes.box_max(G, lo_a, hi_a)[0]
+    corners = jnp.stack([lo_b, jnp.stack([lo_b[0], hi_b[1]]), jnp.stack([hi_b[0], lo_b[1]]), hi_b])
+    return g_max, corners, corners @ H + c + g_max
+
+
+def constrained_game(q_a, q_b, box_a, box_b, G, H, c):
+    """Exact ``min_{u_B in U~_B} max_{u_A in U_A(u_B)} q_a.u_A + q_b.u_B`` at one state.
+
+    ``box_a, box_b`` are ``(lo (2,), hi (2,))``; ``G, H`` (2,), ``c`` scalar. Returns
+    ``(value, u_a (2,), u_b (2,), empty)``; where ``U~_B`` is empty (``empty`` True) the
+    value and controls are the unconstrained worst case.
+    """
+    (lo_a, hi_a), (lo_b, hi_b) = box_a, box_b
+    g_max, corners, slack = reply_slack(box_a, box_b, G, H, c)
+    empty = jnp.max(slack) < 0
+    start, end, chord_ok = _chord(H, -(c + g_max), lo_b, hi_b)
+    cand_b = jnp.concatenate([corners, start[None], end[None]])  # (6, 2)
+    valid = jnp.concatenate([slack >= 0, jnp.stack([chord_ok, chord_ok])])
+    inner, cand_a = cut_box_max(q_a, lo_a, hi_a, G, c + cand_b @ H)
+    total = jnp.where(valid, inner + cand_b @ q_b, jnp.inf)
+    k = jnp.argmin(total)
+    wc_a_val, wc_a = boxes.box_max(q_a, lo_a, hi_a)
+    wc_b_val, wc_b = boxes.box_min(q_b, lo_b, hi_b)
+    value = jnp.where(empty, wc_a_val + wc_b_val, total[k])
+    return value, jnp.where(empty, wc_a, cand_a[k]), jnp.where(empty, wc_b, cand_b[k]), empty
+
+
+@dataclasses.dataclass(frozen=True)
+class AlphaParams:
+    """Hashable form of a learned-parameter mapping (family + alpha1, alpha2 values)."""
+
+    family: str
+    alpha1: tuple[float, ...]
+    alpha2: tuple[float, ...]
+
+    @classmethod
+    def from_mapping(cls, params: Mapping[str, Any]) -> "AlphaParams":
+        p = hocbf.validate_params(params, degree=2)
+        return cls(p["family"], tuple(p["alpha1"]), tuple(p["alpha2"]))
+
+    def to_mapping(self) -> dict[str, Any]:
+        return {"family": self.family, "alpha1": list(self.alpha1), "alpha2": list(self.alpha2)}
+
+
+@dataclasses.dataclass(frozen=True)
+class HocbfGame(PairwiseGame):
+    """HOCBF-HJ: the contender-first game restricted by the learned HOCBF constraint."""
+
+    params: AlphaParams = AlphaParams("linear", (1.0,), (1.0,))
+
+    def constraint(self, state):
+        """``(G (2,), H (2,), c)`` of ``G u_A + H u_B + c >= 0`` at one state (JAX autodiff)."""
+        system = hocbf.pairwise_system(self.spec)
+        barrier = hocbf.pairwise_barrier(self.spec)
+        alphas = hocbf.alphas_from_params(self.params.to_mapping(), degree=2)
+        G, H, c, _ = hocbf.constraint_terms(state, barrier, system, alphas)
+        return G, H, c
+
+    def solve_game(self, state, grad_value):
+        box_a, box_b = boxes.boxes(state, self.spec)
+        drift, q_a, q_b = boxes.gains(state, grad_value, self.spec)
+        value, u_a, u_b, empty = constrained_game(q_a, q_b, box_a, box_b, *self.constraint(state))
+        return drift + value, u_a, u_b, empty
+
+    def optimal_control_and_disturbance(self, state, time, grad_value):
+        return self.solve_game(state, grad_value)[1:3]
+
+    def hamiltonian(self, state, time, value, grad_value):
+        del time, value
+        return self.solve_game(state, grad_value)[0]
+
+    def fallback(self, state):
+        """True where ``U~_B(s)`` is empty (no contender control leaves the ego a reply)."""
+        return jnp.max(reply_slack(*boxes.boxes(state, self.spec), *self.constraint(state))[2]) < 0
