@@ -110,7 +110,7 @@ def test_raw_roundtrip(tmp_path, aligned):
     assert len(raw.read_text().splitlines()[0].split()) == 18
     back = io.import_log(raw, site="i-80")
     assert back.meta["format"] == "ngsim-raw"
-    assert back.meta["parse_path"] == ("general" if aligned else "fast")
+    assert back.meta["parse_path"] == ("collapsed" if aligned else "fast")
     a, b = first.drop("log_id"), back.frame.drop("log_id")
     assert a.select("agent_id", "frame").equals(b.select("agent_id", "frame"))
     for col, tol in {"x": 2e-3, "y": 2e-3, "speed": 2e-3, "accel": 2e-3, "length": 2e-3, "heading": 1e-3, "steer": 1e-3}.items():

@@ -117,18 +117,19 @@ def import_log(path: str | Path, format: str = "auto", **options: Any) -> Import
         _head(path)
     if format not in FORMATS:
         raise InputError(path, f"unknown format {format!r} (known: auto, {', '.join(FORMATS)})")
+    import polars as pl
+
     try:
         log = FORMATS[format].read(path, **options)
     except InputError:
         raise
     except (UnicodeDecodeError, OSError) as exc:
         raise InputError(path, f"cannot read as {format}: {exc}") from None
-    except Exception as exc:
-        import polars as pl
-
-        if isinstance(exc, pl.exceptions.PolarsError):  # a parse problem polars found before our checks
-            raise InputError(path, f"cannot read as {format}: {str(exc).splitlines()[0] if str(exc) else type(exc).__name__}") from None
-        raise
+    except (pl.exceptions.PolarsError, pl.exceptions.PanicException) as exc:
+        # a parse problem polars found before our own checks (a panic is polars' reaction to some
+        # malformed inputs; it derives from BaseException, so it is named here explicitly)
+        text = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        raise InputError(path, f"cannot read as {format}: {text}") from None
     log.meta.setdefault("source", str(path))
     log.meta["format"] = format
     return log

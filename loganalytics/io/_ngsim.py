@@ -91,26 +91,33 @@ def require(path: Path, table: pl.DataFrame, columns: Sequence[str], positions: 
             names: Mapping[str, str] | None = None) -> None:
     """Every listed column is present (non-null) on every line."""
     names = names or {}
-    for name in columns:
-        bad = table.filter(pl.col(name).is_null())
-        if bad.height:
-            _fail_on_line(path, bad, f"field {names.get(name, name)!r} is missing", positions.get(name))
+    _first_failure(path, table, [(pl.col(c).is_null(), c, lambda r, c=c: f"field {names.get(c, c)!r} is missing") for c in columns],
+                   positions)
+
+
+def _first_failure(path: Path, table: pl.DataFrame, checks, positions: Mapping[str, int]) -> None:
+    """Evaluate every (mask, column, message(row)) in one pass; raise at the first failing check."""
+    if not checks or table.height == 0:
+        return
+    first = table.select(m.fill_null(False).arg_true().first().alias(str(i)) for i, (m, _, _) in enumerate(checks)).row(0)
+    for (_, col, message), row in zip(checks, first):
+        if row is not None:
+            r = table.row(int(row), named=True)
+            raise InputError(path, message(r), line=int(r["line"]), column=positions.get(col))
 
 
 def check_plausible(path: Path, core: pl.DataFrame, names: Mapping[str, str], positions: Mapping[str, int]) -> None:
     """Negative or absurd speeds, accelerations and sizes are errors (SI limits from frame.py)."""
-    checks = (
+    specs = (
         ("speed", (pl.col("speed") < 0) | (pl.col("speed") > fr.MAX_SPEED), f"outside [0, {fr.MAX_SPEED}] m/s"),
         ("accel", pl.col("accel").abs() > fr.MAX_ACCEL, f"outside +-{fr.MAX_ACCEL} m/s^2"),
         ("length", (pl.col("length") <= 0) | (pl.col("length") > fr.MAX_DIMENSION), f"outside (0, {fr.MAX_DIMENSION}] m"),
         ("width", (pl.col("width") <= 0) | (pl.col("width") > fr.MAX_DIMENSION), f"outside (0, {fr.MAX_DIMENSION}] m"),
         ("frame", pl.col("frame") < 0, "negative"),
     )
-    for col, mask, what in checks:
-        bad = core.filter(mask)
-        if bad.height:
-            src = names.get(col, col)
-            _fail_on_line(path, bad, f"{src} = {bad[col][0]:.6g} ({col} in SI) is {what}", positions.get(col))
+    checks = [(mask, col, lambda r, col=col, what=what: f"{names.get(col, col)} = {r[col]:.6g} ({col} in SI) is {what}")
+              for col, mask, what in specs]
+    _first_failure(path, core, checks, positions)
 
 
 # --------------------------------------------------------------------------------------------
@@ -120,7 +127,8 @@ def check_plausible(path: Path, core: pl.DataFrame, names: Mapping[str, str], po
 def dedupe(path: Path, core: pl.DataFrame, value_columns: Sequence[str]) -> tuple[pl.DataFrame, int]:
     """Sort by (log_id, agent_id, frame, line); drop exact duplicate rows (counted); a second row
     for one (vehicle, frame) that differs in any value is an error naming both lines."""
-    core = core.sort("log_id", "agent_id", "frame", "line")
+    keys = ["agent_id", "frame", "line"] if core["log_id"].n_unique() == 1 else ["log_id", "agent_id", "frame", "line"]
+    core = core.sort(keys, multithreaded=True)
     key_same = pl.all_horizontal(pl.col(k) == pl.col(k).shift(1) for k in ("log_id", "agent_id", "frame")).fill_null(False)
     vals_same = pl.all_horizontal(pl.col(c).eq_missing(pl.col(c).shift(1)) for c in value_columns)
     flagged = core.with_columns(_dup=key_same, _same=vals_same, _prev=pl.col("line").shift(1))
@@ -149,7 +157,8 @@ def finish(path: Path, core: pl.DataFrame, *, fmt: str, site_of: Mapping[str, st
     check_plausible(path, core, names, positions)
     core, n_dup = dedupe(path, core, [c for c in core.columns if c not in ("line",)])
 
-    group = core.select(pl.struct("log_id", "agent_id").rank("dense")).to_series().to_numpy()
+    new_vehicle = (pl.col("agent_id") != pl.col("agent_id").shift(1)) | (pl.col("log_id") != pl.col("log_id").shift(1))
+    group = core.select(new_vehicle.fill_null(True).cum_sum()).to_series().to_numpy()
     k = kin.estimate(group, core["frame"].to_numpy(), core["x_front"].to_numpy(), core["y_front"].to_numpy(), dt, smoothing)
     half = 0.5 * core["length"].to_numpy()
     per_vehicle = core.group_by("log_id", "agent_id").len()

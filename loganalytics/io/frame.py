@@ -73,26 +73,24 @@ def validate_frame(frame: pl.DataFrame, source: str | Path | None = None) -> pl.
         cast = frame.select(pl.col(c).cast(d, strict=True) for c, d in FRAME_SCHEMA.items())
     except (pl.exceptions.InvalidOperationError, pl.exceptions.ComputeError) as exc:
         raise InputError(source, f"agent-state frame has a column of the wrong type: {exc}") from None
+    checks: list[tuple[pl.Expr, str]] = []
     for c in FRAME_COLUMNS:
-        if c in NULLABLE:
-            continue
-        row = _first_row(cast, pl.col(c).is_null())
-        if row is not None:
-            raise InputError(source, f"row {row + 1}: column {c!r} is null")
+        if c not in NULLABLE:
+            checks.append((pl.col(c).is_null(), f"column {c!r} is null"))
     for c in FLOAT_COLUMNS:
-        row = _first_row(cast, ~pl.col(c).is_finite())
+        checks.append((~pl.col(c).is_finite(), f"column {c!r} is not finite"))
+    checks += [
+        ((pl.col("speed") < 0) | (pl.col("speed") > MAX_SPEED), f"speed is outside [0, {MAX_SPEED}] m/s"),
+        (pl.col("accel").abs() > MAX_ACCEL, f"accel is outside +-{MAX_ACCEL} m/s^2"),
+        ((pl.col("length") <= 0) | (pl.col("length") > MAX_DIMENSION), f"length is outside (0, {MAX_DIMENSION}] m"),
+        ((pl.col("width") <= 0) | (pl.col("width") > MAX_DIMENSION), f"width is outside (0, {MAX_DIMENSION}] m"),
+    ]
+    # one pass: the first offending row of every check
+    first = cast.select(m.fill_null(False).arg_true().first().alias(str(i)) for i, (m, _) in enumerate(checks)).row(0)
+    for (_, what), row in zip(checks, first):
         if row is not None:
-            raise InputError(source, f"row {row + 1}: column {c!r} is not finite ({cast[c][row]})")
-    checks = (
-        ((pl.col("speed") < 0) | (pl.col("speed") > MAX_SPEED), "speed", f"outside [0, {MAX_SPEED}] m/s"),
-        (pl.col("accel").abs() > MAX_ACCEL, "accel", f"outside +-{MAX_ACCEL} m/s^2"),
-        ((pl.col("length") <= 0) | (pl.col("length") > MAX_DIMENSION), "length", f"outside (0, {MAX_DIMENSION}] m"),
-        ((pl.col("width") <= 0) | (pl.col("width") > MAX_DIMENSION), "width", f"outside (0, {MAX_DIMENSION}] m"),
-    )
-    for mask, col, what in checks:
-        row = _first_row(cast, mask)
-        if row is not None:
-            raise InputError(source, f"row {row + 1}: {col} {cast[col][row]} is {what}")
+            values = {k: v for k, v in cast.row(int(row), named=True).items() if k in ("agent_id", "frame", "speed", "accel", "length", "width")}
+            raise InputError(source, f"row {int(row) + 1}: {what} ({values})")
     cast = cast.sort(KEY, maintain_order=True)
     same = (pl.col("log_id") == pl.col("log_id").shift(1)) & (pl.col("agent_id") == pl.col("agent_id").shift(1)) & (
         pl.col("frame") == pl.col("frame").shift(1)

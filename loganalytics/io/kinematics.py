@@ -17,8 +17,10 @@ it is carried over from the nearest moving sample of the same vehicle (0 = along
 when the vehicle never moves) and the steer is 0. Steer estimates beyond ``max_steer`` (position
 noise amplified by 1/v^2 at low speed) are clipped and counted. Nothing here produces NaN from finite input.
 
-All functions are vectorized numpy over the rows of a frame sorted by (vehicle, frame); the
-only Python loop is over the (at most ``window``) distinct window lengths.
+All functions are vectorized numpy over the rows of a frame sorted by (vehicle, frame): one
+``scipy.ndimage.correlate1d`` per derivative for the rows whose centred window fits their
+segment, a gather for the few rows near segment ends; the only Python loop is over the (at most
+``window``) distinct window lengths.
 """
 
 from __future__ import annotations
@@ -106,7 +108,14 @@ def segments(group: np.ndarray, frame: np.ndarray) -> tuple[np.ndarray, np.ndarr
 
 
 def _apply(values: np.ndarray, start: np.ndarray, end: np.ndarray, window: int, polyorder: int, derivs: tuple[int, ...]):
-    """Savitzky-Golay derivatives of ``values`` (per sample step), one segment at a time."""
+    """Savitzky-Golay derivatives of ``values`` (per sample step), one segment at a time.
+
+    Rows whose centred window lies inside their segment (nearly all) use one correlation with
+    the centre coefficients over the whole array; only the rows near a segment's ends (and short
+    segments) gather their own off-centre coefficients.
+    """
+    from scipy.ndimage import correlate1d
+
     n = len(values)
     idx = np.arange(n)
     length = end - start
@@ -114,9 +123,16 @@ def _apply(values: np.ndarray, start: np.ndarray, end: np.ndarray, window: int, 
     half = window // 2
     ws = np.where(length >= window, np.clip(idx - half, start, end - window), start)
     off = idx - ws
-    out = [np.zeros(n) for _ in derivs]
-    for w in np.unique(w_row):
-        rows = np.flatnonzero(w_row == w)
+    interior = (length >= window) & (off == half)
+    out = []
+    for d in derivs:
+        centre = savgol_matrix(window, polyorder, d)[half]
+        res = correlate1d(values, centre, mode="nearest") if n else np.zeros(0)
+        res[~interior] = 0.0
+        out.append(res)
+    edge = np.flatnonzero(~interior)
+    for w in np.unique(w_row[edge]):
+        rows = edge[w_row[edge] == w]
         if w < 2:
             continue  # one-sample segments: derivatives 0, value itself
         for k, d in enumerate(derivs):

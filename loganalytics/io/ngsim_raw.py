@@ -14,11 +14,13 @@ file is never held as text:
 
 - *fast*: when the first lines use one separator character (a single space or a tab), a typed
   ``scan_csv``; this is what makes the import keep pace with a bare ``polars.read_csv``.
-- *general*: any runs of blanks (the column-aligned original files), via ``scan_lines`` and a
-  token regex.
+- *collapsed*: runs of blanks (the column-aligned original files): the file is read in
+  line-aligned 32 MB chunks, blank runs collapsed to one space (``re``, in C), and each chunk
+  parsed by the same typed reader.
+- *general*: ``scan_lines`` and a token regex, slow but exact about lines and fields.
 
-Any failure of the fast path (a non-number, too many fields) re-runs the general path, which
-names the offending line and field. Only the columns the frame needs are type-checked
+Any failure of the first two (a non-number, too many or too few fields) re-runs the general
+path, which names the offending line and field. Only the columns the frame needs are type-checked
 (Vehicle_ID, Frame_ID, Local_X, Local_Y, v_Length, v_Width, v_Vel, v_Acc, Lane_ID) plus the
 field count of every line; the others are not read.
 """
@@ -104,6 +106,72 @@ def _fast(path: Path, sep: str, log_id: str) -> pl.DataFrame | None:
     return None if short.item() else core
 
 
+CHUNK_BYTES = 32 << 20
+
+
+def _collapse(data: bytes) -> bytes:
+    """Runs of spaces/tabs -> one space; none at a line's start or end (vectorized numpy)."""
+    import numpy as np
+
+    a = np.frombuffer(data, dtype=np.uint8)
+    n = len(a)
+    if n == 0:
+        return data
+    blank = (a == 32) | (a == 9)
+    prev = np.concatenate([[10], a[:-1]])  # a virtual newline before the data
+    first = blank & ~((prev == 32) | (prev == 9))
+    idx = np.arange(n)
+    nxt = np.minimum.accumulate(np.where(~blank, idx, n)[::-1])[::-1]  # next non-blank position
+    after = np.where(nxt < n, a[np.minimum(nxt, n - 1)], 10)
+    keep = ~blank | (first & (prev != 10) & (after != 10) & (after != 13))
+    out = a[keep].copy()
+    out[out == 9] = 32
+    return out.tobytes()
+
+
+def _normalized_chunks(path: Path, chunk_bytes: int = CHUNK_BYTES):
+    """Yield (first line number, bytes) of the file in line-aligned chunks with every run of blanks
+    collapsed to one space and leading/trailing blanks removed (line count unchanged)."""
+    line = 1
+    rest = b""
+    with path.open("rb") as fh:
+        while True:
+            block = fh.read(chunk_bytes)
+            data = rest + block
+            if not block:
+                if data:
+                    yield line, _collapse(data)
+                return
+            cut = data.rfind(b"\n") + 1
+            if cut == 0:
+                rest = data
+                continue
+            piece, rest = data[:cut], data[cut:]
+            yield line, _collapse(piece)
+            line += piece.count(b"\n")
+
+
+def _collapsed(path: Path, log_id: str) -> pl.DataFrame | None:
+    """Blank-run separated file (the column-aligned FHWA files): collapse blanks chunk by chunk
+    in C (``re``), parse each chunk with the typed reader; None when a chunk needs a diagnosis."""
+    import io as _io
+
+    parts = []
+    for first, data in _normalized_chunks(path):
+        lf = pl.scan_csv(_io.BytesIO(data), has_header=False, separator=" ", schema=SCHEMA, quote_char=None,
+                         row_index_name="line", row_index_offset=first, raise_if_empty=False)
+        lf = lf.filter(~pl.all_horizontal(pl.col(c).is_null() for c in COLUMNS))
+        short = lf.select(pl.any_horizontal(pl.col(c).is_null() for c in (*USED, "Time_Headway")).any())
+        try:
+            core, bad = pl.collect_all([_core(lf, log_id), short])
+        except pl.exceptions.PolarsError:
+            return None
+        if bad.item():
+            return None
+        parts.append(core)
+    return pl.concat(parts) if parts else None
+
+
 def _locate_bad_utf8(path: Path) -> None:
     dec = codecs.getincrementaldecoder("utf-8")()
     line = 1
@@ -152,10 +220,12 @@ def read(path: str | Path, *, site: str | None = None, log_id: str | None = None
     if not head.strip():
         raise InputError(path, "empty file")
     sep = _separator(head)
-    core = _fast(path, sep, log_id) if sep else None
-    parse = "fast" if core is not None else "general"
-    if core is None:
-        core = _general(path, log_id)
+    if sep:
+        core, parse = _fast(path, sep, log_id), "fast"
+    else:
+        core, parse = _collapsed(path, log_id), "collapsed"
+    if core is None:  # a bad line somewhere: the general path finds and names it
+        core, parse = _general(path, log_id), "general"
     pos = {k: POSITION[v] for k, v in NAMES.items()}
     return _ngsim.finish(path, core, fmt=NAME, site_of={log_id: site}, smoothing=smoothing, names=NAMES, positions=pos, dt=dt,
                          extra_meta={"parse_path": parse, "separator": {" ": "space", "\t": "tab", None: "blank runs"}[sep]})

@@ -1,0 +1,136 @@
+"""Random corruption of valid files never produces a traceback: a correct load or InputError.
+
+Each reader gets a valid small file made from the real excerpts; hypothesis applies 1-3 random
+mutations (byte flips, truncation, line drops/duplications, a field replaced by garbage, random
+bytes inserted) and the import must either succeed with a frame that passes the frame contract, or
+raise InputError. A few examples run through the CLI to check the one-line / exit-2 contract.
+Default run: 60 examples per layout (seeded, derandomized); ``pytest -m fuzz`` runs 2,000 each.
+"""
+
+from __future__ import annotations
+
+import shutil
+from pathlib import Path
+
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from io_fixtures import PEACH, raw_subset, tidy_subset
+from loganalytics import io
+from loganalytics.cli import main
+from loganalytics.errors import InputError
+from loganalytics.io.frame import validate_frame
+
+GARBAGE = [b"", b"x", b"nan", b"inf", b"-1e309", b"1,2", b'"', b"\x00", b"\xff\xfe", b"  ", b"\t", b"-", b"9" * 40,
+           b"1e5", b"-0", b"\r", b"\n", b"\xef\xbb\xbf", b"PAR1", b"\x89MCAP0\r\n"]
+
+
+@st.composite
+def mutations(draw):
+    return draw(st.lists(st.tuples(st.sampled_from(["flip", "truncate", "drop", "dup", "field", "insert"]),
+                                   st.floats(0, 1), st.integers(0, 255), st.sampled_from(GARBAGE)), min_size=1, max_size=3))
+
+
+def mutate(data: bytes, ops) -> bytes:
+    for op, where, byte, junk in ops:
+        if not data:
+            return data
+        i = min(int(where * len(data)), len(data) - 1)
+        if op == "flip":
+            data = data[:i] + bytes([byte]) + data[i + 1:]
+        elif op == "truncate":
+            data = data[:i]
+        elif op == "insert":
+            data = data[:i] + junk + data[i:]
+        else:
+            lines = data.split(b"\n")
+            k = min(int(where * len(lines)), len(lines) - 1)
+            if op == "drop":
+                del lines[k]
+            elif op == "dup":
+                lines.insert(k, lines[k])
+            else:  # replace one field of a line by garbage
+                sep = b"," if b"," in lines[k] else b" "
+                fields = lines[k].split(sep)
+                fields[byte % len(fields)] = junk
+                lines[k] = sep.join(fields)
+            data = b"\n".join(lines)
+    return data
+
+
+@pytest.fixture(scope="module")
+def corpus(tmp_path_factory):
+    d = tmp_path_factory.mktemp("fuzz-corpus")
+    small_peach = d / "peach.csv"
+    small_peach.write_bytes(b"".join(PEACH.read_bytes().splitlines(keepends=True)[:120]))
+    tidy = tidy_subset(d, frames=15)
+    frame = io.read_log(tidy)
+    files = {
+        "ngsim-raw": raw_subset(d, frames=15),
+        "ngsim-raw-aligned": raw_subset(d, frames=15, aligned=True, name="aligned.txt"),
+        "ngsim-tidy": tidy,
+        "ngsim-dtg": small_peach,
+        "mcap": io.write_frame(frame, {"source": "fuzz"}, d / "f.mcap"),
+        "frame": io.write_frame(frame, {"source": "fuzz"}, d / "f.parquet"),
+    }
+    return {k: (p, p.read_bytes()) for k, p in files.items()}
+
+
+def check_one(tmp: Path, name: str, data: bytes, fmt: str) -> None:
+    path = tmp / name
+    path.write_bytes(data)
+    for form in ("auto", fmt):
+        try:
+            log = io.import_log(path, form)
+        except InputError as exc:
+            assert "\n" not in str(exc)
+            continue
+        validate_frame(log.frame)  # what loads must satisfy the frame contract
+        assert log.frame.height > 0
+
+
+LAYOUTS = ["ngsim-raw", "ngsim-raw-aligned", "ngsim-tidy", "ngsim-dtg", "mcap", "frame"]
+
+
+def _fuzz(corpus, tmp_path_factory, layout, ops):
+    path, data = corpus[layout]
+    fmt = "ngsim-raw" if layout.startswith("ngsim-raw") else layout
+    check_one(tmp_path_factory.getbasetemp(), f"case-{layout}{path.suffix}", mutate(data, ops), fmt)
+
+
+@pytest.mark.parametrize("layout", LAYOUTS)
+@settings(max_examples=60, deadline=None, derandomize=True, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(ops=mutations())
+def test_corruption_never_crashes(corpus, tmp_path_factory, layout, ops):
+    _fuzz(corpus, tmp_path_factory, layout, ops)
+
+
+@pytest.mark.fuzz
+@pytest.mark.parametrize("layout", LAYOUTS)
+@settings(max_examples=2000, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(ops=mutations())
+def test_corruption_never_crashes_long(corpus, tmp_path_factory, layout, ops):
+    _fuzz(corpus, tmp_path_factory, layout, ops)
+
+
+@pytest.mark.parametrize("layout", LAYOUTS)
+@settings(max_examples=5, deadline=None, derandomize=True, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(ops=mutations())
+def test_cli_contract_under_corruption(corpus, tmp_path_factory, capsys, layout, ops):
+    path, data = corpus[layout]
+    base = tmp_path_factory.getbasetemp()
+    src = base / f"cli-{layout}{path.suffix}"
+    src.write_bytes(mutate(data, ops))
+    out = base / f"cli-{layout}.parquet"
+    if out.exists():
+        out.unlink()
+    code = main(["import", str(src), "--out", str(out)])
+    _, err = capsys.readouterr()
+    errors = [ln for ln in err.splitlines() if ln.startswith("error:")]
+    assert code in (0, 2), err
+    if code == 2:
+        assert len(err.strip().splitlines()) == 1 and len(errors) == 1 and "Traceback" not in err
+        assert not out.exists()
+    else:
+        assert out.exists() and not errors
