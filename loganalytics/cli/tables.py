@@ -18,6 +18,11 @@ tables_app = typer.Typer(
 )
 
 
+_HEADERS = {"ref_safe_safe": "ref safe\nsafe", "ref_safe_unsafe": "ref safe\nunsafe",
+            "ref_unsafe_safe": "ref unsafe\nsafe", "ref_unsafe_unsafe": "ref unsafe\nunsafe",
+            "not_covered": "not\ncovered", "n_points": "points", "same_grid": "same\ngrid"}
+
+
 def _human_size(n: int) -> str:
     for unit in ("B", "KiB", "MiB", "GiB"):
         if n < 1024 or unit == "GiB":
@@ -109,9 +114,9 @@ def register(app: typer.Typer) -> None:
         frame = frame.with_columns(pl.col(pl.Float64).round(4))
         with atomic_path(out) as tmp:
             frame.write_csv(tmp)
-        view = Table(title=f"volumetric confusion vs {reference} (percent of region points), {directory}")
+        view = Table(title=f"percent of region points, {reference} class / concept class ({directory})")
         for col in frame.columns:
-            view.add_column(col, justify="left" if col == "concept" else "right")
+            view.add_column(_HEADERS.get(col, col), justify="left" if col == "concept" else "right")
         for row in frame.iter_rows():
             view.add_row(*(f"{v:.2f}" if isinstance(v, float) else str(v) for v in row))
         Console().print(view)
