@@ -86,10 +86,13 @@ def pair_window(tables: Mapping[str, "ValueTable"]) -> tuple[tuple[float, float]
 
 def joint_states(pairs: pl.DataFrame) -> np.ndarray:
     """(N, 6) C-contiguous float64 joint states ``(dx, dy, theta_a, v_a, theta_b, v_b)``; nulls -> NaN."""
-    if pairs.height == 0:
-        return np.empty((0, 6), dtype=np.float64)
-    cols = [pairs.get_column(c).cast(pl.Float64).fill_null(float("nan")).to_numpy() for c in STATE_COLUMNS]
-    return np.ascontiguousarray(np.column_stack(cols))
+    out = np.empty((pairs.height, len(STATE_COLUMNS)), dtype=np.float64)
+    for i, name in enumerate(STATE_COLUMNS):
+        column = pairs.get_column(name)
+        if column.dtype != pl.Float64:
+            column = column.cast(pl.Float64)
+        out[:, i] = column.to_numpy()  # polars turns float nulls into NaN, which no grid contains
+    return out
 
 
 def score_pairs(pairs: pl.DataFrame, tables: Mapping[str, "ValueTable"]) -> pl.DataFrame:
@@ -131,7 +134,20 @@ def score_chunk(frame_chunk: pl.DataFrame, tables: Mapping[str, "ValueTable"], w
     if window is None:
         window = pair_window(tables)
     pair_frame = pairs_mod.extract_pairs(frame_chunk, window=window)
-    return score_pairs(pair_frame, tables).sort(list(KEY_COLUMNS))
+    if not is_key_sorted(pair_frame):  # extract_pairs sorts already; moving every column again is costly
+        pair_frame = pair_frame.sort(list(KEY_COLUMNS))
+    return score_pairs(pair_frame, tables)
+
+
+def is_key_sorted(frame: pl.DataFrame) -> bool:
+    """Whether rows are strictly increasing in ``(log_id, frame, ego_id, other_id)`` (one vectorized pass)."""
+    if frame.height < 2:
+        return True
+    d = [pl.col(c).diff() for c in ("frame", "ego_id", "other_id")]
+    same_log = pl.col("log_id") == pl.col("log_id").shift(1)
+    later_log = pl.col("log_id") > pl.col("log_id").shift(1)
+    step = later_log | (same_log & ((d[0] > 0) | ((d[0] == 0) & ((d[1] > 0) | ((d[1] == 0) & (d[2] > 0))))))
+    return bool(frame.select(step.slice(1).all()).item())
 
 
 def score_frame(frame: pl.DataFrame, tables: Mapping[str, "ValueTable"], window=None,
@@ -609,7 +625,7 @@ def check_tables_match(path: str | os.PathLike, meta: Mapping[str, Any],
 __all__ = [
     "Chunk", "DEFAULT_CHUNK_FRAMES", "KEY_COLUMNS", "METADATA_KEY", "SCORED_FORMAT", "SCORED_FORMAT_VERSION",
     "STATE_COLUMNS", "check_tables_match", "chunk_rows", "content_sha256", "ego_safety", "inside_column",
-    "iter_scored", "joint_states", "order_for_chunks", "pair_window", "plan_chunks", "read_scored",
+    "is_key_sorted", "iter_scored", "joint_states", "order_for_chunks", "pair_window", "plan_chunks", "read_scored",
     "read_scored_metadata", "save_scored", "score_chunk", "score_frame", "score_logs", "score_pairs", "scored_metadata",
     "scored_suffixes", "select_tables", "suffix", "unsafe_column", "value_column", "write_scored",
 ]
