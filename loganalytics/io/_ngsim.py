@@ -127,8 +127,13 @@ def check_plausible(path: Path, core: pl.DataFrame, names: Mapping[str, str], po
 def dedupe(path: Path, core: pl.DataFrame, value_columns: Sequence[str]) -> tuple[pl.DataFrame, int]:
     """Sort by (log_id, agent_id, frame, line); drop exact duplicate rows (counted); a second row
     for one (vehicle, frame) that differs in any value is an error naming both lines."""
-    keys = ["agent_id", "frame", "line"] if core["log_id"].n_unique() == 1 else ["log_id", "agent_id", "frame", "line"]
-    core = core.sort(keys, multithreaded=True)
+    bounds = core.select(pl.min_horizontal(pl.col("agent_id").min(), pl.col("frame").min()).alias("lo"),
+                         pl.max_horizontal(pl.col("agent_id").max(), pl.col("frame").max()).alias("hi")).row(0)
+    if core["log_id"].n_unique() == 1 and bounds[0] is not None and bounds[0] >= 0 and bounds[1] < 2**31:
+        # one log, ids that fit 31 bits: one packed int64 key, a stable sort keeps file (line) order
+        core = core.sort(pl.col("agent_id") * (1 << 32) + pl.col("frame"), maintain_order=True)
+    else:
+        core = core.sort("log_id", "agent_id", "frame", "line")
     key_same = pl.all_horizontal(pl.col(k) == pl.col(k).shift(1) for k in ("log_id", "agent_id", "frame")).fill_null(False)
     vals_same = pl.all_horizontal(pl.col(c).eq_missing(pl.col(c).shift(1)) for c in value_columns)
     flagged = core.with_columns(_dup=key_same, _same=vals_same, _prev=pl.col("line").shift(1))

@@ -56,6 +56,15 @@ def _first_row(frame: pl.DataFrame, mask: pl.Expr) -> int | None:
     return None if hit is None else int(hit)
 
 
+def _is_sorted(frame: pl.DataFrame) -> bool:
+    """Whether rows are in (log_id, agent_id, frame) order (one pass, cheaper than a sort)."""
+    prev = {k: pl.col(k).shift(1) for k in KEY}
+    ok = ((pl.col("log_id") > prev["log_id"])
+          | ((pl.col("log_id") == prev["log_id"]) & ((pl.col("agent_id") > prev["agent_id"])
+             | ((pl.col("agent_id") == prev["agent_id"]) & (pl.col("frame") >= prev["frame"])))))
+    return bool(frame.select(ok.fill_null(True).all()).item())
+
+
 def validate_frame(frame: pl.DataFrame, source: str | Path | None = None) -> pl.DataFrame:
     """Check ``frame`` against the agent-state contract and return it cast, ordered and sorted.
 
@@ -91,7 +100,8 @@ def validate_frame(frame: pl.DataFrame, source: str | Path | None = None) -> pl.
         if row is not None:
             values = {k: v for k, v in cast.row(int(row), named=True).items() if k in ("agent_id", "frame", "speed", "accel", "length", "width")}
             raise InputError(source, f"row {int(row) + 1}: {what} ({values})")
-    cast = cast.sort(KEY, maintain_order=True)
+    if not _is_sorted(cast):
+        cast = cast.sort(KEY, maintain_order=True)
     same = (pl.col("log_id") == pl.col("log_id").shift(1)) & (pl.col("agent_id") == pl.col("agent_id").shift(1)) & (
         pl.col("frame") == pl.col("frame").shift(1)
     )

@@ -165,8 +165,6 @@ def _carry(values: np.ndarray, valid: np.ndarray, first: np.ndarray, last: np.nd
 
 @dataclasses.dataclass(frozen=True)
 class Kinematics:
-    x: np.ndarray  # smoothed positions, m
-    y: np.ndarray
     heading: np.ndarray  # rad
     speed: np.ndarray  # m/s, |(x', y')|
     accel: np.ndarray  # m/s^2, d speed / dt
@@ -186,8 +184,8 @@ def estimate(group: np.ndarray, frame: np.ndarray, x: np.ndarray, y: np.ndarray,
     y = np.asarray(y, dtype=float)
     start, end = segments(group, frame)
     w, p = smoothing.window, smoothing.polyorder
-    xs, vx, ax = _apply(x, start, end, w, p, (0, 1, 2))
-    ys, vy, ay = _apply(y, start, end, w, p, (0, 1, 2))
+    vx, ax = _apply(x, start, end, w, p, (1, 2))
+    vy, ay = _apply(y, start, end, w, p, (1, 2))
     vx, vy, ax, ay = vx / dt, vy / dt, ax / dt**2, ay / dt**2
     speed = np.hypot(vx, vy)
     moving = speed >= smoothing.min_speed
@@ -205,9 +203,9 @@ def estimate(group: np.ndarray, frame: np.ndarray, x: np.ndarray, y: np.ndarray,
     n_clipped = int(np.count_nonzero(np.abs(steer) > smoothing.max_steer))
     steer = np.clip(steer, -smoothing.max_steer, smoothing.max_steer)
     accel = np.where(moving, (vx * ax + vy * ay) / safe, 0.0)
-    seg_starts = np.unique(start)
+    seg_starts = np.flatnonzero(start == np.arange(len(start)))
     return Kinematics(
-        x=xs, y=ys, heading=heading, speed=speed, accel=accel, steer=steer,
+        heading=heading, speed=speed, accel=accel, steer=steer,
         n_segments=len(seg_starts), n_gaps=len(seg_starts) - len(gstarts),
         n_single=int(np.count_nonzero(end[seg_starts] - seg_starts == 1)),
         n_steer_clipped=n_clipped,

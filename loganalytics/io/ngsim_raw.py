@@ -76,10 +76,10 @@ def _separator(head: bytes) -> str | None:
     return None
 
 
-def _core(lf: pl.LazyFrame, log_id: str) -> pl.LazyFrame:
+def _core(lf: pl.LazyFrame, log_id: str, extra: tuple[str, ...] = ()) -> pl.LazyFrame:
     ft = _ngsim.FT
     return lf.select(
-        "line",
+        "line", *extra,
         pl.lit(log_id).alias("log_id"),
         pl.col("Vehicle_ID").alias("agent_id"),
         pl.col("Frame_ID").alias("frame"),
@@ -93,17 +93,28 @@ def _core(lf: pl.LazyFrame, log_id: str) -> pl.LazyFrame:
     )
 
 
+def _short_flag() -> pl.Expr:
+    return pl.any_horizontal(pl.col(c).is_null() for c in (*USED, "Time_Headway")).alias("_short")
+
+
+def _typed(lf: pl.LazyFrame, log_id: str, streaming: bool) -> pl.DataFrame | None:
+    """One pass: the core table plus a flag for lines with missing fields; None on any failure."""
+    lf = lf.filter(~pl.all_horizontal(pl.col(c).is_null() for c in COLUMNS))  # blank lines
+    try:
+        out = _core(lf.with_columns(_short_flag()), log_id, extra=("_short",)).collect(
+            engine="streaming" if streaming else "auto")
+    except pl.exceptions.PolarsError:
+        return None
+    if out.height and out["_short"].any():
+        return None
+    return out.drop("_short")
+
+
 def _fast(path: Path, sep: str, log_id: str) -> pl.DataFrame | None:
     """Typed scan; None when the file needs the general path (or a diagnosis)."""
     lf = pl.scan_csv(path, has_header=False, separator=sep, schema=SCHEMA, quote_char=None, row_index_name="line",
                      row_index_offset=1, raise_if_empty=False)
-    lf = lf.filter(~pl.all_horizontal(pl.col(c).is_null() for c in COLUMNS))  # blank lines
-    check = lf.select(pl.any_horizontal(pl.col(c).is_null() for c in (*USED, "Time_Headway")).alias("_short"))
-    try:
-        core, short = pl.collect_all([_core(lf, log_id), check.select(pl.col("_short").any())], engine="streaming")
-    except pl.exceptions.PolarsError:
-        return None
-    return None if short.item() else core
+    return _typed(lf, log_id, streaming=True)
 
 
 CHUNK_BYTES = 32 << 20
@@ -160,13 +171,8 @@ def _collapsed(path: Path, log_id: str) -> pl.DataFrame | None:
     for first, data in _normalized_chunks(path):
         lf = pl.scan_csv(_io.BytesIO(data), has_header=False, separator=" ", schema=SCHEMA, quote_char=None,
                          row_index_name="line", row_index_offset=first, raise_if_empty=False)
-        lf = lf.filter(~pl.all_horizontal(pl.col(c).is_null() for c in COLUMNS))
-        short = lf.select(pl.any_horizontal(pl.col(c).is_null() for c in (*USED, "Time_Headway")).any())
-        try:
-            core, bad = pl.collect_all([_core(lf, log_id), short])
-        except pl.exceptions.PolarsError:
-            return None
-        if bad.item():
+        core = _typed(lf, log_id, streaming=False)
+        if core is None:
             return None
         parts.append(core)
     return pl.concat(parts) if parts else None
