@@ -122,7 +122,7 @@ def value_histogram(ctx, spec):
     return _axes(fig, spec, "V", "pair states")
 
 
-def _time_bins(ctx, bin_s: float) -> pl.Expr:
+def _time_bins(bin_s: float) -> pl.Expr:
     return ((pl.col("t") / bin_s).floor() * bin_s).alias("tbin")
 
 
@@ -130,7 +130,7 @@ def unsafe_over_time(ctx, spec):
     import plotly.graph_objects as go
 
     bin_s = float(spec.get("bin_s", 1.0))
-    agg = (ctx.scored.lazy().group_by(_time_bins(ctx, bin_s))
+    agg = (ctx.scored.lazy().group_by(_time_bins(bin_s))
            .agg([pl.col(unsafe_column(c)).sum().alias(c) for c in ctx.concepts]).sort("tbin").collect())
     fig = go.Figure()
     for c in ctx.concepts:
@@ -144,7 +144,7 @@ def min_value_over_time(ctx, spec):
     import plotly.graph_objects as go
 
     bin_s = float(spec.get("bin_s", 0.1))
-    agg = (ctx.scored.lazy().group_by(_time_bins(ctx, bin_s))
+    agg = (ctx.scored.lazy().group_by(_time_bins(bin_s))
            .agg([pl.col(value_column(c)).min().alias(c) for c in ctx.concepts]).sort("tbin").collect())
     fig = go.Figure()
     for c in ctx.concepts:
@@ -175,7 +175,7 @@ def table_slice(ctx, spec):
                 notes.append(f"{ctx.style(c)['label']}: {name} {want[name]:g} outside its grid, shown at {value:g}")
             fixed.append(value)
         states = np.column_stack([DX.ravel(), DY.ravel(), *(np.full(DX.size, v) for v in fixed)])
-        values = np.asarray(table.value(states), dtype=np.float64).reshape(DX.shape)
+        values = np.asarray(table.value(states), dtype=np.float32).reshape(DX.shape)  # float32 halves the page
         st = ctx.style(c)
         fig.add_trace(go.Contour(x=dx, y=dy, z=values.T, name=st["label"], showlegend=True, showscale=False,
                                  contours=dict(start=0.0, end=0.0, size=1.0, coloring="lines"),
