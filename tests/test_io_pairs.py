@@ -89,3 +89,16 @@ def test_empty_and_default_window():
     assert extract_pairs(frame).height == 0 and extract_pairs(frame).columns == list(PAIR_COLUMNS)
     with pytest.raises(ValueError):
         extract_pairs(random_frame(5), ((1, 0), (0, 1)))
+
+
+def test_dense_frame_is_chunked():
+    """800 vehicles in one frame, all within the window: 639,200 pairs in bounded chunks."""
+    n = 800
+    rng = np.random.default_rng(7)
+    frame = pl.DataFrame({"log_id": ["jam"] * n, "agent_id": np.arange(n), "frame": np.zeros(n, int), "t": np.zeros(n),
+                          "x": rng.uniform(0, 10, n), "y": rng.uniform(-4, 0, n), "heading": np.zeros(n),
+                          "speed": np.zeros(n), "accel": np.zeros(n), "steer": np.zeros(n),
+                          "lane": rng.integers(1, 3, n), "length": np.full(n, 4.5), "width": np.full(n, 1.8)})
+    sizes = [c.height for c in iter_pairs(frame, ((-20, 20), (-8, 8)), chunk_pairs=50_000)]
+    assert len(sizes) >= 12 and sum(sizes) == n * (n - 1)
+    assert max(sizes) <= 50_000 + n  # a chunk ends at the first ego row past the budget
