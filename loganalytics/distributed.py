@@ -1,0 +1,366 @@
+"""Distributed scoring with dask.distributed: logs, or frame-window chunks of one big log, over workers.
+
+``connect("local:N")`` starts a local cluster of N single-threaded worker processes on loopback;
+any other address names the scheduler of an existing cluster (``tcp://host:port``). Workers
+receive only small task descriptions (a log path, a frame window, the tables directory and the
+tables' checksums): they read the log and load the tables themselves from the paths, check the
+checksums against the client's, and return Arrow IPC bytes. The client assembles the chunks in
+plan order, so the scored frame is the same as a local run's, row for row.
+"""
+
+from __future__ import annotations
+
+import collections
+import contextlib
+import functools
+import io
+import logging
+import os
+import re
+from collections.abc import Iterator, Mapping, Sequence
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+from loganalytics.errors import InputError
+
+if TYPE_CHECKING:  # pragma: no cover
+    import polars as pl
+    from distributed import Client
+
+    from loganalytics.tables import ValueTable
+
+_LOCAL = re.compile(r"^local(?::(\d+))?$")
+_REMOTE = re.compile(r"^(?:(tcp|tls|ucx|inproc)://)?[A-Za-z0-9_.\-\[\]:]+:\d+$")
+
+# Each worker process runs one task at a time on one thread; the hot loops (numba, polars, BLAS)
+# are told to use one thread too, so N workers use N cores and do not oversubscribe them.
+WORKER_ENV = {
+    "NUMBA_NUM_THREADS": "1",
+    "POLARS_MAX_THREADS": "1",
+    "OMP_NUM_THREADS": "1",
+    "OPENBLAS_NUM_THREADS": "1",
+    "MKL_NUM_THREADS": "1",
+}
+
+
+def parse_address(address: str) -> tuple[str, int | str]:
+    """``"local:N"`` -> ``("local", N)``; ``"tcp://host:port"`` (or ``host:port``) -> ``("remote", address)``."""
+    text = address.strip()
+    m = _LOCAL.match(text)
+    if m:
+        n = int(m.group(1) or 1)
+        if n < 1:
+            raise InputError(None, f"--cluster {address!r}: local:N needs N >= 1 workers")
+        return "local", n
+    if _REMOTE.match(text):
+        return "remote", text if "://" in text else f"tcp://{text}"
+    raise InputError(None, f"--cluster {address!r}: expected local:N or a scheduler address like tcp://host:8786")
+
+
+@contextlib.contextmanager
+def connect(address: str, *, timeout_s: float = 30.0) -> Iterator["Client"]:
+    """A dask ``Client`` for ``address``, closed (with its local cluster, if one was started) on exit.
+
+    ``local:N`` starts N worker processes with one thread each, scheduler and workers bound to
+    127.0.0.1 only, no dashboard, and dask's logging silenced to errors. Anything else is the
+    address of a running scheduler; an unreachable one is an :class:`InputError`, not a hang.
+    """
+    from distributed import Client, LocalCluster
+
+    kind, arg = parse_address(address)
+    if kind == "remote":
+        try:
+            client = Client(arg, timeout=timeout_s)
+        except (OSError, TimeoutError) as exc:
+            raise InputError(None, f"cannot reach the dask scheduler at {arg}: {exc}") from None
+        try:
+            yield client
+        finally:
+            client.close()
+        return
+    quiet = ("distributed", "distributed.scheduler", "distributed.nanny", "distributed.worker", "distributed.core",
+             "distributed.http.proxy", "distributed.utils_perf")
+    levels = {name: logging.getLogger(name).level for name in quiet}
+    for name in quiet:
+        logging.getLogger(name).setLevel(logging.ERROR)
+    try:
+        # No dashboard; the scheduler's small HTTP server (health routes) on a free loopback port.
+        with LocalCluster(n_workers=arg, threads_per_worker=1, processes=True, host="127.0.0.1",
+                          dashboard_address=None, scheduler_kwargs={"dashboard_address": "127.0.0.1:0"},
+                          silence_logs=logging.ERROR, memory_limit=0,
+                          env=WORKER_ENV) as cluster, Client(cluster, timeout=timeout_s) as client:
+            client.wait_for_workers(arg, timeout=timeout_s)
+            yield client
+    finally:
+        for name, level in levels.items():
+            logging.getLogger(name).setLevel(level)
+
+
+def n_workers(client) -> int:
+    """Number of workers the scheduler knows now."""
+    return len(client.scheduler_info(n_workers=-1)["workers"])
+
+
+# -- worker side -------------------------------------------------------------------------------
+class RemoteInputError(Exception):
+    """An :class:`InputError` raised on a worker, in a form that survives the trip to the client.
+
+    (``InputError`` itself cannot be rebuilt from its ``args``; this carries the four fields.)
+    """
+
+    def __init__(self, path: str | None, message: str, line: int | None = None, column: int | None = None):
+        super().__init__(path, message, line, column)
+
+    def to_input_error(self) -> InputError:
+        return InputError(*self.args)
+
+
+def _remote_errors(fn):
+    @functools.wraps(fn)
+    def wrapper(*args, **kwargs):
+        try:
+            return fn(*args, **kwargs)
+        except InputError as exc:
+            raise RemoteInputError(None if exc.path is None else str(exc.path), exc.message, exc.line,
+                                   exc.column) from None
+
+    return wrapper
+
+
+@functools.lru_cache(maxsize=4)
+def _worker_tables(tables_dir: str, concepts: tuple[str, ...], checksums: tuple[str, ...]) -> dict[str, "ValueTable"]:
+    """Load (once per worker process) the tables the client chose, refusing any whose checksum differs."""
+    from loganalytics import score
+
+    _, tables = score.select_tables(tables_dir, list(concepts))
+    for concept, want in zip(concepts, checksums):
+        got = tables[concept].checksum
+        if got != want:
+            raise InputError(tables_dir, f"on worker {os.uname().nodename} (pid {os.getpid()}) the {concept!r} table has "
+                                         f"checksum {got[:19]}..., the client's has {want[:19]}...; every worker "
+                                         "needs the same tables directory")
+    return tables
+
+
+@_remote_errors
+def _import_task(path: str, fmt: str, chunk_frames: int) -> tuple["pl.DataFrame", dict[str, Any], list]:
+    """Import one log on a worker: (frame in chunk order, the log's record, its chunk plan)."""
+    from loganalytics import score
+
+    imported = score._import(Path(path), fmt)
+    frame = imported.frame
+    log_ids = sorted(str(x) for x in frame.get_column("log_id").unique().to_list()) if frame.height else []
+    record = score.log_record(Path(path), imported, fmt, log_ids)
+    ordered = score.order_for_chunks(frame)
+    return ordered, record, score.plan_chunks(ordered, chunk_frames)
+
+
+@_remote_errors
+def _warm_task(tables_dir: str, concepts: tuple[str, ...], checksums: tuple[str, ...]) -> dict[str, Any]:
+    """Load the tables on this worker and run one lookup each (numba kernels compiled or loaded from cache)."""
+    import numpy as np
+
+    from loganalytics import io, pairs  # noqa: F401  (imported now, not inside the first chunk's timing)
+
+    tables = _worker_tables(tables_dir, concepts, checksums)
+    for table in tables.values():
+        table.lookup(np.zeros((1, 6)))
+    return {"pid": os.getpid(), "host": os.uname().nodename}
+
+
+def _plan_of(prepared) -> tuple[dict[str, Any], list]:
+    """The small part of :func:`_import_task`'s result that travels to the client."""
+    return prepared[1], prepared[2]
+
+
+@_remote_errors
+def _score_task(prepared, chunk, tables_dir: str, concepts: tuple[str, ...], checksums: tuple[str, ...],
+                window) -> bytes:
+    """Score one chunk on a worker; the scored rows travel back as Arrow IPC bytes (no pickled frames)."""
+    from loganalytics import score
+
+    tables = _worker_tables(tables_dir, concepts, checksums)
+    scored = score.score_chunk(score.chunk_rows(prepared[0], chunk), tables, window)
+    buf = io.BytesIO()
+    scored.write_ipc(buf, compression="lz4")
+    return buf.getvalue()
+
+
+# -- client side -------------------------------------------------------------------------------
+def _result(future):
+    try:
+        return future.result()
+    except RemoteInputError as exc:
+        raise exc.to_input_error() from None
+
+
+def warm_up(client: "Client", tables: Mapping[str, "ValueTable"], tables_dir: str | os.PathLike) -> dict[str, Any]:
+    """Make every worker load ``tables`` from ``tables_dir`` now (checked by checksum) and compile the lookup.
+
+    Fails fast, with one :class:`InputError`, when a worker cannot read the tables or has other
+    ones; afterwards the first chunk on each worker costs no more than the others. Returns
+    ``{worker address: {"pid", "host"}}``.
+    """
+    names, checksums = tuple(tables), tuple(t.checksum for t in tables.values())
+    directory = str(Path(tables_dir).resolve())
+    workers = list(client.scheduler_info(n_workers=-1)["workers"])
+    futures = {w: client.submit(_warm_task, directory, names, checksums, workers=[w], allow_other_workers=False,
+                                pure=False) for w in workers}
+    return {w: _result(f) for w, f in futures.items()}
+
+
+def iter_scored_distributed(paths: Sequence[str | os.PathLike], tables: Mapping[str, "ValueTable"], client: "Client", *,
+                            tables_dir: str | os.PathLike, format: str = "auto", chunk_frames: int | None = None,
+                            window=None, progress=None, in_flight: int | None = None,
+                            logs_ahead: int | None = None) -> Iterator[tuple[dict[str, Any], "pl.DataFrame | None"]]:
+    """:func:`loganalytics.score.iter_scored` over a dask cluster: the same ``(record, chunk)`` sequence.
+
+    Workers import the logs (``logs_ahead`` at a time, default workers + 1) and keep each
+    imported frame in their memory; the client receives only each log's chunk plan, then keeps
+    ``in_flight`` chunk tasks running (default 2 per worker + 1) and yields their results strictly
+    in plan order. Memory on the client is bounded by the in-flight chunks' scored rows.
+    """
+    import polars as pl
+
+    from loganalytics import score
+
+    chunk_frames = score.DEFAULT_CHUNK_FRAMES if chunk_frames is None else chunk_frames
+    window = score.pair_window(tables) if window is None else window
+    workers = max(1, n_workers(client))
+    in_flight = in_flight or 2 * workers + 1
+    logs_ahead = logs_ahead or workers + 1
+    names = tuple(tables)
+    checksums = tuple(t.checksum for t in tables.values())
+    directory = str(Path(tables_dir).resolve())
+    paths = [os.path.abspath(p) for p in paths]  # workers may not share the client's working directory
+
+    imports: dict[int, Any] = {}
+
+    def submit_import(i: int) -> None:
+        if i < len(paths) and i not in imports:
+            prepared = client.submit(_import_task, paths[i], format, chunk_frames, pure=False)
+            imports[i] = (prepared, client.submit(_plan_of, prepared, pure=False))
+
+    def tasks():
+        """(log index, record, chunk future | None) in plan order; None closes a log."""
+        seen: dict[str, str] = {}
+        for i in range(len(paths)):
+            for j in range(i, i + logs_ahead):
+                submit_import(j)
+            if progress:
+                progress("log", {"index": i, "n_logs": len(paths), "path": paths[i]})
+            prepared, plan_future = imports.pop(i)
+            record, plan = _result(plan_future)
+            for lid in record["log_ids"]:
+                if lid in seen:
+                    raise InputError(paths[i], f"log_id {lid!r} is also in {seen[lid]}; score each log once")
+                seen[lid] = paths[i]
+            if progress:
+                progress("plan", {"index": i, "n_chunks": len(plan), "path": paths[i]})
+            for chunk in plan:
+                yield i, record, chunk, client.submit(_score_task, prepared, chunk, directory, names, checksums, window,
+                                                      pure=False)
+            del prepared, plan_future  # the chunk tasks keep the imported frame alive while they need it
+            yield i, record, None, None
+
+    window_q: collections.deque = collections.deque()
+    source = tasks()
+    try:
+        while True:
+            while len([x for x in window_q if x[3] is not None]) < in_flight:
+                item = next(source, None)
+                if item is None:
+                    break
+                window_q.append(item)
+            if not window_q:
+                return
+            i, record, chunk, future = window_q.popleft()
+            if future is None:
+                yield record, None
+                continue
+            scored = pl.read_ipc(io.BytesIO(_result(future)))
+            future.release()
+            record["pair_states"] += scored.height
+            if progress:
+                progress("chunk", {"index": i, "chunk": chunk, "pairs": scored.height})
+            if scored.height:
+                yield record, scored
+    finally:
+        for _, _, _, future in window_q:
+            if future is not None:
+                future.cancel()
+        for prepared, plan_future in imports.values():
+            prepared.cancel()
+            plan_future.cancel()
+
+
+def score_distributed(paths: Sequence[str | os.PathLike], tables_dir: str | os.PathLike | None = None,
+                      concepts: Sequence[str] | None = None, client: "Client | None" = None, *,
+                      out: str | os.PathLike | None = None, format: str = "auto", chunk_frames: int | None = None,
+                      window=None, per_ego: str | os.PathLike | None = None, progress=None,
+                      in_flight: int | None = None):
+    """Score logs on a dask cluster; the same result as :func:`loganalytics.score.score_logs` / ``write_scored``.
+
+    Without ``out``: returns ``(scored frame, metadata)`` like ``score_logs``. With ``out``: writes
+    the scored parquet (atomically, chunk by chunk, same row groups and metadata as a local
+    ``write_scored``; ``per_ego`` as there) and returns the metadata. ``tables_dir`` must name
+    the same tables on every worker (checked by checksum). ``client``: from :func:`connect`.
+    """
+    import polars as pl
+
+    from loganalytics import score
+    from loganalytics.atomic import atomic_path
+
+    if client is None:
+        raise ValueError("score_distributed needs a dask client (see loganalytics.distributed.connect)")
+    directory, tables = score.select_tables(tables_dir, concepts)
+    window = score.pair_window(tables) if window is None else window
+    warm_up(client, tables, directory)
+    stream = iter_scored_distributed(paths, tables, client, tables_dir=directory, format=format,
+                                     chunk_frames=chunk_frames, window=window, progress=progress, in_flight=in_flight)
+    logs: list[dict[str, Any]] = []
+    if out is None:
+        parts = []
+        for record, scored in stream:
+            (logs.append(record) if scored is None else parts.append(scored))
+        frame = (pl.concat(parts, how="vertical").sort(list(score.KEY_COLUMNS), maintain_order=True) if parts
+                 else score._empty_scored(tables, window))
+        return frame, score.scored_metadata(tables, logs, window, directory)
+    # Mirrors score.write_scored with the distributed stream in place of iter_scored.
+    with contextlib.ExitStack() as stack:
+        writers = [score._ChunkWriter(stack.enter_context(atomic_path(out)))]
+        if per_ego is not None:
+            writers.append(score._ChunkWriter(stack.enter_context(atomic_path(per_ego))))
+        try:
+            for record, scored in stream:
+                if scored is None:
+                    logs.append(record)
+                    continue
+                writers[0].write(scored)
+                if per_ego is not None:
+                    writers[1].write(score.ego_safety(scored))
+            meta = score.scored_metadata(tables, logs, window, directory)
+            empty = score._empty_scored(tables, window)
+            writers[0].finish(meta, empty)
+            if per_ego is not None:
+                writers[1].finish({**meta, "kind": "ego_safety"}, score.ego_safety(empty))
+        except BaseException:
+            for w in writers:
+                w.abort()
+            raise
+    return meta
+
+
+def write_scored(paths: Sequence[str | os.PathLike], out: str | os.PathLike, tables_dir=None,
+                 concepts: Sequence[str] | None = None, format: str = "auto", chunk_frames: int | None = None,
+                 window=None, per_ego: str | os.PathLike | None = None, progress=None, *,
+                 cluster: "str | Client") -> dict[str, Any]:
+    """:func:`loganalytics.score.write_scored` on a cluster: ``cluster`` is an address for :func:`connect` or a client.
+
+    What ``loganalytics score --cluster ADDRESS`` calls; returns the metadata written.
+    """
+    kwargs = dict(out=out, format=format, chunk_frames=chunk_frames, window=window, per_ego=per_ego, progress=progress)
+    if not isinstance(cluster, str):
+        return score_distributed(paths, tables_dir, concepts, cluster, **kwargs)
+    with connect(cluster) as client:
+        return score_distributed(paths, tables_dir, concepts, client, **kwargs)

@@ -1,0 +1,135 @@
+"""Distributed scoring on a local 2-worker dask cluster (loopback): the same scored parquet as a local run."""
+
+from __future__ import annotations
+
+import hashlib
+import shutil
+from pathlib import Path
+
+import numpy as np
+import polars as pl
+import pytest
+from polars.testing import assert_frame_equal
+
+from loganalytics import distributed, score, tables
+from loganalytics.errors import InputError
+from loganalytics.spec import ConceptSpec
+
+DATA = Path(__file__).resolve().parents[2] / "shared" / "data" / "ngsim"
+if not DATA.is_dir():  # a clone outside the team layout: the repo's own copy of the excerpts
+    DATA = Path(__file__).resolve().parents[1] / "examples" / "data"
+TIDY = DATA / "i80_0400-0415_emd_reconstructed_cf_pairs_metric_excerpt.csv"
+PEACH = DATA / "peachtree_dtg_export_first1000rows.csv"
+
+
+def _tiny_table(concept: str, shift: float) -> tables.ValueTable:
+    """A small table over the shipped window whose values vary along every axis (not a solved concept)."""
+    lo = np.array([-20.0, -8.0, -0.4 * np.pi, 0.0, -0.4 * np.pi, 0.0])
+    hi = np.array([20.0, 8.0, 0.4 * np.pi, 30.0, 0.4 * np.pi, 30.0])
+    axes = tuple(np.linspace(a, b, n) for a, b, n in zip(lo, hi, (9, 7, 3, 4, 3, 4)))
+    g = np.meshgrid(*axes, indexing="ij")
+    values = (g[0] / 5.4) ** 2 + (g[1] / 2.4) ** 2 - 1.0 - shift * (g[3] - g[5]) / 30.0 + 0.1 * g[2] * g[4]
+    return tables.ValueTable(concept, axes, values.astype(np.float32), ConceptSpec().to_dict())
+
+
+@pytest.fixture(scope="module")
+def tables_dir(tmp_path_factory) -> Path:
+    d = tmp_path_factory.mktemp("tables")
+    tables.save(_tiny_table("brake", 0.5), d)
+    tables.save(_tiny_table("constant", 1.5), d)
+    return d
+
+
+@pytest.fixture(scope="module")
+def logs(tmp_path_factory) -> list[Path]:
+    d = tmp_path_factory.mktemp("logs")
+    return [Path(shutil.copy(TIDY, d / TIDY.name)), Path(shutil.copy(PEACH, d / PEACH.name))]
+
+
+@pytest.fixture(scope="module")
+def client():
+    with distributed.connect("local:2") as c:
+        yield c
+
+
+def _sha(path: Path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+def test_local_cluster_has_two_single_threaded_loopback_workers(client):
+    info = client.scheduler_info(n_workers=-1)
+    assert len(info["workers"]) == 2
+    assert info["address"].startswith("tcp://127.0.0.1:")
+    assert all(addr.startswith("tcp://127.0.0.1:") and w["nthreads"] == 1 for addr, w in info["workers"].items())
+    envs = client.run(lambda: __import__("os").environ.get("NUMBA_NUM_THREADS"))
+    assert set(envs.values()) == {"1"}
+
+
+def test_distributed_parquet_is_byte_identical_to_local(client, tables_dir, logs, tmp_path):
+    local, dist = tmp_path / "local.parquet", tmp_path / "dist.parquet"
+    kw = dict(tables_dir=tables_dir, chunk_frames=150)  # several chunks per log, so order matters
+    meta_local = score.write_scored(logs, local, per_ego=tmp_path / "local_ego.parquet", **kw)
+    meta_dist = distributed.score_distributed(logs, concepts=None, client=client, out=dist,
+                                              per_ego=tmp_path / "dist_ego.parquet", in_flight=3, **kw)
+    assert meta_dist == meta_local and meta_local["pair_states"] > 1000
+    assert _sha(dist) == _sha(local)
+    assert _sha(tmp_path / "dist_ego.parquet") == _sha(tmp_path / "local_ego.parquet")
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted(
+        ["dist.parquet", "dist_ego.parquet", "local.parquet", "local_ego.parquet"])  # no temporaries left
+
+
+def test_in_memory_result_equals_score_logs(client, tables_dir, logs):
+    frame_l, meta_l = score.score_logs(logs[::-1], tables_dir, ["constant"], chunk_frames=400)
+    frame_d, meta_d = distributed.score_distributed(logs[::-1], tables_dir, ["constant"], client, chunk_frames=400)
+    assert_frame_equal(frame_d, frame_l)
+    assert meta_d == meta_l and meta_d["concepts"] == ["constant"]
+
+
+def test_worker_side_input_errors_reach_the_client_as_one_line(client, tables_dir, tmp_path):
+    bad = tmp_path / "bad.txt"
+    bad.write_text("hello\n1 2 3\n")
+    out = tmp_path / "o.parquet"
+    with pytest.raises(InputError) as err:
+        distributed.score_distributed([TIDY, bad], tables_dir, None, client, out=out)
+    assert "bad.txt" in str(err.value) and "\n" not in str(err.value)
+    with pytest.raises(InputError, match="no such file"):
+        distributed.score_distributed([tmp_path / "missing.csv"], tables_dir, None, client, out=out)
+    assert not out.exists() and list(tmp_path.iterdir()) == [bad]
+
+
+def test_worker_refuses_tables_with_another_checksum(tables_dir):
+    with pytest.raises(InputError, match="checksum"):
+        distributed._worker_tables.__wrapped__(str(tables_dir), ("brake",), ("sha256:" + "0" * 64,))
+
+
+@pytest.mark.parametrize("address, expected", [
+    ("local:2", ("local", 2)), ("local", ("local", 1)), ("tcp://10.0.0.5:8786", ("remote", "tcp://10.0.0.5:8786")),
+    ("sched.example.org:8786", ("remote", "tcp://sched.example.org:8786")),
+])
+def test_parse_address(address, expected):
+    assert distributed.parse_address(address) == expected
+
+
+@pytest.mark.parametrize("address", ["local:0", "local:x", "http://", "", "tcp://host"])
+def test_bad_addresses_are_input_errors(address):
+    with pytest.raises(InputError):
+        distributed.parse_address(address)
+
+
+def test_unreachable_scheduler_is_an_input_error():
+    with pytest.raises(InputError, match="cannot reach"):
+        with distributed.connect("tcp://127.0.0.1:9", timeout_s=2):
+            pass
+
+
+def test_cli_score_on_a_running_scheduler_matches_local_cli(client, tables_dir, tmp_path, capsys):
+    """``--cluster tcp://host:port``: the path users take to an existing cluster (here the module's)."""
+    from loganalytics.cli import main
+
+    base = ["score", str(TIDY), "--tables", str(tables_dir), "--chunk-frames", "300"]
+    assert main([*base, "--out", str(tmp_path / "local.parquet")]) == 0
+    assert main([*base, "--cluster", client.scheduler.address, "--out", str(tmp_path / "cluster.parquet")]) == 0
+    assert _sha(tmp_path / "cluster.parquet") == _sha(tmp_path / "local.parquet")
+    assert main([*base, "--cluster", "nonsense", "--out", str(tmp_path / "x.parquet")]) == 2
+    err = [ln for ln in capsys.readouterr().err.splitlines() if ln.strip()]
+    assert err[-1].startswith("error: --cluster 'nonsense'") and not (tmp_path / "x.parquet").exists()
