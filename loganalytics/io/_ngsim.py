@@ -130,20 +130,27 @@ def dedupe(path: Path, core: pl.DataFrame, value_columns: Sequence[str]) -> tupl
     bounds = core.select(pl.min_horizontal(pl.col("agent_id").min(), pl.col("frame").min()).alias("lo"),
                          pl.max_horizontal(pl.col("agent_id").max(), pl.col("frame").max()).alias("hi")).row(0)
     if core["log_id"].n_unique() == 1 and bounds[0] is not None and bounds[0] >= 0 and bounds[1] < 2**31:
-        # one log, ids that fit 31 bits: one packed int64 key, a stable sort keeps file (line) order
-        core = core.sort(pl.col("agent_id") * (1 << 32) + pl.col("frame"), maintain_order=True)
+        # one log, ids that fit 31 bits: one packed int64 key (rows with equal keys are compared
+        # below whatever their order, so the sort need not be stable)
+        core = core.sort(pl.col("agent_id") * (1 << 32) + pl.col("frame"))
     else:
         core = core.sort("log_id", "agent_id", "frame", "line")
-    key_same = pl.all_horizontal(pl.col(k) == pl.col(k).shift(1) for k in ("log_id", "agent_id", "frame")).fill_null(False)
-    vals_same = pl.all_horizontal(pl.col(c).eq_missing(pl.col(c).shift(1)) for c in value_columns)
-    flagged = core.with_columns(_dup=key_same, _same=vals_same, _prev=pl.col("line").shift(1))
-    conflict = flagged.filter(pl.col("_dup") & ~pl.col("_same"))
-    if conflict.height:
-        r = conflict.row(0, named=True)
+    key_same = pl.all_horizontal(pl.col(k) == pl.col(k).shift(1) for k in ("agent_id", "frame", "log_id")).fill_null(False)
+    dup = core.select(key_same).to_series()
+    n_dup = int(dup.sum())
+    if n_dup == 0:  # the common case: no value comparison at all
+        return core, 0
+    rows = dup.arg_true()
+    later = core[rows]
+    earlier = core[rows - 1]
+    same = pl.DataFrame([later[c].eq_missing(earlier[c]).alias(c) for c in value_columns]).select(pl.all_horizontal(pl.all())).to_series()
+    if not same.all():
+        k = int(same.not_().arg_true()[0])
+        r, q = later.row(k, named=True), earlier.row(k, named=True)
+        first, second = sorted((int(r["line"]), int(q["line"])))
         raise InputError(path, f"conflicting rows for vehicle {r['agent_id']} in frame {r['frame']} "
-                               f"(also on line {r['_prev']})", line=int(r["line"]))
-    n_dup = int(flagged["_dup"].sum())
-    return flagged.filter(~pl.col("_dup")).drop("_dup", "_same", "_prev"), n_dup
+                               f"(also on line {first})", line=second)
+    return core.filter(~dup), n_dup
 
 
 # --------------------------------------------------------------------------------------------

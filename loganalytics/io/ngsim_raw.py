@@ -129,12 +129,19 @@ def _collapse(data: bytes) -> bytes:
     if n == 0:
         return data
     blank = (a == 32) | (a == 9)
-    prev = np.concatenate([[10], a[:-1]])  # a virtual newline before the data
-    first = blank & ~((prev == 32) | (prev == 9))
-    idx = np.arange(n)
-    nxt = np.minimum.accumulate(np.where(~blank, idx, n)[::-1])[::-1]  # next non-blank position
-    after = np.where(nxt < n, a[np.minimum(nxt, n - 1)], 10)
-    keep = ~blank | (first & (prev != 10) & (after != 10) & (after != 13))
+    prev_blank = np.empty(n, dtype=bool)
+    prev_blank[0] = False
+    prev_blank[1:] = blank[:-1]
+    next_blank = np.empty(n, dtype=bool)
+    next_blank[-1] = False
+    next_blank[:-1] = blank[1:]
+    starts = np.flatnonzero(blank & ~prev_blank)  # first blank of each run
+    ends = np.flatnonzero(blank & ~next_blank)  # last blank of each run (same count, same order)
+    before = np.where(starts > 0, a[np.maximum(starts - 1, 0)], 10)  # a virtual newline before the data
+    after = np.where(ends + 1 < n, a[np.minimum(ends + 1, n - 1)], 10)
+    inner = (before != 10) & (after != 10) & (after != 13)
+    keep = ~blank
+    keep[starts[inner]] = True
     out = a[keep].copy()
     out[out == 9] = 32
     return out.tobytes()
