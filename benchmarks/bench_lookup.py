@@ -9,7 +9,9 @@ Same table, same states, measured in the same run:
 - ours: the best of 3 warm calls (the numba kernel is compiled, and cached on disk, before timing);
   baseline: ``RegularGridInterpolator(axes, values, method="linear")`` built once, one call.
 
-Prints both times, the ratio and the max absolute difference. Never asserts a timing.
+Prints both wall times, the ratio and the max absolute difference, plus the CPU time of each (all
+threads) and the machine's load average: on a shared machine the wall ratio moves with the load,
+the CPU-time ratio much less. Never asserts a timing.
 
     python benchmarks/bench_lookup.py            # the recorded figure (about 10 s on 2 cores)
     python benchmarks/bench_lookup.py --quick    # smoke run
@@ -18,8 +20,10 @@ Prints both times, the ratio and the max absolute difference. Never asserts a ti
 from __future__ import annotations
 
 import math
+import os
 import time
 
+import numba
 import numpy as np
 from _common import comparison, emit, parser
 from scipy.interpolate import RegularGridInterpolator
@@ -49,17 +53,20 @@ def main() -> None:
     states = rng.uniform(table.lo, table.hi, size=(n, 6))
 
     table.value(states[:10])  # compile (or load the on-disk numba cache) outside the timing
-    times = []
+    times, cpu = [], []
     for _ in range(3):
-        t0 = time.perf_counter()
+        c0, t0 = time.process_time(), time.perf_counter()
         ours = table.value(states)
         times.append(time.perf_counter() - t0)
+        cpu.append(time.process_time() - c0)
     ours_s = min(times)
 
     rgi = RegularGridInterpolator(table.axes, table.values, method="linear")
-    t0 = time.perf_counter()
+    c0, t0 = time.process_time(), time.perf_counter()
     base = rgi(states)
     base_s = time.perf_counter() - t0
+    base_cpu = time.process_time() - c0
+    load = os.getloadavg()[0]
 
     diff = float(np.max(np.abs(ours.astype(np.float64) - base)))
     ratio = base_s / ours_s
@@ -67,13 +74,16 @@ def main() -> None:
     print(f"ours  ValueTable.value():          {ours_s * 1e3:9.1f} ms  (best of 3)")
     print(f"scipy RegularGridInterpolator:     {base_s * 1e3:9.1f} ms")
     print(f"ratio {ratio:.1f}x faster, max abs difference {diff:.3g}")
+    print(f"CPU time (all threads): ours {min(cpu) * 1e3:.1f} ms, scipy {base_cpu * 1e3:.1f} ms "
+          f"({base_cpu / min(cpu):.1f}x less work); {numba.get_num_threads()} numba threads, load average {load:.1f}")
     emit({
         "benchmark": "lookup",
         "quick": bool(args.quick),
         "params": {"n_states": n, "seed": args.seed, "grid": list(shape)},
         "comparisons": [comparison("value() vs RegularGridInterpolator", ratio, 20, ">=", ours_s=ours_s,
                                    baseline_s=base_s, unit="x faster", max_abs_diff=diff)],
-        "metrics": {"ours_runs_s": times, "states_per_s": n / ours_s},
+        "metrics": {"ours_runs_s": times, "states_per_s": n / ours_s, "ours_cpu_s": min(cpu), "baseline_cpu_s": base_cpu,
+                    "numba_threads": numba.get_num_threads(), "load_average_1min": load},
     }, args.json)
 
 

@@ -136,3 +136,17 @@ def test_empty_noncontiguous_and_integer_inputs():
     np.testing.assert_array_equal(table.value(wide[:, ::2]), table.value(states))
     ints = np.round(states).clip(np.ceil(table.lo), np.floor(table.hi)).astype(np.int64)
     np.testing.assert_array_equal(table.value(ints), table.value(ints.astype(np.float64)))
+
+
+def test_cell_ordered_pass_gives_identical_results():
+    table = random_table(shape=(7, 6, 3, 4, 3, 4), seed=13)
+    states = in_grid_states(table, 20_000, seed=14)
+    states[::97] = np.nan
+    states[5::89, 0] = table.hi[0] + 1.0
+    states[7::83, 1] = -1e300
+    plain = lk.lookup(table, states, order=False)
+    ordered = lk.lookup(table, states, order=True)
+    np.testing.assert_array_equal(plain[0], ordered[0])
+    np.testing.assert_array_equal(plain[1], ordered[1])
+    perm = lk._slab_order(states, table.lo, lk.grid_params(table)[4], lk.grid_params(table)[5])
+    assert np.array_equal(np.sort(perm), np.arange(len(states)))

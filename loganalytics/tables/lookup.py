@@ -3,8 +3,9 @@
 For each state the kernel locates the cell arithmetically (uniform axes: ``u = (s - lo) / h``,
 ``i = min(floor(u), n - 2)``, ``t = u - i``) and blends the cell's 64 corners (the weight of a
 corner is ``prod_d (t_d if corner_d else 1 - t_d)``, evaluated as 63 nested lerps in float64),
-in one ``prange`` pass that also writes the inside flag. No index arrays or corner gathers are materialized, which is what makes it ~30x faster
-than ``scipy.interpolate.RegularGridInterpolator`` (benchmarks/bench_lookup.py).
+in one ``prange`` pass that also writes the inside flag. No index arrays or corner gathers are
+materialized. On tables larger than the cache the states are visited grouped by their (dx, dy)
+cell (an O(N) counting sort), so neighbouring states reuse the same slabs of the table.
 
 Out-of-grid policy: a state is *inside* when all six coordinates are finite and within the
 closed grid box ``[lo, hi]``, widened by ``BOUND_RTOL`` of each axis' span so that a bound
@@ -24,6 +25,9 @@ if TYPE_CHECKING:  # pragma: no cover
 
 NDIM = 6
 BOUND_RTOL = 1e-6
+# Visit states grouped by cell when the table is larger than this and there are this many states.
+ORDER_MIN_TABLE_BYTES = 2 << 20
+ORDER_MIN_STATES = 1 << 15
 
 
 def as_states(states) -> np.ndarray:
@@ -91,10 +95,47 @@ def _blend5(v, o, s1, s2, s3, s4, s5, t1, t2, t3, t4, t5):
     return _lerp(_blend4(v, o, s2, s3, s4, s5, t2, t3, t4, t5), _blend4(v, o + s1, s2, s3, s4, s5, t2, t3, t4, t5), t1)
 
 
-@numba.njit(parallel=True, cache=True, nogil=True)
-def _lookup_kernel(states, values, lo, lo_tol, hi_tol, inv_h, nm1, strides, out_v, out_in):
+@numba.njit(cache=True, nogil=True)
+def _blend6(values, o, strides, t0, t1, t2, t3, t4, t5):
+    """The 64-corner blend of the cell at flat offset ``o`` (its own function: compiled once for
+    both state dtypes, which halves the kernels' compile time)."""
     s0, s1, s2, s3, s4, s5 = strides[0], strides[1], strides[2], strides[3], strides[4], strides[5]
-    for k in numba.prange(states.shape[0]):
+    return _lerp(_blend5(values, o, s1, s2, s3, s4, s5, t1, t2, t3, t4, t5),
+                 _blend5(values, o + s0, s1, s2, s3, s4, s5, t1, t2, t3, t4, t5), t0)
+
+
+@numba.njit(cache=True, nogil=True)
+def _slab_order(states, lo, inv_h, nm1):
+    """Permutation grouping the states by their (dx, dy) cell: a counting sort, O(N).
+
+    Consecutive states then share the table's two outermost slabs (a few hundred KiB), so the
+    corner loads hit the cache instead of main memory. Non-finite coordinates go to slab 0.
+    """
+    n = states.shape[0]
+    n_slabs = nm1[0] * nm1[1]
+    keys = np.empty(n, np.int64)
+    start = np.zeros(n_slabs + 1, np.int64)
+    for k in range(n):
+        u0 = (states[k, 0] - lo[0]) * inv_h[0]
+        u1 = (states[k, 1] - lo[1]) * inv_h[1]
+        i0 = min(max(int(u0), 0), nm1[0] - 1) if np.isfinite(u0) else 0
+        i1 = min(max(int(u1), 0), nm1[1] - 1) if np.isfinite(u1) else 0
+        keys[k] = i0 * nm1[1] + i1
+        start[keys[k] + 1] += 1
+    for b in range(n_slabs):
+        start[b + 1] += start[b]
+    order = np.empty(n, np.int64)
+    for k in range(n):
+        order[start[keys[k]]] = k
+        start[keys[k]] += 1
+    return order
+
+
+@numba.njit(parallel=True, cache=True, nogil=True)
+def _lookup_kernel(states, order, values, lo, lo_tol, hi_tol, inv_h, nm1, strides, out_v, out_in):
+    s0, s1, s2, s3, s4, s5 = strides[0], strides[1], strides[2], strides[3], strides[4], strides[5]
+    for j in numba.prange(states.shape[0]):
+        k = order[j]
         ok0, i0, t0 = _locate(states[k, 0], lo[0], lo_tol[0], hi_tol[0], inv_h[0], nm1[0])
         ok1, i1, t1 = _locate(states[k, 1], lo[1], lo_tol[1], hi_tol[1], inv_h[1], nm1[1])
         ok2, i2, t2 = _locate(states[k, 2], lo[2], lo_tol[2], hi_tol[2], inv_h[2], nm1[2])
@@ -106,8 +147,7 @@ def _lookup_kernel(states, values, lo, lo_tol, hi_tol, inv_h, nm1, strides, out_
             out_in[k] = False
             continue
         o = i0 * s0 + i1 * s1 + i2 * s2 + i3 * s3 + i4 * s4 + i5 * s5
-        out_v[k] = _lerp(_blend5(values, o, s1, s2, s3, s4, s5, t1, t2, t3, t4, t5),
-                         _blend5(values, o + s0, s1, s2, s3, s4, s5, t1, t2, t3, t4, t5), t0)
+        out_v[k] = _blend6(values, o, strides, t0, t1, t2, t3, t4, t5)
         out_in[k] = True
 
 
@@ -156,14 +196,22 @@ def _gradient_kernel(states, values, lo, lo_tol, hi_tol, inv_h, nm1, strides, ou
             out_g[k, d] = g[d] * inv_h[d]
 
 
-def lookup(table: "ValueTable", states) -> tuple[np.ndarray, np.ndarray]:
-    """(N,6) -> (values (N,) float32, inside (N,) bool); NaN value where not inside."""
+def lookup(table: "ValueTable", states, order: bool | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """(N,6) -> (values (N,) float32, inside (N,) bool); NaN value where not inside.
+
+    ``order`` visits the states grouped by (dx, dy) cell (:func:`_slab_order`); the results are
+    identical either way. Default: on when the table outgrows the cache and N is large.
+    """
     states = as_states(states)
     lo, _, lo_tol, hi_tol, inv_h, nm1, strides, flat = grid_params(table)
-    out_v = np.empty(states.shape[0], dtype=np.float32)
-    out_in = np.empty(states.shape[0], dtype=np.bool_)
-    if states.shape[0]:
-        _lookup_kernel(states, flat, lo, lo_tol, hi_tol, inv_h, nm1, strides, out_v, out_in)
+    n = states.shape[0]
+    out_v = np.empty(n, dtype=np.float32)
+    out_in = np.empty(n, dtype=np.bool_)
+    if order is None:
+        order = table.values.nbytes > ORDER_MIN_TABLE_BYTES and n >= ORDER_MIN_STATES
+    if n:
+        perm = _slab_order(states, lo, inv_h, nm1) if order else np.arange(n)
+        _lookup_kernel(states, perm, flat, lo, lo_tol, hi_tol, inv_h, nm1, strides, out_v, out_in)
     return out_v, out_in
 
 
