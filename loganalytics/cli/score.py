@@ -31,9 +31,6 @@ def _progress_reporter(console):
         elif event == "plan":
             bar.update(state["task"], total=max(1, info["n_chunks"]),
                        description=f"log {info['index'] + 1} {Path(info['path']).name}: scoring")
-        elif event == "reuse":
-            bar.update(state["task"], total=1, completed=1, pairs=info["pairs"],
-                       description=f"log {info['index'] + 1} {Path(info['path']).name}: unchanged, reused")
         elif event == "chunk":
             task = state["task"]
             pairs = bar.tasks[task].fields["pairs"] + info["pairs"]
@@ -57,12 +54,8 @@ def register(app: typer.Typer) -> None:
                                                             "contenders to this .parquet."),
         cluster: str = typer.Option(None, "--cluster", help="Score on a dask cluster: local:N (N worker processes here) "
                                                            "or a scheduler address tcp://host:port; same output."),
-        resume: bool = typer.Option(False, "--resume", help="Copy logs already scored in --out (same content hash, "
-                                                           "tables, tool version) instead of re-scoring them."),
     ) -> None:
         """Score every ordered vehicle pair of every frame under each concept's value table."""
-        from functools import partial
-
         from rich.console import Console
 
         from loganalytics import score
@@ -75,11 +68,10 @@ def register(app: typer.Typer) -> None:
                 raise InputError(target, "is a directory; give a .parquet file name")
         console = Console(stderr=True)
         bar, report = _progress_reporter(console)
-        notify = lambda msg: console.print(msg, markup=False, highlight=False)  # noqa: E731
-        write = partial(score.write_scored, resume=resume, notify=notify)
+        write = score.write_scored
         if cluster is not None:  # see docs/perf.md
-            if resume:
-                raise InputError(None, "--resume is not available with --cluster yet; score locally to resume")
+            from functools import partial
+
             from loganalytics import distributed
 
             write = partial(distributed.write_scored, cluster=cluster)
