@@ -332,13 +332,13 @@ def _import(path: Path, fmt: str):
     return io.import_log(path, format=fmt)
 
 
-def log_record(path: Path, imported, format: str, log_ids: Sequence[str]) -> dict[str, Any]:
+def log_record(path: Path, imported, format: str, log_ids: Sequence[str], sha256: str | None = None) -> dict[str, Any]:
     """What the scored file records about one input file (``pair_states`` is filled in while scoring)."""
     meta = dict(imported.meta or {})
     return {
         "source": str(Path(path).resolve()),
         "format": meta.get("format", meta.get("detected_format", format)),
-        "sha256": content_sha256(path),
+        "sha256": sha256 or content_sha256(path),
         "log_ids": list(log_ids),
         "agent_rows": int(imported.frame.height),
         "pair_states": 0,
@@ -347,29 +347,50 @@ def log_record(path: Path, imported, format: str, log_ids: Sequence[str]) -> dic
 
 
 def iter_scored(paths: Sequence[str | os.PathLike], tables: Mapping[str, "ValueTable"], *, format: str = "auto",
-                chunk_frames: int = DEFAULT_CHUNK_FRAMES, window=None,
-                progress: Progress | None = None) -> Iterator[tuple[dict[str, Any], pl.DataFrame | None]]:
+                chunk_frames: int = DEFAULT_CHUNK_FRAMES, window=None, progress: Progress | None = None,
+                previous: "PreviousScores | None" = None) -> Iterator[tuple[dict[str, Any], pl.DataFrame | None]]:
     """Import, chunk and score each log in turn.
 
     Yields ``(log_record, scored_chunk)`` for every non-empty chunk and, once a log is done,
     ``(log_record, None)`` with the record complete (source, detected format, sha256, log ids,
-    row and pair counts, the importer's metadata).
+    row and pair counts, the importer's metadata). With ``previous``, a file whose content hash
+    was already scored there (same tables, tool version, concepts and window) is not imported:
+    its stored chunks are yielded instead.
     """
     if window is None:
         window = pair_window(tables)
     seen: dict[str, Path] = {}
-    for index, raw in enumerate(paths):
-        path = Path(raw)
-        if progress:
-            progress("log", {"index": index, "n_logs": len(paths), "path": str(path)})
-        imported = _import(path, format)
-        frame = imported.frame
-        log_ids = sorted(str(x) for x in frame.get_column("log_id").unique().to_list()) if frame.height else []
+
+    def claim(path: Path, log_ids: Sequence[str]) -> None:
         for lid in log_ids:
             if lid in seen:
                 raise InputError(path, f"log_id {lid!r} is also in {seen[lid]}; score each log once")
             seen[lid] = path
-        record = log_record(path, imported, format, log_ids)
+
+    for index, raw in enumerate(paths):
+        path = Path(raw)
+        if progress:
+            progress("log", {"index": index, "n_logs": len(paths), "path": str(path)})
+        sha = None
+        if previous is not None:
+            if not path.exists():
+                raise InputError(path, "no such file")
+            sha = content_sha256(path)
+            stored = previous.record(sha)
+            if stored is not None:
+                record = {**stored, "source": str(path.resolve())}
+                claim(path, record["log_ids"])
+                if progress:
+                    progress("reuse", {"index": index, "path": str(path), "pairs": record["pair_states"]})
+                for chunk in previous.chunks(record["log_ids"]):
+                    yield record, chunk
+                yield record, None
+                continue
+        imported = _import(path, format)
+        frame = imported.frame
+        log_ids = sorted(str(x) for x in frame.get_column("log_id").unique().to_list()) if frame.height else []
+        claim(path, log_ids)
+        record = log_record(path, imported, format, log_ids, sha)
         ordered = order_for_chunks(frame)
         plan = plan_chunks(ordered, chunk_frames)
         if progress:
@@ -439,25 +460,31 @@ def _empty_scored(tables, window) -> pl.DataFrame:
 def write_scored(paths: Sequence[str | os.PathLike], out: str | os.PathLike, tables_dir=None,
                  concepts: Sequence[str] | None = None, format: str = "auto",
                  chunk_frames: int = DEFAULT_CHUNK_FRAMES, window=None, per_ego: str | os.PathLike | None = None,
-                 progress: Progress | None = None) -> dict[str, Any]:
+                 progress: Progress | None = None, resume: bool = False, notify=None) -> dict[str, Any]:
     """Score logs into one parquet file, chunk by chunk; returns the metadata written.
 
     The file appears atomically (temporary file + rename) and only when every log scored;
     rows are sorted by ``log_id, frame, ego_id, other_id`` whatever the order of ``paths``.
     Data pages carry CRC checksums, verified by :func:`read_scored`. With ``per_ego``, the
     :func:`ego_safety` summary is written alongside (per chunk, so it costs no extra pass).
+    With ``resume``, logs whose content was already scored in an existing ``out`` with the same
+    tables, tool version, concepts and window are copied from it instead of re-scored; the result
+    equals a fresh run. ``notify`` gets one line when the existing file cannot be reused.
     """
     out = Path(out)
     directory, tables = select_tables(tables_dir, concepts)
     window = pair_window(tables) if window is None else window
     logs: list[dict[str, Any]] = []
     with contextlib.ExitStack() as stack:
+        previous = None
+        if resume and out.exists():
+            previous = stack.enter_context(PreviousScores.open(out, tables, window, notify))
         writers = [_ChunkWriter(stack.enter_context(atomic_path(out)))]
         if per_ego is not None:
             writers.append(_ChunkWriter(stack.enter_context(atomic_path(per_ego))))
         try:
             for record, scored in iter_scored(paths, tables, format=format, chunk_frames=chunk_frames,
-                                              window=window, progress=progress):
+                                              window=window, progress=progress, previous=previous):
                 if scored is None:
                     logs.append(record)
                     continue
@@ -490,6 +517,76 @@ def save_scored(scored: pl.DataFrame, meta: Mapping[str, Any], out: str | os.Pat
             writer.abort()
             raise
     return out
+
+
+class PreviousScores:
+    """An existing scored file that ``--resume`` may copy logs from (row groups hold one log each)."""
+
+    def __init__(self, path: Path, meta: Mapping[str, Any]):
+        import pyarrow.parquet as pq
+
+        self.path, self.meta = path, meta
+        self._file = pq.ParquetFile(path, page_checksum_verification=True)
+        self._by_sha = {}
+        for record in meta.get("logs", []):
+            self._by_sha.setdefault(record.get("sha256"), record)
+        self._groups: dict[str, list[int]] = {}
+        for i in range(self._file.metadata.num_row_groups):
+            ids = self._file.read_row_group(i, columns=["log_id"]).column("log_id").unique().to_pylist()
+            if len(ids) != 1:
+                raise InputError(path, "cannot resume: a row group spans several logs (not written by score)")
+            self._groups.setdefault(str(ids[0]), []).append(i)
+
+    @classmethod
+    @contextlib.contextmanager
+    def open(cls, path: Path, tables: Mapping[str, "ValueTable"], window, notify=None):
+        """The file as a source of reusable logs, or ``None`` (with a notice) when it was made differently."""
+        from loganalytics import __version__
+
+        try:
+            meta = read_scored_metadata(path)
+        except InputError as exc:
+            if notify:
+                notify(f"note: --resume cannot reuse {path.name} ({exc.message}); scoring every log")
+            yield None
+            return
+        (dx_lo, dx_hi), (dy_lo, dy_hi) = window
+        reasons = []
+        if meta.get("tool_version") != __version__:
+            reasons.append(f"tool version {meta.get('tool_version')} != {__version__}")
+        if meta.get("concepts") != list(tables):
+            reasons.append(f"concepts {meta.get('concepts')} != {list(tables)}")
+        elif any(meta["tables"].get(c, {}).get("checksum") != t.checksum for c, t in tables.items()):
+            reasons.append("other value tables (checksums differ)")
+        if meta.get("window") != {"dx": [dx_lo, dx_hi], "dy": [dy_lo, dy_hi]}:
+            reasons.append("another pair window")
+        if reasons:
+            if notify:
+                notify(f"note: --resume cannot reuse {path.name}: {'; '.join(reasons)}; scoring every log")
+            yield None
+            return
+        previous = cls(path, meta)
+        try:
+            yield previous
+        finally:
+            previous._file.close()
+
+    def record(self, sha256: str) -> dict[str, Any] | None:
+        """The stored record of a file with this content hash, if it was scored here."""
+        record = self._by_sha.get(sha256)
+        return None if record is None else dict(record)
+
+    def chunks(self, log_ids: Sequence[str]) -> Iterator[pl.DataFrame]:
+        """The stored rows of these logs, one row group at a time."""
+        import pyarrow as pa
+
+        for lid in log_ids:
+            for i in self._groups.get(lid, []):
+                try:
+                    group = self._file.read_row_group(i)
+                except (pa.ArrowException, OSError) as exc:
+                    raise InputError(self.path, f"cannot resume from a corrupt file ({' '.join(str(exc).split())[:120]})") from None
+                yield pl.from_arrow(group.replace_schema_metadata(None))
 
 
 class _ChunkWriter:
@@ -623,7 +720,7 @@ def check_tables_match(path: str | os.PathLike, meta: Mapping[str, Any],
 
 
 __all__ = [
-    "Chunk", "DEFAULT_CHUNK_FRAMES", "KEY_COLUMNS", "METADATA_KEY", "SCORED_FORMAT", "SCORED_FORMAT_VERSION",
+    "Chunk", "DEFAULT_CHUNK_FRAMES", "KEY_COLUMNS", "METADATA_KEY", "PreviousScores", "SCORED_FORMAT", "SCORED_FORMAT_VERSION",
     "STATE_COLUMNS", "check_tables_match", "chunk_rows", "content_sha256", "ego_safety", "inside_column",
     "is_key_sorted", "iter_scored", "joint_states", "order_for_chunks", "pair_window", "plan_chunks", "read_scored",
     "read_scored_metadata", "save_scored", "score_chunk", "score_frame", "score_logs", "score_pairs", "scored_metadata",

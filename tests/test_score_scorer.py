@@ -220,3 +220,32 @@ def test_key_order_check_and_null_states():
     assert states.flags.c_contiguous and states.shape == (5, 6) and np.isnan(states[1, 3])
     scored = score.score_pairs(pair_frame, {"wc-hj": l_table()})
     assert scored["inside_wc_hj"][1] is False and scored["value_wc_hj"][1] is None
+
+
+def test_resume_reuses_unchanged_logs_and_rescores_changed_ones(tmp_path):
+    tdir = tables_dir(tmp_path / "tables")
+    a = frame_file(tmp_path / "a.parquet", agent_frame(seed=31, log_id="a"))
+    b = frame_file(tmp_path / "b.parquet", agent_frame(seed=32, log_id="b"))
+    out = tmp_path / "s.parquet"
+    score.write_scored([a, b], out, tables_dir=tdir, chunk_frames=9)
+    events = []
+    frame_file(b, agent_frame(seed=33, log_id="b"))  # b changes, a does not
+    score.write_scored([a, b], out, tables_dir=tdir, chunk_frames=9, resume=True,
+                       progress=lambda e, info: events.append((e, info.get("path"))))
+    assert ("reuse", str(a)) in events and ("reuse", str(b)) not in events
+    fresh = tmp_path / "fresh.parquet"
+    score.write_scored([a, b], fresh, tables_dir=tdir, chunk_frames=9)
+    got, got_meta = score.read_scored(out)
+    want, want_meta = score.read_scored(fresh)
+    assert got.equals(want) and got_meta == want_meta
+    # other tables: nothing is reused, with a notice
+    other = tmp_path / "other"
+    other.mkdir()
+    from loganalytics.tables import save
+    for c in CONCEPTS:
+        save(l_table(c, 0.7), other)
+    events.clear()
+    notes = []
+    score.write_scored([a, b], out, tables_dir=other, resume=True, notify=notes.append,
+                       progress=lambda e, info: events.append(e))
+    assert "reuse" not in events and len(notes) == 1 and "checksums differ" in notes[0]
