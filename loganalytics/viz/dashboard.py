@@ -60,7 +60,7 @@ PANEL_OPTIONS: dict[str, dict[str, Any]] = {
                     "resolution": {"type": "array", "items": {"type": "integer", "minimum": 5, "maximum": 1001},
                                    "minItems": 2, "maxItems": 2}, **_AXIS},
     "top_egos": {"n": {"type": "integer", "minimum": 1, "maximum": 200}, "concept": {"type": "string"}, **_AXIS},
-    "breakdown": {"by": {"enum": ["lane_relation", "ego_lane", "other_lane"]}, **_AXIS},
+    "breakdown": {"by": {"enum": ["lane_relation", "ego_lane", "other_lane", "log_id"]}, **_AXIS},
 }
 _DEFAULT_PALETTE = ["#d62728", "#1f77b4", "#2ca02c", "#9467bd", "#ff7f0e", "#8c564b"]
 
