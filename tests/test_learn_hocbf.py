@@ -195,3 +195,21 @@ def test_minibatch_fit_runs_and_is_seeded():
     b = learn.fit(states, u_a, seed=5, **kw)
     np.testing.assert_array_equal(a.loss_history, b.loss_history)
     assert a.params["training"]["batch_size"] == 32
+
+
+@pytest.mark.parametrize("family,p", [("linear", [[0.7], [1.3]]), ("power", [[0.54, 1.16], [0.68, 1.11]]),
+                                      ("lc", [[0.5, 1.0, 2.0, 0.1], [0.3, 0.2, 1.5, 0.05]])])
+def test_precomputed_jet_matches_the_general_psi_chain(family, p):
+    """The relative-degree-2 fast path equals hocbf.constraint_terms, for the pair with a contender."""
+    rng = np.random.default_rng(7)
+    lo = np.array([-20, -8, -0.4, 0.5, -0.4, 0.5])
+    hi = np.array([20, 8, 0.4, 30, 0.4, 30])
+    states = rng.uniform(lo, hi, (256, 6)).astype(np.float32)
+    u_a = rng.uniform(-1, 1, (256, 2)).astype(np.float32)
+    system, barrier = hocbf.pairwise_system(), hocbf.pairwise_barrier()
+    batch, _ = learn.make_batch(states, u_a, system=system, u_b=("box", [-0.05, -6.0], [0.05, 4.0]))
+    p = jnp.asarray(p, jnp.float32)
+    r0, psi0 = learn.sample_terms(p, batch, barrier, system, family)
+    r1, psi1 = learn.sample_terms(p, learn.prepare(batch, barrier, system, 2), barrier, system, family)
+    np.testing.assert_allclose(np.asarray(psi1), np.asarray(psi0), rtol=1e-4, atol=1e-4 * float(np.abs(psi0).max()))
+    np.testing.assert_allclose(np.asarray(r1), np.asarray(r0), rtol=1e-4, atol=1e-4 * float(np.abs(r0).max()))

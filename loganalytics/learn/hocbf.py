@@ -156,17 +156,61 @@ def _alphas(family: AlphaFamily, p):
     return [functools.partial(family.fn, p[i]) for i in range(p.shape[0])]
 
 
+def lie_jet(states, barrier: StateFn, system: ControlAffineSystem) -> dict[str, jax.Array]:
+    """The parameter-free Lie derivatives a relative-degree-2 constraint is made of, per sample.
+
+    ``b, Lf b, Lf^2 b`` (N,), ``Lg b, Lg Lf b`` (N, m), ``Lh b, Lh Lf b`` (N, m_B). With them,
+    ``psi_1 = Lf b + alpha_1(b)``, ``G = Lg Lf b + alpha_1'(b) Lg b``, ``H = Lh Lf b + alpha_1'(b) Lh b``,
+    ``c = Lf^2 b + alpha_1'(b) Lf b + alpha_2(psi_1)``: exactly :func:`loganalytics.hocbf.constraint_terms`
+    for ``m = 2``, but the autodiff through the barrier runs once instead of at every step.
+    """
+    lf = core.lie_derivative(barrier, system.f)
+
+    def one(x):
+        b, db = jax.value_and_grad(barrier)(x)
+        lfb, dlfb = jax.value_and_grad(lf)(x)
+        fx, gx = system.f(x), system.g(x)
+        hx = system.h(x) if system.h is not None else jnp.zeros((x.shape[0], 0), x.dtype)
+        return {"b": b, "lfb": lfb, "lf2b": dlfb @ fx, "lgb": db @ gx, "lglfb": dlfb @ gx, "lhb": db @ hx,
+                "lhlfb": dlfb @ hx}
+
+    return jax.jit(jax.vmap(one))(jnp.asarray(states))
+
+
+def prepare(batch: Mapping[str, Any], barrier: StateFn, system: ControlAffineSystem, degree: int) -> dict:
+    """Add the :func:`lie_jet` to a batch when ``degree == 2`` (the fast path); else return it as is."""
+    if degree != 2 or "jet" in batch:
+        return dict(batch)
+    return dict(batch) | {"jet": lie_jet(batch["states"], barrier, system)}
+
+
 def sample_terms(p, batch: Mapping[str, Any], barrier: StateFn, system: ControlAffineSystem, family):
     """Per-sample constraint value ``r`` (N,) and effective CBF ``psi_{m-1}`` (N,) for constrained
-    parameters ``p`` (m, n_params), with the contender at its worst case in each sample's interval."""
+    parameters ``p`` (m, n_params), with the contender at its worst case in each sample's interval.
+
+    Uses the batch's precomputed ``jet`` (see :func:`prepare`) when present, else differentiates
+    the psi chain of any relative degree at every call.
+    """
     fam = _family(family)
     alphas = _alphas(fam, p)
+    lo, hi, u_a = batch["u_b_lo"], batch["u_b_hi"], batch["u_a"]
+    if "jet" in batch:
+        if p.shape[0] != 2:
+            raise ValueError(f"the batch's jet is for relative degree 2, got {p.shape[0]} alpha rows")
+        j = batch["jet"]
+        a1, da1 = jax.vmap(jax.value_and_grad(alphas[0]))(j["b"])
+        psi = j["lfb"] + a1
+        G = j["lglfb"] + da1[:, None] * j["lgb"]
+        H = j["lhlfb"] + da1[:, None] * j["lhb"]
+        c = j["lf2b"] + da1 * j["lfb"] + alphas[1](psi)
+        r = jnp.sum(G * u_a, axis=1) + jnp.sum(H * worst_case_contender(H, lo, hi), axis=1) + c
+        return r, psi
 
     def one(x, u_a, lo, hi):
         G, H, c, psi = core.constraint_terms(x, barrier, system, alphas)
         return G @ u_a + H @ worst_case_contender(H, lo, hi) + c, psi
 
-    return jax.vmap(one)(batch["states"], batch["u_a"], batch["u_b_lo"], batch["u_b_hi"])
+    return jax.vmap(one)(batch["states"], u_a, lo, hi)
 
 
 def loss_terms(r, psi, w_pos, w_neg, betas):
@@ -319,6 +363,7 @@ def fit_many(
             raise ValueError(f"betas must be 5 non-negative numbers, got {c['betas']}")
         if not (math.isfinite(float(c["lr"])) and float(c["lr"]) > 0):
             raise ValueError(f"lr must be positive, got {c['lr']}")
+    batch = prepare(batch, barrier, system, degree)
     chunk = min(chunk, steps)
     runner, init_state = _chunk_runner(barrier, system, fam.name, chunk, batch_size)
 
@@ -442,27 +487,32 @@ def _progress_bar():
 
 
 def evaluate(params: Mapping[str, Any], states, u_a, *, barrier: StateFn, system: ControlAffineSystem, u_b=None,
-             betas: Sequence[float] | None = None) -> dict[str, Any]:
+             betas: Sequence[float] | None = None, atol: float = 1e-3) -> dict[str, Any]:
     """How well a parameter mapping explains demonstrations (contender as in :func:`fit`).
 
-    Returns JSON-ready floats: ``n``, ``frac_constraint_satisfied`` (r >= 0),
-    ``frac_psi_nonneg`` (effective CBF >= 0), ``frac_both``, ``median_slack``/``min_slack``/
-    ``p05_slack`` (quantiles of r), ``median_psi``, ``min_psi``, the contender mode and, when
-    ``betas`` is given, the loss.
+    Returns JSON-ready numbers: ``n``, the contender mode, ``frac_constraint_satisfied``
+    (``r >= -atol``; demonstrations on the constraint boundary sit at ``r = 0`` up to float32
+    rounding), ``frac_constraint_strict`` (``r >= 0``), ``frac_psi_nonneg`` (effective CBF
+    ``>= -atol``), ``frac_both``, ``median_slack``/``min_slack``/``p05_slack`` (quantiles of r),
+    ``median_psi``/``min_psi`` and, when ``betas`` is given, the loss (``loss``).
     """
     fam = core.alpha_family(params["family"])
     batch, mode = make_batch(states, u_a, system=system, u_b=u_b)
     m = sum(1 for k in params if k.startswith("alpha") and k[5:].isdigit())
     valid = core.validate_params(params, degree=m)
     p = jnp.asarray([valid[f"alpha{i}"] for i in range(1, m + 1)], jnp.float32)
-    r, psi = _terms_jit(barrier, system, fam.name)(p, batch)
-    r, psi = np.asarray(r, np.float64), np.asarray(psi, np.float64)
+    batch = prepare(batch, barrier, system, m)
+    r_j, psi_j = _terms_jit(barrier, system, fam.name)(p, batch)
+    r, psi = np.asarray(r_j, np.float64), np.asarray(psi_j, np.float64)
+    ok_r, ok_psi = r >= -atol, psi >= -atol
     out = {
         "n": int(r.size),
         "contender": mode,
-        "frac_constraint_satisfied": float(np.mean(r >= 0)),
-        "frac_psi_nonneg": float(np.mean(psi >= 0)),
-        "frac_both": float(np.mean((r >= 0) & (psi >= 0))),
+        "atol": float(atol),
+        "frac_constraint_satisfied": float(np.mean(ok_r)),
+        "frac_constraint_strict": float(np.mean(r >= 0)),
+        "frac_psi_nonneg": float(np.mean(ok_psi)),
+        "frac_both": float(np.mean(ok_r & ok_psi)),
         "median_slack": float(np.median(r)),
         "min_slack": float(np.min(r)),
         "p05_slack": float(np.quantile(r, 0.05)),
@@ -470,8 +520,9 @@ def evaluate(params: Mapping[str, Any], states, u_a, *, barrier: StateFn, system
         "min_psi": float(np.min(psi)),
     }
     if betas is not None:
-        raw = AlphaFamily.unconstrain(p)
-        out["loss"] = float(jax.jit(hocbf_loss, static_argnums=(2, 3, 4))(raw, batch, barrier, system, fam.name, jnp.asarray(betas)))
+        betas = jnp.asarray(betas, jnp.float32)
+        data = loss_terms(r_j, psi_j, batch["w_pos"], batch["w_neg"], betas)
+        out["loss"] = float(data + betas[4] * jnp.sum(p**2))
     return out
 
 
