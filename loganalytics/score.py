@@ -123,9 +123,22 @@ def score_pairs(pairs: pl.DataFrame, tables: Mapping[str, "ValueTable"]) -> pl.D
     return out.with_columns(exprs).select(ordered)
 
 
-def score_chunk(frame_chunk: pl.DataFrame, tables: Mapping[str, "ValueTable"], window=None) -> pl.DataFrame:
+def lane_adjacency(import_meta: Mapping[str, Any] | None) -> dict[str, str] | None:
+    """``{log_id: site}`` for the logs whose site the importer knew (its lane adjacency), else None.
+
+    Passed to :func:`loganalytics.pairs.extract_pairs` so that ``lane_relation`` follows the
+    site's lane layout (e.g. I-80's on-ramp) instead of "ids differ by one".
+    """
+    logs = (import_meta or {}).get("logs") or {}
+    sites = {str(lid): info["site"] for lid, info in logs.items() if isinstance(info, Mapping) and info.get("site")}
+    return sites or None
+
+
+def score_chunk(frame_chunk: pl.DataFrame, tables: Mapping[str, "ValueTable"], window=None,
+                adjacency: Mapping[str, str] | None = None) -> pl.DataFrame:
     """Score the agent rows of whole frames: pairs within ``window`` (default: the tables'), sorted by key.
 
+    ``adjacency`` (:func:`lane_adjacency` of the import metadata) decides ``lane_relation``.
     Pure: the result depends only on the arguments, so chunks can run on any worker and in any
     order; concatenating the chunks of a log in frame order gives the log's scored frame.
     """
@@ -133,7 +146,7 @@ def score_chunk(frame_chunk: pl.DataFrame, tables: Mapping[str, "ValueTable"], w
 
     if window is None:
         window = pair_window(tables)
-    pair_frame = pairs_mod.extract_pairs(frame_chunk, window=window)
+    pair_frame = pairs_mod.extract_pairs(frame_chunk, window=window, adjacency=adjacency)
     if not is_key_sorted(pair_frame):  # extract_pairs sorts already; moving every column again is costly
         pair_frame = pair_frame.sort(list(KEY_COLUMNS))
     return score_pairs(pair_frame, tables)
@@ -151,14 +164,14 @@ def is_key_sorted(frame: pl.DataFrame) -> bool:
 
 
 def score_frame(frame: pl.DataFrame, tables: Mapping[str, "ValueTable"], window=None,
-                chunk_frames: int = DEFAULT_CHUNK_FRAMES) -> pl.DataFrame:
+                chunk_frames: int = DEFAULT_CHUNK_FRAMES, adjacency: Mapping[str, str] | None = None) -> pl.DataFrame:
     """Score a whole agent-state frame in memory (all its logs); see the module docstring for columns."""
     if window is None:
         window = pair_window(tables)
     ordered = order_for_chunks(frame)
-    parts = [score_chunk(chunk_rows(ordered, c), tables, window) for c in plan_chunks(ordered, chunk_frames)]
+    parts = [score_chunk(chunk_rows(ordered, c), tables, window, adjacency) for c in plan_chunks(ordered, chunk_frames)]
     if not parts:  # no agent rows: the schema of an empty pair frame
-        return score_chunk(frame.head(0), tables, window)
+        return score_chunk(frame.head(0), tables, window, adjacency)
     return pl.concat(parts, how="vertical")
 
 
@@ -391,12 +404,13 @@ def iter_scored(paths: Sequence[str | os.PathLike], tables: Mapping[str, "ValueT
         log_ids = sorted(str(x) for x in frame.get_column("log_id").unique().to_list()) if frame.height else []
         claim(path, log_ids)
         record = log_record(path, imported, format, log_ids, sha)
+        adjacency = lane_adjacency(imported.meta)
         ordered = order_for_chunks(frame)
         plan = plan_chunks(ordered, chunk_frames)
         if progress:
             progress("plan", {"index": index, "n_chunks": len(plan), "path": str(path)})
         for chunk in plan:
-            scored = score_chunk(chunk_rows(ordered, chunk), tables, window)
+            scored = score_chunk(chunk_rows(ordered, chunk), tables, window, adjacency)
             record["pair_states"] += scored.height
             if progress:
                 progress("chunk", {"index": index, "chunk": chunk, "pairs": scored.height})
@@ -722,7 +736,7 @@ def check_tables_match(path: str | os.PathLike, meta: Mapping[str, Any],
 __all__ = [
     "Chunk", "DEFAULT_CHUNK_FRAMES", "KEY_COLUMNS", "METADATA_KEY", "PreviousScores", "SCORED_FORMAT", "SCORED_FORMAT_VERSION",
     "STATE_COLUMNS", "check_tables_match", "chunk_rows", "content_sha256", "ego_safety", "inside_column",
-    "is_key_sorted", "iter_scored", "joint_states", "order_for_chunks", "pair_window", "plan_chunks", "read_scored",
+    "is_key_sorted", "iter_scored", "lane_adjacency", "joint_states", "order_for_chunks", "pair_window", "plan_chunks", "read_scored",
     "read_scored_metadata", "save_scored", "score_chunk", "score_frame", "score_logs", "score_pairs", "scored_metadata",
     "scored_suffixes", "select_tables", "suffix", "unsafe_column", "value_column", "write_scored",
 ]

@@ -249,3 +249,17 @@ def test_resume_reuses_unchanged_logs_and_rescores_changed_ones(tmp_path):
     score.write_scored([a, b], out, tables_dir=other, resume=True, notify=notes.append,
                        progress=lambda e, info: events.append(e))
     assert "reuse" not in events and len(notes) == 1 and "checksums differ" in notes[0]
+
+
+def test_lane_relation_follows_the_site_layout_from_the_import_metadata():
+    frame = agent_frame(n_agents=2, n_frames=3, seed=40).with_columns(
+        pl.when(pl.col("agent_id") == 1).then(7).otherwise(9).alias("lane"),
+        pl.when(pl.col("agent_id") == 1).then(0.0).otherwise(-3.0).alias("y"),
+        pl.lit(10.0).alias("speed"), (pl.col("agent_id") * 5.0 + pl.col("frame")).alias("x"))
+    assert score.lane_adjacency({"logs": {"syn": {"site": "i-80"}}}) == {"syn": "i-80"}
+    assert score.lane_adjacency({"logs": {"syn": {"site": None}}}) is None and score.lane_adjacency(None) is None
+    tables = {"wc-hj": l_table()}
+    generic = score.score_frame(frame, tables)
+    site = score.score_frame(frame, tables, adjacency={"syn": "i-80"})
+    assert generic.height == site.height == 6
+    assert set(generic["lane_relation"]) == {"other"} and set(site["lane_relation"]) == {"adjacent"}  # I-80: 7 | 9
