@@ -129,7 +129,8 @@ def dedupe(path: Path, core: pl.DataFrame, value_columns: Sequence[str]) -> tupl
     for one (vehicle, frame) that differs in any value is an error naming both lines."""
     bounds = core.select(pl.min_horizontal(pl.col("agent_id").min(), pl.col("frame").min()).alias("lo"),
                          pl.max_horizontal(pl.col("agent_id").max(), pl.col("frame").max()).alias("hi")).row(0)
-    if core["log_id"].n_unique() == 1 and bounds[0] is not None and bounds[0] >= 0 and bounds[1] < 2**31:
+    one_log = core.height == 0 or core.select((pl.col("log_id") == pl.col("log_id").first()).all()).item()
+    if one_log and bounds[0] is not None and bounds[0] >= 0 and bounds[1] < 2**31:
         # one log, ids that fit 31 bits: one packed int64 key (rows with equal keys are compared
         # below whatever their order, so the sort need not be stable)
         core = core.sort(pl.col("agent_id") * (1 << 32) + pl.col("frame"))

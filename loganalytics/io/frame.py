@@ -113,13 +113,9 @@ def validate_frame(frame: pl.DataFrame, source: str | Path | None = None) -> pl.
 
 
 def frame_summary(frame: pl.DataFrame) -> dict[str, Any]:
-    """Counts for messages and metadata: rows, agents (per log), logs, frames."""
-    return {
-        "rows": frame.height,
-        "n_logs": frame["log_id"].n_unique(),
-        "agents": frame.select(pl.struct("log_id", "agent_id").n_unique()).item(),
-        "frames": frame.select(pl.struct("log_id", "frame").n_unique()).item(),
-    }
+    """Counts for messages and metadata: rows, agents (per log), logs, frames (per log)."""
+    per_log = frame.group_by("log_id").agg(pl.col("agent_id").n_unique().alias("a"), pl.col("frame").n_unique().alias("f"))
+    return {"rows": frame.height, "n_logs": per_log.height, "agents": int(per_log["a"].sum()), "frames": int(per_log["f"].sum())}
 
 
 def _json_default(obj: Any) -> Any:
