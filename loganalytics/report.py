@@ -170,6 +170,9 @@ def write_report(scored_path: str | os.PathLike, out_dir: str | os.PathLike, tab
     out_dir = Path(out_dir)
     _check_replaceable(out_dir)
     with atomic_dir(out_dir) as tmp:
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(tmp, 0o777 & ~umask)  # mkdtemp makes it private; a report is an ordinary directory
         (tmp / "percentiles.csv").write_text(_csv(percentiles), encoding="utf-8")
         (tmp / "percentiles.md").write_text(percentiles_markdown(percentiles, labels), encoding="utf-8")
         (tmp / "confusion.csv").write_text(_csv(table_confusion), encoding="utf-8")
