@@ -29,6 +29,8 @@ from __future__ import annotations
 
 import hashlib
 import math
+import zipfile
+import zlib
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -182,7 +184,7 @@ def read_npz(path: str | Path) -> list[Trial]:
         raise
     except ValueError as exc:  # object arrays need pickle: refused
         raise InputError(path, f"unreadable NPZ ({' '.join(str(exc).split())})") from None
-    except (OSError, EOFError, KeyError) as exc:
+    except (OSError, EOFError, KeyError, zipfile.BadZipFile, zlib.error, NotImplementedError) as exc:  # corrupt zip
         raise InputError(path, f"not a readable NPZ archive ({exc.__class__.__name__}: {' '.join(str(exc).split())})") from None
     n = len(names)
     for key, arr in (("car1", car1), ("car2", car2)):
