@@ -146,14 +146,14 @@ def read_jld(path: str | Path) -> list[Trial]:
             cars = {}
             for car in ("car1", "car2"):
                 if car not in h5 or not isinstance(h5[car], h5py.Dataset):
-                    raise InputError(path, f"not a traffic-weaving trial: no {car!r} dataset (found {sorted(h5.keys())})")
+                    raise InputError(path, f"not a traffic-weaving trial: no {car!r} dataset (found {sorted(map(str, h5.keys()))})")
                 raw = h5[car][()]
                 if raw.ndim != 3 or raw.shape[0] != len(STATE_NAMES) or raw.shape[2] != 1:
                     raise InputError(path, f"dataset {car!r} has shape {raw.shape}, expected (6, T, 1) of x, y, xd, yd, xdd, ydd")
                 if not np.issubdtype(raw.dtype, np.number):
                     raise InputError(path, f"dataset {car!r} is not numeric ({raw.dtype})")
                 cars[car] = _check_states(path, path.stem, car, raw[:, :, 0].T)
-    except OSError as exc:
+    except (OSError, RuntimeError, KeyError, ValueError) as exc:  # h5py's reactions to a corrupt HDF5 structure
         raise InputError(path, f"cannot read as HDF5/JLD: {' '.join(str(exc).split())}") from None
     if len(cars["car1"]) != len(cars["car2"]):
         raise InputError(path, f"car1 has {len(cars['car1'])} steps but car2 has {len(cars['car2'])}")
