@@ -603,6 +603,13 @@ class PreviousScores:
                 yield pl.from_arrow(group.replace_schema_metadata(None))
 
 
+def ordinary_permissions(path: Path) -> None:
+    """Give a temporary output (``mkstemp`` makes it 0600) the permissions of a file created normally."""
+    umask = os.umask(0)
+    os.umask(umask)
+    os.chmod(path, 0o666 & ~umask)
+
+
 class _ChunkWriter:
     """Parquet writer of sorted chunks, one row group each; reorders the groups by key on finish."""
 
@@ -633,6 +640,7 @@ class _ChunkWriter:
         self.writer = None
         if self.groups != sorted(self.groups):
             _reorder_row_groups(self.path, self.groups, raw)
+        ordinary_permissions(self.path)
 
     def abort(self) -> None:
         if self.writer is not None:
