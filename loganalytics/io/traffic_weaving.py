@@ -228,7 +228,7 @@ def read_csv(path: str | Path) -> list[Trial]:
         *[pl.col(c).str.strip_chars().cast(pl.Int64 if c == "step" else pl.Float64, strict=False) for c in numeric],
     ).with_row_index("line", offset=2)
     for c in ("trial",) + tuple(numeric):
-        bad = typed.filter(pl.col(c).is_null() | (pl.col(c).is_nan() if c not in ("trial", "step") else pl.lit(False)))
+        bad = typed.filter(pl.col(c).is_null() | (~pl.col(c).is_finite() if c not in ("trial", "step") else pl.lit(False)))
         if bad.height:
             line = int(bad["line"][0])
             value = raw[line - 2, c]
