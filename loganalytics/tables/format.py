@@ -22,6 +22,7 @@ from __future__ import annotations
 import json
 import os
 import zipfile
+import zlib
 from pathlib import Path
 from typing import Any
 
@@ -118,7 +119,7 @@ def _open_npz(path: Path):
         raise InputError(path, "is a directory, expected a value table file")
     try:
         return np.load(path, allow_pickle=False)
-    except (zipfile.BadZipFile, EOFError, ValueError, OSError) as exc:
+    except (zipfile.BadZipFile, zlib.error, NotImplementedError, EOFError, ValueError, OSError) as exc:
         raise InputError(path, f"not a value table: not a readable .npz file ({_reason(exc)})") from None
 
 
@@ -136,7 +137,7 @@ def _parse_header(path: Path, npz) -> dict[str, Any]:
         if raw.dtype != np.uint8 or raw.ndim != 1:
             raise ValueError(f"header array has dtype {raw.dtype} and {raw.ndim} dims, expected 1-D uint8")
         header = json.loads(raw.tobytes().decode("utf-8"))
-    except (zipfile.BadZipFile, EOFError, OSError, ValueError, UnicodeDecodeError) as exc:
+    except (zipfile.BadZipFile, zlib.error, NotImplementedError, EOFError, OSError, ValueError, UnicodeDecodeError) as exc:
         raise InputError(path, f"not a value table: unreadable header ({_reason(exc)})") from None
     if not isinstance(header, dict) or header.get("format") != FORMAT_NAME:
         got = header.get("format") if isinstance(header, dict) else None
@@ -174,7 +175,7 @@ def _load_file(path: Path) -> ValueTable:
         axes = _axes_from_header(path, header)
         try:
             values = npz["values"]
-        except (zipfile.BadZipFile, EOFError, OSError, ValueError) as exc:
+        except (zipfile.BadZipFile, zlib.error, NotImplementedError, EOFError, OSError, ValueError) as exc:
             raise InputError(path, f"value table is truncated or corrupt ({_reason(exc)})") from None
     shape = tuple(a.size for a in axes)
     if values.dtype != np.float32:
