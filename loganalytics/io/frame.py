@@ -158,11 +158,14 @@ def is_parquet(head: bytes) -> bool:
 def read_parquet_frame(path: str | Path) -> tuple[pl.DataFrame, dict[str, Any]]:
     """Read a previously imported frame: validated frame + its stored metadata."""
     import pyarrow as pa
+    import pyarrow.parquet as pq
 
     path = Path(path)
     try:
         meta = parquet_meta(path) or {}
-        frame = pl.read_parquet(path)
+        # pyarrow, not pl.read_parquet: polars panics on some corrupt pages, and its panic hook
+        # writes a multi-line backtrace to stderr even when the exception is caught
+        frame = pl.from_arrow(pq.read_table(path))
     except (OSError, pa.ArrowException, pl.exceptions.PolarsError, ValueError) as exc:
         raise InputError(path, f"unreadable parquet: {exc}") from None
     if meta.get("format_version", FRAME_FORMAT_VERSION) > FRAME_FORMAT_VERSION:
