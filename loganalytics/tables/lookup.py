@@ -5,7 +5,8 @@ For each state the kernel locates the cell arithmetically (uniform axes: ``u = (
 corner is ``prod_d (t_d if corner_d else 1 - t_d)``, evaluated as 63 nested lerps in float64),
 in one ``prange`` pass that also writes the inside flag. No index arrays or corner gathers are
 materialized. On tables larger than the cache the states are visited grouped by their (dx, dy)
-cell (an O(N) counting sort), so neighbouring states reuse the same slabs of the table.
+cell (an O(N) counting sort), so neighbouring states reuse the same slabs of the table, in
+chunks that gather their states, interpolate and scatter the results (see _lookup_kernel).
 
 Out-of-grid policy: a state is *inside* when all six coordinates are finite and within the
 closed grid box ``[lo, hi]``, widened by ``BOUND_RTOL`` of each axis' span so that a bound
@@ -28,6 +29,7 @@ BOUND_RTOL = 1e-6
 # Visit states grouped by cell when the table is larger than this and there are this many states.
 ORDER_MIN_TABLE_BYTES = 2 << 20
 ORDER_MIN_STATES = 1 << 15
+_CHUNK = 2048  # states per gather/interpolate/scatter chunk of the lookup kernel
 
 
 def as_states(states) -> np.ndarray:
@@ -138,22 +140,41 @@ def _slab_order(states, lo, inv_h, nm1):
 
 @numba.njit(parallel=True, cache=True, nogil=True)
 def _lookup_kernel(states, order, values, lo, lo_tol, hi_tol, inv_h, nm1, strides, out_v, out_in):
+    """Values and inside flags of ``states`` visited in ``order``, in chunks of ``_CHUNK`` states.
+
+    Each chunk gathers its states into a small buffer, interpolates, then scatters the results:
+    three loops of independent memory accesses instead of one chain (state load -> cell index
+    -> 64 corner loads), which keeps many cache misses in flight.
+    """
+    n = states.shape[0]
     s0, s1, s2, s3, s4, s5 = strides[0], strides[1], strides[2], strides[3], strides[4], strides[5]
-    for j in numba.prange(states.shape[0]):
-        k = order[j]
-        ok0, i0, t0 = _locate(states[k, 0], lo[0], lo_tol[0], hi_tol[0], inv_h[0], nm1[0])
-        ok1, i1, t1 = _locate(states[k, 1], lo[1], lo_tol[1], hi_tol[1], inv_h[1], nm1[1])
-        ok2, i2, t2 = _locate(states[k, 2], lo[2], lo_tol[2], hi_tol[2], inv_h[2], nm1[2])
-        ok3, i3, t3 = _locate(states[k, 3], lo[3], lo_tol[3], hi_tol[3], inv_h[3], nm1[3])
-        ok4, i4, t4 = _locate(states[k, 4], lo[4], lo_tol[4], hi_tol[4], inv_h[4], nm1[4])
-        ok5, i5, t5 = _locate(states[k, 5], lo[5], lo_tol[5], hi_tol[5], inv_h[5], nm1[5])
-        if not (ok0 and ok1 and ok2 and ok3 and ok4 and ok5):
-            out_v[k] = np.nan
-            out_in[k] = False
-            continue
-        o = i0 * s0 + i1 * s1 + i2 * s2 + i3 * s3 + i4 * s4 + i5 * s5
-        out_v[k] = _blend6(values, o, strides, t0, t1, t2, t3, t4, t5)
-        out_in[k] = True
+    for c in numba.prange((n + _CHUNK - 1) // _CHUNK):
+        first = c * _CHUNK
+        m = min(n, first + _CHUNK) - first
+        buf = np.empty((m, 6))
+        for j in range(m):
+            k = order[first + j]
+            for d in range(6):
+                buf[j, d] = states[k, d]
+        vals = np.empty(m)
+        ins = np.empty(m, np.bool_)
+        for j in range(m):
+            ok0, i0, t0 = _locate(buf[j, 0], lo[0], lo_tol[0], hi_tol[0], inv_h[0], nm1[0])
+            ok1, i1, t1 = _locate(buf[j, 1], lo[1], lo_tol[1], hi_tol[1], inv_h[1], nm1[1])
+            ok2, i2, t2 = _locate(buf[j, 2], lo[2], lo_tol[2], hi_tol[2], inv_h[2], nm1[2])
+            ok3, i3, t3 = _locate(buf[j, 3], lo[3], lo_tol[3], hi_tol[3], inv_h[3], nm1[3])
+            ok4, i4, t4 = _locate(buf[j, 4], lo[4], lo_tol[4], hi_tol[4], inv_h[4], nm1[4])
+            ok5, i5, t5 = _locate(buf[j, 5], lo[5], lo_tol[5], hi_tol[5], inv_h[5], nm1[5])
+            ins[j] = ok0 and ok1 and ok2 and ok3 and ok4 and ok5
+            if ins[j]:
+                o = i0 * s0 + i1 * s1 + i2 * s2 + i3 * s3 + i4 * s4 + i5 * s5
+                vals[j] = _blend6(values, o, strides, t0, t1, t2, t3, t4, t5)
+            else:
+                vals[j] = np.nan
+        for j in range(m):
+            k = order[first + j]
+            out_v[k] = vals[j]
+            out_in[k] = ins[j]
 
 
 @numba.njit(parallel=True, cache=True, nogil=True)
