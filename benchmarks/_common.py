@@ -97,3 +97,27 @@ def loganalytics_cmd(*args: str) -> list[str]:
 
 def self_peak_rss_mib() -> float:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+
+
+class Stopwatch:
+    """Wall and CPU seconds (this process, all threads: user + sys) of a ``with`` block.
+
+    On a shared machine wall time depends on the other jobs; CPU time much less so. Both are
+    recorded, with the load average at the start, so the figures can be read honestly.
+    """
+
+    def __enter__(self):
+        self.load = os.getloadavg()[0]
+        self._wall = time.perf_counter()
+        ru = resource.getrusage(resource.RUSAGE_SELF)
+        self._cpu = ru.ru_utime + ru.ru_stime
+        return self
+
+    def __exit__(self, *exc):
+        ru = resource.getrusage(resource.RUSAGE_SELF)
+        self.wall_s = time.perf_counter() - self._wall
+        self.cpu_s = ru.ru_utime + ru.ru_stime - self._cpu
+        return False
+
+    def record(self) -> dict:
+        return {"wall_s": self.wall_s, "cpu_s": self.cpu_s, "loadavg_1min_at_start": self.load}

@@ -21,6 +21,7 @@ from collections.abc import Iterator, Mapping, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+from loganalytics import __version__
 from loganalytics.errors import InputError
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -165,7 +166,7 @@ def _warm_task(tables_dir: str, concepts: tuple[str, ...], checksums: tuple[str,
     tables = _worker_tables(tables_dir, concepts, checksums)
     for table in tables.values():
         table.lookup(np.zeros((1, 6)))
-    return {"pid": os.getpid(), "host": os.uname().nodename}
+    return {"pid": os.getpid(), "host": os.uname().nodename, "version": __version__}
 
 
 def _plan_of(prepared) -> tuple[dict[str, Any], list]:
@@ -199,14 +200,21 @@ def warm_up(client: "Client", tables: Mapping[str, "ValueTable"], tables_dir: st
 
     Fails fast, with one :class:`InputError`, when a worker cannot read the tables or has other
     ones; afterwards the first chunk on each worker costs no more than the others. Returns
-    ``{worker address: {"pid", "host"}}``.
+    ``{worker address: {"pid", "host", "version"}}``; a worker with another loganalytics version
+    is an :class:`InputError` too (its output could differ).
     """
     names, checksums = tuple(tables), tuple(t.checksum for t in tables.values())
     directory = str(Path(tables_dir).resolve())
     workers = list(client.scheduler_info(n_workers=-1)["workers"])
     futures = {w: client.submit(_warm_task, directory, names, checksums, workers=[w], allow_other_workers=False,
                                 pure=False) for w in workers}
-    return {w: _result(f) for w, f in futures.items()}
+    found = {w: _result(f) for w, f in futures.items()}
+    other = {w: r["version"] for w, r in found.items() if r["version"] != __version__}
+    if other:
+        w, v = next(iter(other.items()))
+        raise InputError(None, f"worker {w} runs loganalytics {v}, this client {__version__}; "
+                               "install the same version on every worker")
+    return found
 
 
 def iter_scored_distributed(paths: Sequence[str | os.PathLike], tables: Mapping[str, "ValueTable"], client: "Client", *,

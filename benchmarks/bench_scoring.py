@@ -1,0 +1,183 @@
+"""End-to-end scoring throughput, and the local dask cluster with 2 workers against 1.
+
+``--part throughput``: one seeded synthetic NGSIM raw-layout log of >= 1,000,000 agent rows
+(benchmarks/_data.py), scored with all four concepts by ``loganalytics score`` in a fresh
+subprocess (wall time from process start to the renamed parquet, and the child's peak RSS), then
+the same stages in-process to show where the time goes: import, pair extraction, one fused
+lookup pass per concept on all pair states.
+
+``--part dask``: 4 logs scored through :func:`loganalytics.distributed.score_distributed` on a
+local cluster of 1, then 2, single-threaded worker processes (cluster start-up is timed apart),
+and the outputs checked byte for byte against a local ``write_scored`` of the same logs.
+
+    python benchmarks/bench_scoring.py [--part throughput|dask|all] [--quick] [--rows N] [--json FILE]
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import tempfile
+import time
+from pathlib import Path
+
+import _common
+import _data
+
+TARGET_RATE = 2_000_000  # pair states / s per concept on the 2-core machine (issue 8)
+TARGET_DASK = 1.5
+
+
+def _sha(path: Path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+def throughput(args, tmp: Path, tables_dir: Path) -> tuple[list[dict], dict]:
+    import numpy as np
+    import polars as pl
+
+    from loganalytics import io, pairs, score
+
+    rows = args.rows or (60_000 if args.quick else 1_000_000)
+    raw = _data.ngsim_raw(tmp / "ngsim_raw.txt", rows, seed=args.seed)
+    out = tmp / "scored.parquet"
+    # Warm the numba on-disk cache once so the timed run measures scoring, not compilation.
+    warm = _data.ngsim_raw(tmp / "warm.txt", 2_000, seed=args.seed + 99)
+    _common.peak_rss_child(_common.loganalytics_cmd("score", warm, "--tables", tables_dir, "--out", tmp / "warm.parquet"))
+    load = os.getloadavg()[0]
+    cli = _common.peak_rss_child(_common.loganalytics_cmd("score", raw, "--tables", tables_dir, "--out", out))
+    meta = _data.scored_meta(out)
+    n_pairs, n_rows = meta["pair_states"], meta["logs"][0]["agent_rows"]
+    concepts = meta["concepts"]
+    cli_cpu = cli["user_s"] + cli["sys_s"]
+    e2e_rate = n_pairs / cli["wall_s"]
+    print(f"loganalytics score: {n_rows:,} agent rows -> {n_pairs:,} pair states x {len(concepts)} concepts in "
+          f"{cli['wall_s']:.2f} s wall, {cli_cpu:.2f} s CPU (load {load:.1f}): {e2e_rate / 1e6:.2f} M pair states/s, "
+          f"{n_pairs / cli_cpu / 1e6:.2f} M per CPU-s; peak RSS {cli['peak_rss_mib']:.0f} MiB")
+
+    # In-process stage split on the same file (wall and CPU seconds of each stage).
+    stages = {}
+    with _common.Stopwatch() as sw:
+        frame = io.import_log(raw).frame
+    stages["import"] = sw.record()
+    _, tables = score.select_tables(tables_dir, concepts)
+    window = score.pair_window(tables)
+    ordered = score.order_for_chunks(frame)
+    with _common.Stopwatch() as sw:
+        plan = score.plan_chunks(ordered)
+        pair_parts = [pairs.extract_pairs(score.chunk_rows(ordered, c).sort(["log_id", "agent_id", "frame"]),
+                                          window=window) for c in plan]
+    stages["pairs"] = sw.record()
+    all_pairs = pl.concat(pair_parts)
+    del pair_parts
+    with _common.Stopwatch() as sw:
+        states = score.joint_states(all_pairs)
+    stages["joint_states"] = sw.record()
+    per_concept = {}
+    for c, table in tables.items():
+        table.lookup(states[:1000])  # compile / warm
+        with _common.Stopwatch() as sw:
+            values, inside = table.lookup(states)
+        per_concept[c] = sw.record() | {"rate_wall": states.shape[0] / sw.wall_s, "rate_cpu": states.shape[0] / sw.cpu_s,
+                                        "inside_fraction": float(np.mean(inside)),
+                                        "unsafe_fraction": float(np.mean(values[inside] < 0))}
+    with _common.Stopwatch() as sw:
+        score.score_pairs(all_pairs, tables)
+    stages["score_pairs (lookups + columns)"] = sw.record()
+    for c, v in per_concept.items():
+        print(f"  lookup {c:9s} {v['wall_s'] * 1e3:7.1f} ms wall {v['cpu_s'] * 1e3:7.1f} ms CPU  "
+              f"{v['rate_wall'] / 1e6:6.1f} M states/s")
+    print("  stages (wall / CPU s): " + ", ".join(f"{k} {v['wall_s']:.2f}/{v['cpu_s']:.2f}" for k, v in stages.items()))
+
+    rows_out = [
+        _common.comparison(f"end-to-end CLI, all {len(concepts)} concepts: pair states/s (each scored under every concept)",
+                           e2e_rate, TARGET_RATE, ">=", ours_s=cli["wall_s"], unit="/s",
+                           concept_evaluations_per_s=e2e_rate * len(concepts), pair_states=n_pairs, agent_rows=n_rows,
+                           cpu_s=cli_cpu, pair_states_per_cpu_s=n_pairs / cli_cpu, loadavg_1min=load,
+                           peak_rss_mib=cli["peak_rss_mib"]),
+    ]
+    rows_out += [_common.comparison(f"lookup only, {c}: pair states/s", v["rate_wall"], TARGET_RATE, ">=",
+                                    ours_s=v["wall_s"], unit="/s", cpu_s=v["cpu_s"], rate_per_cpu_s=v["rate_cpu"])
+                 for c, v in per_concept.items()]
+    metrics = {"agent_rows": n_rows, "pair_states": n_pairs, "pairs_per_agent_row": n_pairs / max(1, n_rows),
+               "concepts": concepts, "cli_wall_s": cli["wall_s"], "cli_cpu_s": cli_cpu, "cli_loadavg_1min": load,
+               "cli_peak_rss_mib": cli["peak_rss_mib"], "input_bytes": raw.stat().st_size,
+               "output_bytes": out.stat().st_size, "stages": stages, "per_concept": per_concept,
+               "tables": {c: list(t.shape) for c, t in tables.items()}}
+    return rows_out, metrics
+
+
+def _cpu_seconds() -> float:
+    import resource
+
+    ru = resource.getrusage(resource.RUSAGE_SELF)
+    return ru.ru_utime + ru.ru_stime
+
+
+def dask_comparison(args, tmp: Path, tables_dir: Path) -> tuple[list[dict], dict]:
+    from loganalytics import distributed, score
+
+    n_logs = args.logs
+    rows = args.rows_per_log or (15_000 if args.quick else 250_000)
+    logs = [_data.ngsim_raw(tmp / f"log{i}.txt", rows, seed=args.seed + 100 + i) for i in range(n_logs)]
+    t0 = time.perf_counter()
+    local_meta = score.write_scored(logs, tmp / "local.parquet", tables_dir=tables_dir)
+    local_s = time.perf_counter() - t0
+    timings, identical = {}, {}
+    for n in (1, 2):
+        t0 = time.perf_counter()
+        with distributed.connect(f"local:{n}") as client:
+            start_s = time.perf_counter() - t0
+            out = tmp / f"dask{n}.parquet"
+            t1 = time.perf_counter()
+            distributed.warm_up(client, score.select_tables(tables_dir)[1], tables_dir)
+            warm_s = time.perf_counter() - t1
+            cpu0, load = sum(client.run(_cpu_seconds).values()), os.getloadavg()[0]
+            t1 = time.perf_counter()
+            distributed.score_distributed(logs, tables_dir, None, client, out=out)
+            timings[n] = {"score_s": time.perf_counter() - t1, "cluster_start_s": start_s, "warm_up_s": warm_s,
+                          "workers_cpu_s": sum(client.run(_cpu_seconds).values()) - cpu0, "loadavg_1min_at_start": load}
+        identical[n] = _sha(out) == _sha(tmp / "local.parquet")
+        print(f"dask local:{n}: {timings[n]['score_s']:.2f} s (cluster start {start_s:.2f} s, "
+              f"warm-up {timings[n]['warm_up_s']:.2f} s), "
+              f"byte-identical to local: {identical[n]}")
+    print(f"local in-process write_scored: {local_s:.2f} s")
+    ratio = timings[1]["score_s"] / timings[2]["score_s"]
+    rows_out = [_common.comparison(f"dask: 2 workers vs 1 on {n_logs} logs ({rows:,} rows each)", ratio, TARGET_DASK, ">=",
+                                   ours_s=timings[2]["score_s"], baseline_s=timings[1]["score_s"], unit="x faster",
+                                   byte_identical_to_local=all(identical.values()))]
+    metrics = {"n_logs": n_logs, "rows_per_log": rows, "pair_states": local_meta["pair_states"], "timings": timings,
+               "local_write_scored_s": local_s, "byte_identical_to_local": identical,
+               "worker_env": distributed.WORKER_ENV}
+    return rows_out, metrics
+
+
+def main() -> None:
+    p = _common.parser(__doc__.splitlines()[0])
+    p.add_argument("--part", choices=("throughput", "dask", "all"), default="all")
+    p.add_argument("--rows", type=int, default=None, help="agent rows of the throughput log (default 1,000,000)")
+    p.add_argument("--logs", type=int, default=4, help="logs in the dask comparison (default 4)")
+    p.add_argument("--rows-per-log", type=int, default=None, help="rows per dask log (default 250,000)")
+    p.add_argument("--tables", type=Path, default=None, help="value tables directory (default: the shipped ones)")
+    args = p.parse_args()
+    comparisons, metrics = [], {}
+    with tempfile.TemporaryDirectory(prefix="bench-scoring-") as tmp:
+        tmp = Path(tmp)
+        tables_dir, tables_kind = _data.tables_dir(args.tables, tmp)
+        if args.part in ("throughput", "all"):
+            rows, metrics["throughput"] = throughput(args, tmp, tables_dir)
+            comparisons += rows
+        if args.part in ("dask", "all"):
+            rows, metrics["dask"] = dask_comparison(args, tmp, tables_dir)
+            comparisons += rows
+    result = {"benchmark": "scoring" if args.part != "dask" else "dask", "quick": args.quick,
+              "params": {"part": args.part, "rows": args.rows, "logs": args.logs, "rows_per_log": args.rows_per_log,
+                         "seed": args.seed, "tables": tables_kind, "cpu_count": os.cpu_count()},
+              "comparisons": comparisons, "metrics": metrics}
+    print(json.dumps(metrics, indent=1, default=str)[:4000])
+    _common.emit(result, args.json)
+
+
+if __name__ == "__main__":
+    main()
