@@ -680,6 +680,11 @@ def read_scored_metadata(path: str | os.PathLike) -> dict[str, Any]:
         schema = file_meta.schema.to_arrow_schema()
     except (pa.ArrowException, OSError, ValueError) as exc:
         raise InputError(path, f"not a readable parquet file ({' '.join(str(exc).split())[:160]})") from None
+    leaves = [file_meta.schema.column(j).path for j in range(len(file_meta.schema))]
+    for i in range(file_meta.num_row_groups):  # the footer has no checksum: its column map must be consistent
+        group = file_meta.row_group(i)
+        if [group.column(j).path_in_schema for j in range(group.num_columns)] != leaves:
+            raise InputError(path, f"scored file is corrupt: row group {i}'s column chunks do not match the schema")
     raw = (file_meta.metadata or {}).get(METADATA_KEY)
     if raw is None:
         raise InputError(path, "not a scored file: no 'loganalytics' metadata (make one with `loganalytics score`)")
