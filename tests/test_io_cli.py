@@ -62,6 +62,7 @@ def _bad_files(tmp_path):
     neg = " ".join(fields[:11] + ["-5.0"] + fields[12:])
     fast = " ".join(fields[:11] + ["900.0"] + fields[12:])
     word = " ".join(fields[:5] + ["abc"] + fields[6:])
+    nan = " ".join(fields[:4] + ["nan"] + fields[5:])
     t5 = tidy[5].split(",")
     tidy_bad = ",".join(t5[:10] + ["fast"] + t5[11:])  # v_vel, field 11
     return {
@@ -70,6 +71,7 @@ def _bad_files(tmp_path):
         "short-line.txt": (write("short-line.txt", good[:7] + [" ".join(fields[:12])] + good[7:]), 8, None),
         "long-line.txt": (write("long-line.txt", good[:7] + [good[7] + " 1.0"] + good[7:]), 8, None),
         "non-numeric.txt": (write("non-numeric.txt", good[:20] + [word] + good[20:]), 21, 6),
+        "nan-field.txt": (write("nan-field.txt", good[:20] + [nan] + good[21:]), 21, 5),
         "negative-speed.txt": (write("negative-speed.txt", good[:20] + [neg] + good[21:]), 21, 12),
         "absurd-speed.txt": (write("absurd-speed.txt", good[:20] + [fast] + good[21:]), 21, 12),
         "conflict.txt": (write("conflict.txt", good + [conflict]), len(good) + 1, None),
@@ -83,7 +85,7 @@ def bad_files(tmp_path_factory):
     return _bad_files(tmp_path_factory.mktemp("bad"))
 
 
-@pytest.mark.parametrize("name", ["unknown.txt", "empty.txt", "short-line.txt", "long-line.txt", "non-numeric.txt",
+@pytest.mark.parametrize("name", ["unknown.txt", "empty.txt", "short-line.txt", "long-line.txt", "non-numeric.txt", "nan-field.txt",
                                   "negative-speed.txt", "absurd-speed.txt", "conflict.txt", "header-only.csv",
                                   "tidy-garbage.csv"])
 def test_bad_input_contract(bad_files, tmp_path, capsys, name):

@@ -115,8 +115,10 @@ def check_plausible(path: Path, core: pl.DataFrame, names: Mapping[str, str], po
         ("width", (pl.col("width") <= 0) | (pl.col("width") > fr.MAX_DIMENSION), f"outside (0, {fr.MAX_DIMENSION}] m"),
         ("frame", pl.col("frame") < 0, "negative"),
     )
-    checks = [(mask, col, lambda r, col=col, what=what: f"{names.get(col, col)} = {r[col]:.6g} ({col} in SI) is {what}")
-              for col, mask, what in specs]
+    finite = [(~pl.col(c).is_finite(), c, lambda r, c=c: f"field {names.get(c, c)!r} is not finite: {r[c]}")
+              for c in ("x_front", "y_front", "length", "width", "speed", "accel")]
+    checks = finite + [(mask, col, lambda r, col=col, what=what: f"{names.get(col, col)} = {r[col]:.6g} ({col} in SI) is {what}")
+                       for col, mask, what in specs]
     _first_failure(path, core, checks, positions)
 
 
@@ -124,18 +126,22 @@ def check_plausible(path: Path, core: pl.DataFrame, names: Mapping[str, str], po
 # duplicates, conflicts, single-frame vehicles
 
 
-def dedupe(path: Path, core: pl.DataFrame, value_columns: Sequence[str]) -> tuple[pl.DataFrame, int]:
-    """Sort by (log_id, agent_id, frame, line); drop exact duplicate rows (counted); a second row
-    for one (vehicle, frame) that differs in any value is an error naming both lines."""
+def _sort_core(core: pl.DataFrame) -> pl.DataFrame:
     bounds = core.select(pl.min_horizontal(pl.col("agent_id").min(), pl.col("frame").min()).alias("lo"),
                          pl.max_horizontal(pl.col("agent_id").max(), pl.col("frame").max()).alias("hi")).row(0)
     one_log = core.height == 0 or core.select((pl.col("log_id") == pl.col("log_id").first()).all()).item()
     if one_log and bounds[0] is not None and bounds[0] >= 0 and bounds[1] < 2**31:
         # one log, ids that fit 31 bits: one packed int64 key (rows with equal keys are compared
-        # below whatever their order, so the sort need not be stable)
-        core = core.sort(pl.col("agent_id") * (1 << 32) + pl.col("frame"))
-    else:
-        core = core.sort("log_id", "agent_id", "frame", "line")
+        # afterwards whatever their order, so the sort need not be stable)
+        return core.sort(pl.col("agent_id") * (1 << 32) + pl.col("frame"))
+    return core.sort("log_id", "agent_id", "frame", "line")
+
+
+def dedupe(path: Path, core: pl.DataFrame, value_columns: Sequence[str]) -> tuple[pl.DataFrame, int]:
+    """Sort by (log_id, agent_id, frame, line); drop exact duplicate rows (counted); a second row
+    for one (vehicle, frame) that differs in any value is an error naming both lines."""
+    if not fr._is_sorted(core):  # readers that sort inside their scan plan skip this
+        core = _sort_core(core)
     key_same = pl.all_horizontal(pl.col(k) == pl.col(k).shift(1) for k in ("agent_id", "frame", "log_id")).fill_null(False)
     dup = core.select(key_same).to_series()
     n_dup = int(dup.sum())
@@ -188,7 +194,8 @@ def finish(path: Path, core: pl.DataFrame, *, fmt: str, site_of: Mapping[str, st
         pl.col("lane").cast(pl.Int64),
         "length", "width",
     )
-    frame = fr.validate_frame(frame, path)
+    # the input was checked row by row above and the estimates are finite by construction
+    frame = fr.validate_frame(frame, path, values=False)
 
     warnings: list[str] = []
     if n_dup:

@@ -65,13 +65,15 @@ def _is_sorted(frame: pl.DataFrame) -> bool:
     return bool(frame.select(ok.fill_null(True).all()).item())
 
 
-def validate_frame(frame: pl.DataFrame, source: str | Path | None = None) -> pl.DataFrame:
+def validate_frame(frame: pl.DataFrame, source: str | Path | None = None, *, values: bool = True) -> pl.DataFrame:
     """Check ``frame`` against the agent-state contract and return it cast, ordered and sorted.
 
     Raises InputError (naming ``source`` and the 1-based row) for a missing column, a value that
     cannot be cast, a null outside ``lane``, a non-finite number, a negative or absurd speed
     (> MAX_SPEED m/s), |accel| > MAX_ACCEL, a non-positive or absurd length/width, or a repeated
-    ``(log_id, agent_id, frame)``. An empty frame is an error too.
+    ``(log_id, agent_id, frame)``. An empty frame is an error too. ``values=False`` skips the
+    per-value checks (for frames built by a reader that checked its input row by row already);
+    columns, types, order and key uniqueness are always checked.
     """
     missing = [c for c in FRAME_COLUMNS if c not in frame.columns]
     if missing:
@@ -83,19 +85,19 @@ def validate_frame(frame: pl.DataFrame, source: str | Path | None = None) -> pl.
     except (pl.exceptions.InvalidOperationError, pl.exceptions.ComputeError) as exc:
         raise InputError(source, f"agent-state frame has a column of the wrong type: {exc}") from None
     checks: list[tuple[pl.Expr, str]] = []
-    for c in FRAME_COLUMNS:
+    for c in FRAME_COLUMNS if values else ():
         if c not in NULLABLE:
             checks.append((pl.col(c).is_null(), f"column {c!r} is null"))
-    for c in FLOAT_COLUMNS:
+    for c in FLOAT_COLUMNS if values else ():
         checks.append((~pl.col(c).is_finite(), f"column {c!r} is not finite"))
-    checks += [
+    checks += [] if not values else [
         ((pl.col("speed") < 0) | (pl.col("speed") > MAX_SPEED), f"speed is outside [0, {MAX_SPEED}] m/s"),
         (pl.col("accel").abs() > MAX_ACCEL, f"accel is outside +-{MAX_ACCEL} m/s^2"),
         ((pl.col("length") <= 0) | (pl.col("length") > MAX_DIMENSION), f"length is outside (0, {MAX_DIMENSION}] m"),
         ((pl.col("width") <= 0) | (pl.col("width") > MAX_DIMENSION), f"width is outside (0, {MAX_DIMENSION}] m"),
     ]
     # one pass: the first offending row of every check
-    first = cast.select(m.fill_null(False).arg_true().first().alias(str(i)) for i, (m, _) in enumerate(checks)).row(0)
+    first = cast.select(m.fill_null(False).arg_true().first().alias(str(i)) for i, (m, _) in enumerate(checks)).row(0) if checks else ()
     for (_, what), row in zip(checks, first):
         if row is not None:
             values = {k: v for k, v in cast.row(int(row), named=True).items() if k in ("agent_id", "frame", "speed", "accel", "length", "width")}
