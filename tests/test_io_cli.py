@@ -110,3 +110,7 @@ def test_unknown_format_option_and_suffix(tmp_path, capsys):
     assert code == 2 and err.startswith("error:") and not (tmp_path / "o.csv").exists()
     code, _, err = run(capsys, "import", tmp_path / "missing.txt", "--out", tmp_path / "o.parquet")
     assert code == 2 and "no such file" in err
+    (tmp_path / "somedir").mkdir()
+    for fmt in ("auto", "ngsim-raw", "ngsim-tidy", "mcap"):
+        code, _, err = run(capsys, "import", tmp_path / "somedir", "--format", fmt, "--out", tmp_path / "o.parquet")
+        assert code == 2 and err.startswith("error:") and len(err.strip().splitlines()) == 1, (fmt, err)

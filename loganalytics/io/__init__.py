@@ -6,8 +6,8 @@
 ('ngsim-tidy', ['log_id', 'agent_id', 'frame', 't'])
 
 Formats are a registry of :class:`Reader` objects. ``format="auto"`` reads the first
-:data:`HEAD_BYTES` of the file and asks each reader's ``sniff(path, head)`` in registration
-order; the first that says yes reads the file. Detection looks at content only, never at the
+:data:`HEAD_BYTES` of the file (``b""`` for a directory, for readers of directory layouts) and
+asks each reader's ``sniff(path, head)`` in registration order; the first that says yes reads the file. Detection looks at content only, never at the
 file name. A module adds its readers by calling :func:`register_reader` at import time, and is
 imported at the bottom of this file (one line per module).
 """
@@ -76,10 +76,11 @@ def register_reader(reader: Reader, *, replace: bool = False) -> Reader:
 
 
 def _head(path: Path) -> bytes:
+    """The first HEAD_BYTES of a file; ``b""`` for a directory (a reader may accept a directory layout)."""
     if not path.exists():
         raise InputError(path, "no such file")
     if path.is_dir():
-        raise InputError(path, "is a directory, not a log file")
+        return b""
     try:
         with path.open("rb") as fh:
             return fh.read(HEAD_BYTES)
@@ -91,7 +92,7 @@ def detect_format(path: str | Path) -> str:
     """Name of the first registered reader whose sniffer accepts the file's content."""
     path = Path(path)
     head = _head(path)
-    if not head.strip():
+    if not path.is_dir() and not head.strip():
         raise InputError(path, "empty file")
     for name, reader in FORMATS.items():
         try:
@@ -99,6 +100,8 @@ def detect_format(path: str | Path) -> str:
                 return name
         except Exception:  # a sniffer that cannot decide says no
             continue
+    if path.is_dir():
+        raise InputError(path, f"is a directory that no reader recognizes (known: {', '.join(FORMATS)})")
     first = head.split(b"\n", 1)[0][:60].decode("utf-8", errors="replace")
     raise InputError(path, f"unknown log format (known: {', '.join(FORMATS)}); first line starts {first!r}", line=1)
 
