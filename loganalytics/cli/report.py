@@ -31,3 +31,4 @@ def register(app: typer.Typer) -> None:
             files = report.write_report(scored, out, tables_dir=tables, dashboard=dashboard, png=png,
                                         reference=reference, notify=lambda msg: typer.echo(msg, err=True))
         typer.echo(f"report -> {out}/: " + ", ".join(str(p.relative_to(out)) for p in files))
+        typer.echo((out / "percentiles.md").read_text(encoding="utf-8").rstrip())
