@@ -36,6 +36,9 @@ def test_round_trip_file_and_directory(tmp_path):
     assert not list((tmp_path / "tabs").glob(".*"))  # no temp files left behind
     named = tables.save(t, tmp_path / "x.npz")
     assert named == tmp_path / "x.npz" and tables.load(named) == t
+    (tmp_path / "file.txt").write_text("x")
+    with pytest.raises(InputError, match="not a directory"):
+        tables.save(t, tmp_path / "file.txt")
 
 
 def test_npz_has_no_pickle_and_a_json_header(tmp_path):

@@ -60,6 +60,8 @@ def _header_bytes(table: ValueTable) -> bytes:
 def save(table: ValueTable, path: str | os.PathLike) -> Path:
     """Write ``table`` atomically; ``path`` is a ``*.npz`` file or a directory (-> ``<dir>/<concept>.npz``)."""
     path = Path(path)
+    if path.suffix != SUFFIX and path.exists() and not path.is_dir():
+        raise InputError(path, f"exists and is not a directory; name a *{SUFFIX} file or a directory for the table")
     target = path if path.suffix == SUFFIX else path / f"{table.concept}{SUFFIX}"
     header = np.frombuffer(_header_bytes(table), dtype=np.uint8)
     with atomic_path(target) as tmp, open(tmp, "wb") as fh:

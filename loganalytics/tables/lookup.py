@@ -46,7 +46,7 @@ def as_states(states) -> np.ndarray:
 
 
 def grid_params(table: "ValueTable"):
-    """(lo, hi, inv_h, n - 1, element strides, flat values) as the kernels take them."""
+    """(lo, hi, lo - tol, hi + tol, 1 / spacing, n - 1, element strides, flat values) for the kernels."""
     lo, hi = table.lo, table.hi
     tol = BOUND_RTOL * (hi - lo)
     nm1 = np.array([a.size - 1 for a in table.axes], dtype=np.int64)
@@ -125,8 +125,8 @@ def _slab_order(states, lo, inv_h, nm1):
     for k in range(n):
         u0 = (states[k, 0] - lo[0]) * inv_h[0]
         u1 = (states[k, 1] - lo[1]) * inv_h[1]
-        i0 = min(max(int(u0), 0), nm1[0] - 1) if np.isfinite(u0) else 0
-        i1 = min(max(int(u1), 0), nm1[1] - 1) if np.isfinite(u1) else 0
+        i0 = int(min(max(u0, 0.0), nm1[0] - 1.0)) if np.isfinite(u0) else 0  # clamp before int()
+        i1 = int(min(max(u1, 0.0), nm1[1] - 1.0)) if np.isfinite(u1) else 0
         keys[k] = i0 * nm1[1] + i1
         start[keys[k] + 1] += 1
     for b in range(n_slabs):
