@@ -59,3 +59,19 @@ def test_smoothing_validation():
     with pytest.raises(ValueError):
         Smoothing(window=5, polyorder=5)
     assert Smoothing().to_meta(0.1)["window_s"] == 1.5
+
+
+def test_fused_kernel_matches_numpy_reference():
+    rng = np.random.default_rng(11)
+    sizes = rng.integers(1, 60, 40)
+    group = np.repeat(np.arange(40), sizes)
+    frame = np.concatenate([np.cumsum(rng.choice([1, 1, 1, 1, 2, 5], s)) for s in sizes])  # gaps inside vehicles
+    x = np.cumsum(rng.uniform(0, 2.0, len(group)))
+    y = np.cumsum(rng.normal(0, 0.05, len(group)))
+    x[rng.random(len(x)) < 0.2] += 0.0
+    for sm in (Smoothing(), Smoothing(window=5, polyorder=2, min_speed=8.0)):  # the second: many slow rows
+        a = estimate(group, frame, x, y, 0.1, sm)
+        b = estimate(group, frame, x, y, 0.1, sm, engine="numpy")
+        for name in ("heading", "speed", "accel", "steer"):
+            np.testing.assert_allclose(getattr(a, name), getattr(b, name), atol=1e-8, err_msg=name)
+        assert (a.n_segments, a.n_gaps, a.n_single, a.n_steer_clipped) == (b.n_segments, b.n_gaps, b.n_single, b.n_steer_clipped)

@@ -175,13 +175,125 @@ class Kinematics:
     n_steer_clipped: int  # |steer| estimates above max_steer (noise at low speed), clipped
 
 
-def estimate(group: np.ndarray, frame: np.ndarray, x: np.ndarray, y: np.ndarray, dt: float, smoothing: Smoothing = Smoothing()) -> Kinematics:
+def _coefficient_tables(window: int, polyorder: int) -> tuple[np.ndarray, np.ndarray]:
+    """(window+1, window, window) tables: [w, o, j] = coefficient of sample j for the 1st / 2nd
+    derivative at position o of a w-sample window (w < 2 rows stay zero)."""
+    c1 = np.zeros((window + 1, window, window))
+    c2 = np.zeros((window + 1, window, window))
+    for w in range(2, window + 1):
+        c1[w, :w, :w] = savgol_matrix(w, polyorder, 1)
+        c2[w, :w, :w] = savgol_matrix(w, polyorder, 2)
+    return c1, c2
+
+
+def _fused_kernel():
+    """The numba kernel of :func:`estimate` (compiled on first use, cached on disk)."""
+    global _FUSED
+    if _FUSED is None:
+        import numba
+
+        @numba.njit(cache=True, nogil=True)
+        def fused(group, frame, x, y, c1, c2, window, dt, min_speed, wheelbase, max_steer):
+            n = len(x)
+            heading = np.zeros(n)
+            speed = np.zeros(n)
+            accel = np.zeros(n)
+            steer = np.zeros(n)
+            moving = np.zeros(n, dtype=np.bool_)
+            half = window // 2
+            n_seg = 0
+            n_single = 0
+            n_clip = 0
+            s = 0
+            while s < n:  # one gap-free segment [s, e)
+                e = s + 1
+                while e < n and group[e] == group[s] and frame[e] - frame[e - 1] == 1:
+                    e += 1
+                length = e - s
+                n_seg += 1
+                if length == 1:
+                    n_single += 1
+                w = min(length, window)
+                for i in range(s, e):
+                    if length >= window:
+                        ws = min(max(i - half, s), e - window)
+                    else:
+                        ws = s
+                    o = i - ws
+                    vx = 0.0
+                    vy = 0.0
+                    ax = 0.0
+                    ay = 0.0
+                    for j in range(w):
+                        a1 = c1[w, o, j]
+                        a2 = c2[w, o, j]
+                        vx += a1 * x[ws + j]
+                        vy += a1 * y[ws + j]
+                        ax += a2 * x[ws + j]
+                        ay += a2 * y[ws + j]
+                    vx /= dt
+                    vy /= dt
+                    ax /= dt * dt
+                    ay /= dt * dt
+                    v = np.hypot(vx, vy)
+                    speed[i] = v
+                    if v >= min_speed:
+                        moving[i] = True
+                        heading[i] = np.arctan2(vy, vx)
+                        accel[i] = (vx * ax + vy * ay) / v
+                        st = wheelbase * (vx * ay - vy * ax) / (v * v * v)
+                        if st > max_steer or st < -max_steer:
+                            n_clip += 1
+                            st = max_steer if st > 0 else -max_steer
+                        steer[i] = st
+                s = e
+            # heading where not moving: from the nearest moving sample of the same vehicle
+            g0 = 0
+            n_groups = 0
+            while g0 < n:
+                g1 = g0 + 1
+                while g1 < n and group[g1] == group[g0]:
+                    g1 += 1
+                n_groups += 1
+                last = -1
+                for i in range(g0, g1):  # forward: the previous moving sample
+                    if moving[i]:
+                        if last < 0:  # before the first moving sample: that sample's heading
+                            for k in range(g0, i):
+                                heading[k] = heading[i]
+                        last = i
+                    elif last >= 0:
+                        heading[i] = heading[last]
+                g0 = g1
+            return heading, speed, accel, steer, n_seg, n_groups, n_single, n_clip
+
+        _FUSED = fused
+    return _FUSED
+
+
+_FUSED = None
+
+
+def estimate(group: np.ndarray, frame: np.ndarray, x: np.ndarray, y: np.ndarray, dt: float, smoothing: Smoothing = Smoothing(),
+             *, engine: str = "numba") -> Kinematics:
     """Smoothed kinematics for rows sorted by (group, frame). ``group`` identifies a vehicle
-    (any integer code), ``frame`` is the integer sample index, ``x``/``y`` in m, ``dt`` in s."""
-    group = np.asarray(group)
-    frame = np.asarray(frame, dtype=np.int64)
-    x = np.asarray(x, dtype=float)
-    y = np.asarray(y, dtype=float)
+    (any integer code), ``frame`` is the integer sample index, ``x``/``y`` in m, ``dt`` in s.
+
+    ``engine="numba"``: one fused pass (the default); ``"numpy"``: the vectorized reference
+    implementation (the tests check that both agree)."""
+    group = np.ascontiguousarray(group, dtype=np.int64)
+    frame = np.ascontiguousarray(frame, dtype=np.int64)
+    x = np.ascontiguousarray(x, dtype=float)
+    y = np.ascontiguousarray(y, dtype=float)
+    if engine == "numba":
+        c1, c2 = _coefficient_tables(smoothing.window, smoothing.polyorder)
+        heading, speed, accel, steer, n_seg, n_groups, n_single, n_clip = _fused_kernel()(
+            group, frame, x, y, c1, c2, smoothing.window, float(dt), float(smoothing.min_speed),
+            smoothing.resolved_wheelbase(), float(smoothing.max_steer))
+        return Kinematics(heading=heading, speed=speed, accel=accel, steer=steer, n_segments=int(n_seg),
+                          n_gaps=int(n_seg - n_groups), n_single=int(n_single), n_steer_clipped=int(n_clip))
+    if engine != "numpy":
+        raise ValueError(f"engine must be 'numba' or 'numpy', got {engine!r}")
     start, end = segments(group, frame)
     w, p = smoothing.window, smoothing.polyorder
     vx, ax = _apply(x, start, end, w, p, (1, 2))
