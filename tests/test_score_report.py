@@ -173,3 +173,15 @@ def test_png_export_is_skipped_with_a_reason_without_kaleido(scored, tmp_path):
     messages = []
     report.write_report(path, tmp_path / "r", tables_dir=tdir, png=True, notify=messages.append)
     assert len(messages) == 1 and messages[0].startswith("PNG export skipped: kaleido is not installed")
+
+
+def test_a_log_without_pairs_gives_empty_but_valid_outputs(tmp_path):
+    tdir = tables_dir(tmp_path / "tables")
+    log = frame_file(tmp_path / "one.parquet", agent_frame(n_agents=1, n_frames=5))
+    meta = score.write_scored([log], tmp_path / "s.parquet", tables_dir=tdir)
+    assert meta["pair_states"] == 0 and meta["logs"][0]["agent_rows"] == 5
+    frame, _ = score.read_scored(tmp_path / "s.parquet")
+    assert frame.height == 0 and score.value_column("wc-hj") in frame.columns
+    report.write_report(tmp_path / "s.parquet", tmp_path / "r", tables_dir=tdir)
+    pct = pl.read_csv(tmp_path / "r" / "percentiles.csv")
+    assert pct["n"].to_list() == [0] * 4 and pct["mean"].null_count() == 4
