@@ -18,7 +18,7 @@ import typer
 from loganalytics.errors import EXIT_BAD_INPUT, EXIT_INTERRUPTED, InputError
 
 # Modules under loganalytics.cli that add commands; each defines register(app).
-COMMAND_MODULES = ("spec", "bench", "tables", "tables_build", "io", "score", "report", "timeline", "learn")
+COMMAND_MODULES = ("spec", "bench", "tables", "tables_build", "io", "score", "report", "timeline", "predict", "learn", "learn_highway")
 
 app = typer.Typer(
     name="loganalytics",
