@@ -190,36 +190,27 @@ def _inside_kernel(states, lo_tol, hi_tol, out_in):
 
 @numba.njit(parallel=True, cache=True, nogil=True)
 def _gradient_kernel(states, values, lo, lo_tol, hi_tol, inv_h, nm1, strides, out_g):
+    """The interpolant is affine in each t_d, so dV/dt_d = V(t_d = 1) - V(t_d = 0): two facet blends."""
+    s0, s1, s2, s3, s4, s5 = strides[0], strides[1], strides[2], strides[3], strides[4], strides[5]
     for k in numba.prange(states.shape[0]):
-        t = np.empty(6)
-        base = 0
-        ok = True
-        for d in range(6):
-            okd, i, td = _locate(states[k, d], lo[d], lo_tol[d], hi_tol[d], inv_h[d], nm1[d])
-            ok = ok and okd
-            t[d] = td
-            base += i * strides[d]
-        if not ok:
+        ok0, i0, t0 = _locate(states[k, 0], lo[0], lo_tol[0], hi_tol[0], inv_h[0], nm1[0])
+        ok1, i1, t1 = _locate(states[k, 1], lo[1], lo_tol[1], hi_tol[1], inv_h[1], nm1[1])
+        ok2, i2, t2 = _locate(states[k, 2], lo[2], lo_tol[2], hi_tol[2], inv_h[2], nm1[2])
+        ok3, i3, t3 = _locate(states[k, 3], lo[3], lo_tol[3], hi_tol[3], inv_h[3], nm1[3])
+        ok4, i4, t4 = _locate(states[k, 4], lo[4], lo_tol[4], hi_tol[4], inv_h[4], nm1[4])
+        ok5, i5, t5 = _locate(states[k, 5], lo[5], lo_tol[5], hi_tol[5], inv_h[5], nm1[5])
+        if not (ok0 and ok1 and ok2 and ok3 and ok4 and ok5):
             for d in range(6):
                 out_g[k, d] = np.nan
             continue
-        g = np.zeros(6)
-        f = np.empty(6)
-        for corner in range(64):
-            off = base
-            for d in range(6):
-                bit = (corner >> d) & 1
-                f[d] = t[d] if bit else 1.0 - t[d]
-                off += bit * strides[d]
-            v = values[off]
-            for d in range(6):
-                w = 1.0 if (corner >> d) & 1 else -1.0
-                for e in range(6):
-                    if e != d:
-                        w *= f[e]
-                g[d] += w * v
-        for d in range(6):
-            out_g[k, d] = g[d] * inv_h[d]
+        o = i0 * s0 + i1 * s1 + i2 * s2 + i3 * s3 + i4 * s4 + i5 * s5
+        v, st = values, strides
+        out_g[k, 0] = (_blend6(v, o, st, 1.0, t1, t2, t3, t4, t5) - _blend6(v, o, st, 0.0, t1, t2, t3, t4, t5)) * inv_h[0]
+        out_g[k, 1] = (_blend6(v, o, st, t0, 1.0, t2, t3, t4, t5) - _blend6(v, o, st, t0, 0.0, t2, t3, t4, t5)) * inv_h[1]
+        out_g[k, 2] = (_blend6(v, o, st, t0, t1, 1.0, t3, t4, t5) - _blend6(v, o, st, t0, t1, 0.0, t3, t4, t5)) * inv_h[2]
+        out_g[k, 3] = (_blend6(v, o, st, t0, t1, t2, 1.0, t4, t5) - _blend6(v, o, st, t0, t1, t2, 0.0, t4, t5)) * inv_h[3]
+        out_g[k, 4] = (_blend6(v, o, st, t0, t1, t2, t3, 1.0, t5) - _blend6(v, o, st, t0, t1, t2, t3, 0.0, t5)) * inv_h[4]
+        out_g[k, 5] = (_blend6(v, o, st, t0, t1, t2, t3, t4, 1.0) - _blend6(v, o, st, t0, t1, t2, t3, t4, 0.0)) * inv_h[5]
 
 
 def lookup(table: "ValueTable", states, order: bool | None = None) -> tuple[np.ndarray, np.ndarray]:
