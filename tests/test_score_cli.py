@@ -110,3 +110,13 @@ def test_output_must_be_parquet(setup, tmp_path, capsys):
     root, tdir, log = setup
     assert main(["score", str(log), "--tables", str(tdir), "--out", str(tmp_path / "s.csv")]) == 2
     assert _err_lines(capsys)[0].startswith("error:")
+
+
+def test_default_concepts_are_every_table_of_the_default_directory(setup, tmp_path, monkeypatch, capsys):
+    root, tdir, log = setup
+    monkeypatch.setenv("LOGANALYTICS_TABLES", str(tdir))
+    out = tmp_path / "s.parquet"
+    assert main(["score", str(log), "--out", str(out)]) == 0
+    meta = score.read_scored_metadata(out)
+    assert meta["concepts"] == ["wc-hj", "hocbf-hj", "brake", "constant"]
+    assert meta["tables_dir"] == str(tdir.resolve())
