@@ -1,0 +1,140 @@
+"""Regression tests for the bad-input bugs the reliability fuzzing found (one test per bug).
+
+Each reproduces the input that used to escape the ``error:`` contract (a raw exception, a
+multi-line Rust panic on stderr, or a corrupted file that loaded as if it were fine).
+"""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+import warnings
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from fuzz import corpus
+from loganalytics.errors import InputError
+
+
+def _flips(data: bytes, n: int = 150):
+    """``n`` single-byte flips (XOR 0xFF) spread evenly over ``data``."""
+    for i in np.linspace(0, len(data) - 1, min(n, len(data))).astype(int):
+        yield int(i), data[:i] + bytes([data[i] ^ 0xFF]) + data[i + 1:]
+
+
+def _loads_or_input_error(load, path: Path, data: bytes) -> str:
+    path.write_bytes(data)
+    try:
+        load(path)
+    except InputError as exc:
+        assert "\n" not in str(exc)
+        return "error"
+    return "ok"
+
+
+def _import(path):
+    from loganalytics import io
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        return io.import_log(path)
+
+
+def test_traffic_weaving_npz_corrupt_zip_member_is_input_error(tmp_path):
+    """A flipped byte inside an NPZ member raised zipfile.BadZipFile (bad CRC-32) out of the reader."""
+    data = corpus.tw_npz(tmp_path).read_bytes()
+    outcomes = {_loads_or_input_error(_import, tmp_path / "case.npz", d) for _, d in _flips(data)}
+    assert "error" in outcomes
+
+
+def test_traffic_weaving_jld_corrupt_hdf5_is_input_error(tmp_path):
+    """A flipped byte in the HDF5 structure raised h5py's RuntimeError/KeyError out of the reader."""
+    data = corpus.tw_jld(tmp_path).read_bytes()
+    outcomes = {_loads_or_input_error(_import, tmp_path / "case.jld", d) for _, d in _flips(data, 250)}
+    assert "error" in outcomes
+
+
+@pytest.mark.parametrize("token", ["inf", "-inf", "1e309", "Infinity"])
+def test_traffic_weaving_csv_infinite_field_names_line_and_column(tmp_path, token):
+    """An infinite number in the CSV (only NaN was checked) produced a frame with speed = inf."""
+    lines = corpus.tw_csv(tmp_path).read_text().splitlines()
+    cells = lines[5].split(",")
+    cells[5] = token  # xd1
+    lines[5] = ",".join(cells)
+    path = tmp_path / "bad.csv"
+    path.write_text("\n".join(lines) + "\n")
+    with pytest.raises(InputError) as info:
+        _import(path)
+    assert info.value.line == 6 and info.value.column == 6 and "xd1" in info.value.message
+
+
+def test_value_table_corrupt_deflate_stream_is_input_error(tmp_path):
+    """A flipped byte in a compressed member raised zlib.error out of tables.load."""
+    from loganalytics import tables
+
+    original = corpus.table_file(tmp_path)
+    want = tables.load(original).checksum
+    outcomes = []
+    for _, d in _flips(original.read_bytes(), 400):
+        outcomes.append(_loads_or_input_error(tables.load, tmp_path / "case.npz", d))
+        if outcomes[-1] == "ok":  # a flip in zip bookkeeping the reader does not use: same table
+            assert tables.load(tmp_path / "case.npz").checksum == want
+    assert outcomes.count("error") > len(outcomes) // 2
+
+
+def test_frame_parquet_corruption_prints_no_rust_panic(tmp_path):
+    """pl.read_parquet panicked on some corrupt pages; the panic hook wrote a multi-line backtrace
+    to stderr before the exception became an InputError, breaking the one-line contract."""
+    data = corpus.frame_parquet(tmp_path).read_bytes()
+    case, out = tmp_path / "case.parquet", tmp_path / "out.parquet"
+    for i in (86, len(data) // 2, 3784 % len(data)):
+        case.write_bytes(data[:i] + bytes([data[i] ^ 0xFF]) + data[i + 1:])
+        out.unlink(missing_ok=True)
+        r = subprocess.run([sys.executable, "-m", "loganalytics", "import", str(case), "--out", str(out)],
+                           capture_output=True, text=True, timeout=120)
+        assert r.returncode in (0, 2), r.stderr
+        if r.returncode == 2:
+            assert len(r.stderr.strip().splitlines()) == 1 and "panicked" not in r.stderr, r.stderr
+            assert not out.exists()
+
+
+def test_scored_footer_column_swap_is_refused(tmp_path):
+    """Swapping two column-chunk records in the (unchecksummed) parquet footer made read_scored
+    return theta_a's values under v_a and vice versa, with every page CRC still valid."""
+    from loganalytics import score
+
+    path = corpus.scored_parquet(tmp_path)
+    data = path.read_bytes()
+    a, b = data.find(b"\x07theta_a\x15"), data.find(b"\x03v_a\x15")
+    assert 0 < a < b
+    # each record runs from its name to the next newline-free boundary: swap the two whole records
+    start_a, start_b = data.rfind(b"\x19\x18", 0, a), data.rfind(b"\x19\x18", 0, b)
+    end_a, end_b = start_b, data.find(b"\x19\x18", b + 4)
+    rec_a, rec_b = data[start_a:end_a], data[start_b:end_b]
+    swapped = data[:start_a] + rec_b + rec_a + data[end_b:]
+    case = tmp_path / "case.parquet"
+    case.write_bytes(swapped)
+    try:
+        frame, _ = score.read_scored(case)
+    except InputError:
+        return
+    original, _ = score.read_scored(path)
+    assert frame.equals(original), "a footer-corrupted scored file loaded with different rows"
+
+
+@pytest.mark.xfail(strict=True, reason="cvae.json config values are not type-checked: 'hidden': 1e309 reaches flax "
+                                       "as inf and raises TypeError (loganalytics/learn/cvae.py is the HIGHWAY "
+                                       "engineer's, not yet committed; reported)")
+def test_cvae_config_garbage_is_input_error(tmp_path):
+    import json
+
+    from loganalytics.learn import cvae
+
+    model = corpus.cvae_dir(tmp_path)
+    meta = json.loads((model / "cvae.json").read_text())
+    meta["config"]["hidden"] = float("inf")
+    (model / "cvae.json").write_text(json.dumps(meta))
+    with pytest.raises(InputError):
+        cvae.load(model)
