@@ -180,12 +180,12 @@ def finish(path: Path, core: pl.DataFrame, *, fmt: str, site_of: Mapping[str, st
     group = core.select(new_vehicle.fill_null(True).cum_sum()).to_series().to_numpy()
     k = kin.estimate(group, core["frame"].to_numpy(), core["x_front"].to_numpy(), core["y_front"].to_numpy(), dt, smoothing)
     half = 0.5 * core["length"].to_numpy()
-    per_vehicle = core.group_by("log_id", "agent_id").len()
-    n_single_vehicles = int((per_vehicle["len"] == 1).sum())
+    n_single_vehicles = int(np.count_nonzero(np.bincount(group) == 1))  # group: 1.. per vehicle
+    one_log = core.select((pl.col("log_id") == pl.col("log_id").first()).all()).item()
 
     frame = core.select(
         "log_id", "agent_id", "frame",
-        ((pl.col("frame") - pl.col("frame").min().over("log_id")) * dt).alias("t"),
+        ((pl.col("frame") - (pl.col("frame").min() if one_log else pl.col("frame").min().over("log_id"))) * dt).alias("t"),
         pl.Series("x", core["x_front"].to_numpy() - half * np.cos(k.heading)),
         pl.Series("y", core["y_front"].to_numpy() - half * np.sin(k.heading)),
         pl.Series("heading", k.heading),
@@ -204,9 +204,11 @@ def finish(path: Path, core: pl.DataFrame, *, fmt: str, site_of: Mapping[str, st
         warnings.append(f"{path}: {n_single_vehicles} vehicle(s) appear in a single frame: kept, heading 0 "
                         "(road direction) and steer 0 since neither can be estimated")
     logs = {}
-    for row in frame.group_by("log_id").agg(pl.len().alias("rows"), pl.col("agent_id").n_unique().alias("agents"),
-                                            pl.col("frame").min().alias("first_frame"),
-                                            pl.col("frame").max().alias("last_frame")).sort("log_id").iter_rows(named=True):
+    per_log = frame.group_by("log_id").agg(pl.len().alias("rows"), pl.col("agent_id").n_unique().alias("agents"),
+                                           pl.col("frame").n_unique().alias("frames"),
+                                           pl.col("frame").min().alias("first_frame"),
+                                           pl.col("frame").max().alias("last_frame")).sort("log_id")
+    for row in per_log.iter_rows(named=True):
         site = site_of.get(row["log_id"])
         logs[row["log_id"]] = {**{k: v for k, v in row.items() if k != "log_id"}, "site": site,
                                "lanes": sites.lane_meanings(site)}
@@ -229,7 +231,8 @@ def finish(path: Path, core: pl.DataFrame, *, fmt: str, site_of: Mapping[str, st
         "steer_clipped": k.n_steer_clipped,
         "logs": logs,
         "notes": list(notes),
-        **fr.frame_summary(frame),
+        "rows": frame.height, "n_logs": per_log.height, "agents": int(per_log["agents"].sum()),
+        "frames": int(per_log["frames"].sum()),
         **dict(extra_meta or {}),
     }
     return ImportedLog(frame=frame, meta=meta, warnings=warnings)
