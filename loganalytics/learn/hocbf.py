@@ -298,10 +298,17 @@ class FitResult:
         return float(self.loss_history[-1]) if len(self.loss_history) else math.nan
 
 
+#: Default starting parameters: every family starts near alpha(x) = x (for lc, the tanh and cubic
+#: terms start small: with all four at 1 the cubic term dominates on the data's scale and the
+#: optimizer settles in a cubic-like local minimum; see docs/learn.md).
+DEFAULT_INIT = {"linear": [1.0], "power": [1.0, 1.0], "cubic": [1.0], "lc": [1.0, 0.1, 1.0, 0.001]}
+
+
 def _init_raw(family: AlphaFamily, degree: int, init, seed: int) -> np.ndarray:
     if init is None:
-        # Start every parameter at 1 (alpha ~ identity-like) with a seeded 5 % jitter in raw space.
-        raw = np.asarray(AlphaFamily.unconstrain(jnp.ones((degree, family.n_params))))
+        # DEFAULT_INIT with a seeded 5 % jitter in raw (softplus) space.
+        start = DEFAULT_INIT.get(family.name, [1.0] * family.n_params)
+        raw = np.asarray(AlphaFamily.unconstrain(jnp.asarray([start] * degree, jnp.float32)))
         jitter = np.random.default_rng(seed).normal(0.0, 0.05, raw.shape)
         return (raw + jitter).astype(np.float32)
     if isinstance(init, Mapping):
@@ -463,7 +470,7 @@ def fit(
 
     ``u_b``: the contender's control (see :func:`contender_intervals`); ``None`` for a system
     without one. ``betas`` (b1..b5), ``lr`` (Adam), ``steps`` (budget), ``seed`` (init jitter and
-    minibatch sampling), ``init`` (constrained starting parameters, default all ones),
+    minibatch sampling), ``init`` (constrained starting parameters, default :data:`DEFAULT_INIT`),
     ``negatives`` (see :func:`make_batch`). Stops when the mean loss of a chunk of ``chunk`` steps
     differs from the previous chunk's by at most ``tol`` (relative). ``batch_size=None`` is full
     batch. ``degree`` defaults to :func:`loganalytics.hocbf.relative_degree` on the data.

@@ -114,75 +114,62 @@ def goal_clf(sc: Scenario) -> Callable:
     return clf
 
 
-class Planner:
-    """A scenario with the HOCBF's alpha functions (a learned-parameter mapping); jit-compiled on
-    first use (the compiled rollout is cached per planner object)."""
+def _alphas(family: str, p):
+    fam = core.alpha_family(family)
+    return [functools.partial(fam.fn, p[0]), functools.partial(fam.fn, p[1])]
 
-    def __init__(self, scenario: Scenario, params: Mapping[str, Any]):
-        self.scenario = scenario
-        self.params = core.validate_params(params, degree=2)
-        system = car_system(scenario.wheelbase)
-        barrier = circle_barrier(scenario.obstacle, scenario.radius)
-        self._parts = (system, barrier, core.alphas_from_params(self.params, degree=2), goal_clf(scenario))
 
-    def control(self, x):
-        """``(u (2,), feasible bool, slack)`` of the QP at one state ``x`` (4,)."""
-        sc = self.scenario
-        system, barrier, alphas, clf = self._parts
-        G, _, c, _ = core.constraint_terms(x, barrier, system, alphas)
-        V, dV = jax.value_and_grad(clf)(x)
-        lf_v, lg_v = dV @ system.f(x), dV @ system.g(x)
-        (w_lo, w_hi), (a_lo, a_hi) = sc.steer_bounds, sc.accel_bounds
-        qw, qa = sc.control_weights
-        P = 2.0 * jnp.diag(jnp.array([qw, qa, sc.slack_weight]))
-        q = jnp.zeros(3)
-        A = jnp.stack([
-            jnp.array([lg_v[0], lg_v[1], -1.0]),        # CLF
-            jnp.array([-G[0], -G[1], 0.0]),             # HOCBF: -G u <= c
-            jnp.array([1.0, 0.0, 0.0]), jnp.array([-1.0, 0.0, 0.0]),
-            jnp.array([0.0, 1.0, 0.0]), jnp.array([0.0, -1.0, 0.0]),
-        ])
-        b = jnp.array([-lf_v - sc.clf_rate * V, c, w_hi, -w_lo, a_hi, -a_lo])
-        z, feasible = solve_qp(P, q, A, b)
-        fallback = jnp.where(G >= 0, jnp.array([w_hi, a_hi]), jnp.array([w_lo, a_lo]))
-        u = jnp.where(feasible, z[:2], fallback)
-        return jnp.clip(u, jnp.array([w_lo, a_lo]), jnp.array([w_hi, a_hi])), feasible, z[2]
+def qp_control(sc: Scenario, family: str, p, x):
+    """``(u (2,), feasible bool, slack)`` of the HOCBF-CLF QP at one state ``x`` (4,), for the alpha
+    family ``family`` with constrained parameters ``p`` (2, n_params) (a traced array)."""
+    system = car_system(sc.wheelbase)
+    barrier = circle_barrier(sc.obstacle, sc.radius)
+    G, _, c, _ = core.constraint_terms(x, barrier, system, _alphas(family, p))
+    V, dV = jax.value_and_grad(goal_clf(sc))(x)
+    lf_v, lg_v = dV @ system.f(x), dV @ system.g(x)
+    (w_lo, w_hi), (a_lo, a_hi) = sc.steer_bounds, sc.accel_bounds
+    qw, qa = sc.control_weights
+    P = 2.0 * jnp.diag(jnp.array([qw, qa, sc.slack_weight]))
+    A = jnp.stack([
+        jnp.array([lg_v[0], lg_v[1], -1.0]),        # CLF: Lg V u - delta <= -Lf V - lambda V
+        jnp.array([-G[0], -G[1], 0.0]),             # HOCBF: -G u <= c
+        jnp.array([1.0, 0.0, 0.0]), jnp.array([-1.0, 0.0, 0.0]),
+        jnp.array([0.0, 1.0, 0.0]), jnp.array([0.0, -1.0, 0.0]),
+    ])
+    b = jnp.array([-lf_v - sc.clf_rate * V, c, w_hi, -w_lo, a_hi, -a_lo])
+    z, feasible = solve_qp(P, jnp.zeros(3), A, b)
+    fallback = jnp.where(G >= 0, jnp.array([w_hi, a_hi]), jnp.array([w_lo, a_lo]))  # argmax of G u on the box
+    u = jnp.where(feasible, z[:2], fallback)
+    return jnp.clip(u, jnp.array([w_lo, a_lo]), jnp.array([w_hi, a_hi])), feasible, z[2]
 
-    def step(self, x, u):
-        """One RK4 step of the car over ``dt`` with ``u`` held (speed saturated at [0, v_max])."""
-        spec = self.scenario.spec()
-        dt = self.scenario.dt
-        fn = lambda s: dynamics.car_dynamics(s, u, spec)  # noqa: E731
-        k1 = fn(x)
-        k2 = fn(x + 0.5 * dt * k1)
-        k3 = fn(x + 0.5 * dt * k2)
-        k4 = fn(x + dt * k3)
-        out = x + dt / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
-        return out.at[3].set(jnp.clip(out[3], 0.0, self.scenario.v_max))
 
-    def rollout(self, x0):
-        """Roll out from ``x0`` (B, 4). Returns a dict of arrays over (B, T):
-
-        ``states`` (B, T+1, 4), ``controls`` (B, T, 2), ``feasible`` (B, T) bool,
-        ``active`` (B, T) bool (False once the goal was reached; controls there are zero),
-        ``barrier`` (B, T+1) and ``psi1`` (B, T+1) under the planner's own alphas.
-        """
-        return {k: np.asarray(v) for k, v in _rollout_jit(self)(jnp.asarray(x0, jnp.float32)).items()}
+def rk4_step(sc: Scenario, x, u):
+    """One RK4 step of the car over ``dt`` with ``u`` held (speed saturated at [0, v_max])."""
+    spec = sc.spec()
+    fn = lambda s: dynamics.car_dynamics(s, u, spec)  # noqa: E731
+    k1 = fn(x)
+    k2 = fn(x + 0.5 * sc.dt * k1)
+    k3 = fn(x + 0.5 * sc.dt * k2)
+    k4 = fn(x + sc.dt * k3)
+    out = x + sc.dt / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
+    return out.at[3].set(jnp.clip(out[3], 0.0, sc.v_max))
 
 
 @functools.lru_cache(maxsize=16)
-def _rollout_jit(planner: Planner):
-    sc = planner.scenario
-    system, barrier, alphas, _ = planner._parts
-    psi1 = core.psi_chain(barrier, system, alphas)[-1]
+def _rollout_fn(sc: Scenario, family: str):
+    """Jitted ``(p, x0 (B, 4)) -> dict`` for one scenario and alpha family (parameters traced, so
+    re-planning with another learned ``p`` of the same family reuses the compilation)."""
+    system, barrier = car_system(sc.wheelbase), circle_barrier(sc.obstacle, sc.radius)
     goal = jnp.asarray(sc.goal, jnp.float32)
 
-    def one(x0):
+    def one(p, x0):
+        psi1 = core.psi_chain(barrier, system, _alphas(family, p))[-1]
+
         def body(x, _):
             active = jnp.linalg.norm(x[:2] - goal) > sc.goal_tol
-            u, feasible, _ = planner.control(x)
+            u, feasible, _ = qp_control(sc, family, p, x)
             u = jnp.where(active, u, 0.0)
-            x_next = jnp.where(active, planner.step(x, u), x)
+            x_next = jnp.where(active, rk4_step(sc, x, u), x)
             return x_next, (x_next, u, feasible | ~active, active)
 
         _, (xs, us, feas, act) = jax.lax.scan(body, x0, None, length=sc.n_steps)
@@ -190,7 +177,34 @@ def _rollout_jit(planner: Planner):
         return {"states": xs, "controls": us, "feasible": feas, "active": act,
                 "barrier": jax.vmap(barrier)(xs), "psi1": jax.vmap(psi1)(xs)}
 
-    return jax.jit(jax.vmap(one))
+    return jax.jit(jax.vmap(one, in_axes=(None, 0)))
+
+
+class Planner:
+    """The planner of a scenario with the HOCBF's alphas given as a learned-parameter mapping."""
+
+    def __init__(self, scenario: Scenario, params: Mapping[str, Any]):
+        self.scenario = scenario
+        self.params = core.validate_params(params, degree=2)
+        self.family = self.params["family"]
+        self._p = jnp.asarray([self.params["alpha1"], self.params["alpha2"]], jnp.float32)
+
+    def control(self, x):
+        """``(u (2,), feasible bool, slack)`` of the QP at one state ``x`` (4,)."""
+        return qp_control(self.scenario, self.family, self._p, jnp.asarray(x, jnp.float32))
+
+    def step(self, x, u):
+        return rk4_step(self.scenario, x, u)
+
+    def rollout(self, x0):
+        """Roll out from ``x0`` (B, 4). Returns numpy arrays:
+
+        ``states`` (B, T+1, 4), ``controls`` (B, T, 2), ``feasible`` (B, T) bool,
+        ``active`` (B, T) bool (False once the goal was reached; controls there are zero),
+        ``barrier`` (B, T+1) and ``psi1`` (B, T+1) under the planner's own alphas.
+        """
+        out = _rollout_fn(self.scenario, self.family)(self._p, jnp.asarray(x0, jnp.float32))
+        return {k: np.asarray(v) for k, v in out.items()}
 
 
 def initial_conditions(sc: Scenario, n: int, seed: int, params: Mapping[str, Any] | None = GROUND_TRUTH,

@@ -19,6 +19,7 @@
 from __future__ import annotations
 
 import dataclasses
+import functools
 import time
 from collections.abc import Callable, Mapping, Sequence
 from typing import Any
@@ -86,10 +87,24 @@ def grid_axes(sc: plan.Scenario, shape: Sequence[int]) -> tuple[np.ndarray, ...]
 
 
 def effective_cbf_fn(sc: plan.Scenario, params: Mapping[str, Any]) -> Callable:
-    """Jitted ``states (N, 4) -> (psi_1 (N,), b (N,))`` for the scenario's barrier and ``params``."""
+    """``states (N, 4) -> (psi_1 (N,), b (N,))`` for the scenario's barrier and ``params``
+    (compiled once per scenario and family)."""
+    valid = core.validate_params(params, degree=2)
+    p = jnp.asarray([valid["alpha1"], valid["alpha2"]], jnp.float32)
+    fn = _effective_cbf_jit(sc, valid["family"])
+    return lambda states: fn(p, jnp.asarray(states, jnp.float32))
+
+
+@functools.lru_cache(maxsize=16)
+def _effective_cbf_jit(sc: plan.Scenario, family: str):
     system, barrier = plan.car_system(sc.wheelbase), plan.circle_barrier(sc.obstacle, sc.radius)
-    psi1 = core.psi_chain(barrier, system, core.alphas_from_params(params, degree=2))[-1]
-    return jax.jit(jax.vmap(lambda x: (psi1(x), barrier(x))))
+    fam = core.alpha_family(family)
+
+    def one(p, x):
+        psi1 = core.psi_chain(barrier, system, [functools.partial(fam.fn, p[0]), functools.partial(fam.fn, p[1])])[-1]
+        return psi1(x), barrier(x)
+
+    return jax.jit(jax.vmap(one, in_axes=(None, 0)))
 
 
 def _mesh(axes) -> np.ndarray:
