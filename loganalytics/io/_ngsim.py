@@ -45,11 +45,6 @@ class ImportedLog:
 # parsing with line/column diagnostics
 
 
-def _fail_on_line(path: Path, lines: pl.DataFrame, message: str, col: int | None = None) -> None:
-    line = int(lines["line"][0])
-    raise InputError(path, message, line=line, column=col)
-
-
 def cast_checked(path: Path, raw: pl.LazyFrame | pl.DataFrame, dtypes: Mapping[str, pl.DataType],
                  positions: Mapping[str, int], clean_thousands: bool = False, keep: Sequence[str] = ()) -> pl.DataFrame:
     """Cast the string columns of ``raw`` (which has a ``line`` column) to ``dtypes``; collect.
