@@ -54,6 +54,8 @@ def main(argv: list[str] | None = None) -> int:
     """Console entry point; returns the process exit status."""
     try:
         result = app(args=argv, standalone_mode=False)
+        if result == EXIT_INTERRUPTED:  # typer turns Ctrl-C inside a command into a silent Exit(130)
+            raise KeyboardInterrupt
         return int(result) if isinstance(result, int) else 0
     except InputError as exc:
         typer.echo(f"error: {exc.one_line()}", err=True)
