@@ -1,5 +1,9 @@
 import sys
 
-from loganalytics.cli import main
+try:
+    from loganalytics.cli import main
+except KeyboardInterrupt:  # Ctrl-C while the command line is still importing: one line, like main()'s
+    sys.stderr.write("error: interrupted; no partial output was written\n")
+    sys.exit(130)
 
 sys.exit(main())
