@@ -138,3 +138,34 @@ def test_cvae_config_garbage_is_input_error(tmp_path):
     (model / "cvae.json").write_text(json.dumps(meta))
     with pytest.raises(InputError):
         cvae.load(model)
+
+
+def test_ctrl_c_inside_a_command_prints_one_line_and_exits_130(tmp_path, capfd, monkeypatch):
+    """typer turns KeyboardInterrupt into a silent Exit(130); main() returned 130 with no message."""
+    from loganalytics import score
+    from loganalytics.cli import main
+
+    def interrupted(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(score, "write_scored", interrupted)
+    log = corpus.frame_parquet(tmp_path)
+    code = main(["score", str(log), "--tables", str(corpus.tables_dir(tmp_path)), "--out", str(tmp_path / "s.parquet")])
+    err = capfd.readouterr().err.strip().splitlines()
+    assert code == 130 and len(err) == 1 and err[0].startswith("error: ") and "interrupted" in err[0], err
+
+
+def test_ctrl_c_during_start_up_imports_is_one_line():
+    """SIGINT while ``python -m loganalytics`` was still importing printed a KeyboardInterrupt traceback."""
+    import signal
+    import time
+
+    for delay in (0.3, 0.6):  # earlier, the signal lands in Python's own start-up (site import): not ours
+        proc = subprocess.Popen([sys.executable, "-m", "loganalytics", "--help"], stdout=subprocess.PIPE,
+                                stderr=subprocess.PIPE, text=True)
+        time.sleep(delay)
+        proc.send_signal(signal.SIGINT)
+        _, err = proc.communicate(timeout=120)
+        if proc.returncode == 0 or "init_import_site" in err:
+            continue  # finished before the signal, or interrupted Python before any loganalytics code ran
+        assert proc.returncode == 130 and "Traceback" not in err and len(err.strip().splitlines()) == 1, (proc.returncode, err)
