@@ -1,6 +1,6 @@
 """Paper Fig. 2 for a held-out traffic-weaving trial, and the CVAE's held-out interval numbers.
 
-    python examples/highway_cvae.py --out highway_cvae.html [--model models/cvae] [--trial NAME] [--agent 1]
+    python examples/highway_cvae.py --out highway_cvae.html [--model models/cvae] [--trial NAME] [--agent 1] [--plotlyjs cdn]
 
 Plots, for one held-out trial (default: the first trial of the model's test split) and one
 car as the contender (default car1, the robot, the contender of the shipped HOCBF): the true
@@ -31,6 +31,8 @@ def main(argv=None) -> int:
     parser.add_argument("--agent", type=int, default=1, choices=(1, 2))
     parser.add_argument("--samples", type=int, default=64)
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--plotlyjs", choices=("inline", "cdn"), default="inline",
+                        help="inline: self-contained HTML (~4 MB); cdn: small file that loads plotly.js from the web")
     args = parser.parse_args(argv)
 
     import plotly.graph_objects as go
@@ -82,7 +84,7 @@ def main(argv=None) -> int:
     fig.update_xaxes(title_text="t [s]", row=2, col=1)
     fig.update_layout(title=f"CVAE prediction of car{args.agent}'s control, held-out trial {trial} "
                             f"(K={args.samples}, seed {args.seed})", height=700, template="plotly_white")
-    atomic_write_text(args.out, fig.to_html(include_plotlyjs=True, full_html=True))
+    atomic_write_text(args.out, fig.to_html(include_plotlyjs=True if args.plotlyjs == "inline" else "cdn", full_html=True))
     print(f"wrote {args.out}")
     return 0
 

@@ -401,7 +401,11 @@ def read_traffic_weaving(path: str | Path, layout: str = "auto", spec=None, cent
         "smoothing": None,
         "vehicle_size": {"length": CAR_LENGTH, "width": CAR_WIDTH},
         "warnings": counts,
+        "logs": {t.name: {"site": "traffic-weaving (VTD simulator)", "steps": len(t.car1)} for t in trials},
     }
+    from loganalytics.io.frame import frame_summary
+
+    meta.update(frame_summary(frame))
     return frame, meta
 
 
@@ -412,7 +416,7 @@ def _register() -> None:
     """Register the three layouts with the IO format registry (loganalytics.io)."""
     from loganalytics import io
 
-    def make(layouts: Iterable[str], name: str):
+    def make(layouts: Iterable[str], name: str, description: str):
         def sniff_fn(path, head: bytes) -> bool:
             return sniff(path, head) in layouts
 
@@ -420,11 +424,11 @@ def _register() -> None:
             frame, meta = read_traffic_weaving(path, layout="auto", **_known(options))
             return io.ImportedLog(frame=frame, meta=meta)
 
-        return io.Reader(name, sniff_fn, read_fn)
+        return io.Reader(name, sniff_fn, read_fn, description)
 
-    io.register_reader(make(("jld", "jld-dir"), FORMAT_NAMES["jld"]))
-    io.register_reader(make(("npz",), FORMAT_NAMES["npz"]))
-    io.register_reader(make(("csv",), FORMAT_NAMES["csv"]))
+    io.register_reader(make(("jld", "jld-dir"), FORMAT_NAMES["jld"], "traffic-weaving trial, Julia JLD/HDF5 (car1, car2)"))
+    io.register_reader(make(("npz",), FORMAT_NAMES["npz"], "traffic-weaving trials, padded NPZ (car1, car2, traj_lengths)"))
+    io.register_reader(make(("csv",), FORMAT_NAMES["csv"], "traffic-weaving trials, CSV (trial, step, t, x1..ydd2)"))
 
 
 def _known(options: Mapping[str, Any]) -> dict[str, Any]:

@@ -126,6 +126,7 @@ def predict_frame(model, frame, *, samples: int = 64, seed: int = 0, spec=None, 
     windows = cvae.build_windows(frame, model.config, future=False, source=source)
     mean, std = cvae.predict_first(model.params, model.config, model.normalizer, windows.hist, samples=samples, seed=seed)
     lo, hi = cvae.interval(mean, std, spec, n_std)
+    mean, std, lo, hi = (np.asarray(a, np.float64) for a in (mean, std, lo, hi))
     table = pl.DataFrame({
         "log_id": windows.log_id.astype(str), "agent_id": windows.agent_id, "frame": windows.frame,
         "mean_steer": mean[:, 0], "std_steer": std[:, 0], "mean_accel": mean[:, 1], "std_accel": std[:, 1],
