@@ -2,7 +2,8 @@
 
 Same table, same states, measured in the same run:
 
-- table: seeded random float32 values on the 21 x 9 x 7 x 15 x 7 x 15 grid (2,083,725 points, 8.3 MB)
+- table: seeded random float32 values on the 21 x 9 x 7 x 15 x 7 x 15 grid (2,083,725 points, 8.3 MB;
+  ``--shape`` picks another, e.g. 31,15,9,17,9,17 = 10.9M points)
   spanning dx [-20, 20] m, dy [-8, 8] m, headings [-0.4 pi, 0.4 pi], speeds [0, 30] m/s; random values
   are the worst case for the cache (a real table is smoother, the arithmetic is the same);
 - states: 1,000,000 uniform in-grid float64 states (seeded);
@@ -45,8 +46,13 @@ def make_table(shape, rng) -> ValueTable:
 def main() -> None:
     p = parser(__doc__.splitlines()[0])
     p.add_argument("--n", type=int, default=None, help="number of states [1,000,000; --quick 100,000]")
+    p.add_argument("--shape", default=None, help="grid as 6 comma-separated point counts [21,9,7,15,7,15]")
     args = p.parse_args()
     shape = QUICK_GRID if args.quick else GRID
+    if args.shape:
+        shape = tuple(int(x) for x in args.shape.split(","))
+        if len(shape) != 6 or min(shape) < 2:
+            p.error("--shape needs 6 comma-separated counts >= 2")
     n = args.n or (100_000 if args.quick else 1_000_000)
     rng = np.random.default_rng(args.seed)
     table = make_table(shape, rng)
