@@ -150,3 +150,22 @@ def test_cell_ordered_pass_gives_identical_results():
     np.testing.assert_array_equal(plain[1], ordered[1])
     perm = lk._slab_order(states, table.lo, lk.grid_params(table)[4], lk.grid_params(table)[5])
     assert np.array_equal(np.sort(perm), np.arange(len(states)))
+
+
+def test_default_path_orders_large_batches_on_large_tables(monkeypatch):
+    table = random_table(seed=15)
+    states = in_grid_states(table, 3000, seed=16).astype(np.float32)
+    states[::50] = np.nan
+    calls = []
+    real = lk._slab_order
+    monkeypatch.setattr(lk, "_slab_order", lambda *a: calls.append(1) or real(*a))
+    monkeypatch.setattr(lk, "ORDER_MIN_TABLE_BYTES", table.values.nbytes + 1)
+    table.lookup(states)
+    assert not calls  # table below the threshold: plain order
+    monkeypatch.setattr(lk, "ORDER_MIN_TABLE_BYTES", 0)
+    monkeypatch.setattr(lk, "ORDER_MIN_STATES", 1000)
+    values, inside = table.lookup(states)
+    assert calls
+    ref, ref_inside = lk.lookup_numpy(table, states)
+    np.testing.assert_array_equal(inside, ref_inside)
+    np.testing.assert_allclose(values, ref, atol=1e-5)
