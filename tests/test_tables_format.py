@@ -5,6 +5,8 @@ import zipfile
 
 import numpy as np
 import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 
 from loganalytics import tables
 from loganalytics.errors import InputError
@@ -156,3 +158,19 @@ def test_float32_axes_are_canonicalized():
     ax = tuple(np.linspace(0, 1, 7, dtype=np.float32) * 0.4 * np.pi for _ in range(6))
     t = tables.ValueTable("wc-hj", ax, np.zeros((7,) * 6, np.float32), {})
     assert all(a.dtype == np.float64 and np.allclose(a, b, atol=1e-6) for a, b in zip(t.axes, ax))
+
+
+json_values = st.recursive(
+    st.none() | st.booleans() | st.integers(-2**53, 2**53) | st.floats(allow_nan=False, allow_infinity=False)
+    | st.text(max_size=8),
+    lambda inner: st.lists(inner, max_size=3) | st.dictionaries(st.text(max_size=6), inner, max_size=3),
+    max_leaves=10,
+)
+
+
+@settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(metadata=st.dictionaries(st.text(max_size=8), json_values, max_size=4))
+def test_any_json_metadata_round_trips_with_its_checksum(tmp_path, metadata):
+    t = make_table(shape=(2, 2, 2, 2, 2, 3), metadata=metadata)
+    back = tables.load(tables.save(t, tmp_path / "m.npz"))
+    assert back.metadata == t.metadata and back.checksum == t.checksum
