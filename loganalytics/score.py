@@ -746,6 +746,32 @@ def read_scored(path: str | os.PathLike, columns: Sequence[str] | None = None,
     return pl.from_arrow(table), meta
 
 
+def iter_scored_groups(path: str | os.PathLike, columns: Sequence[str] | None = None,
+                       log_id: str | None = None) -> Iterator[pl.DataFrame]:
+    """The rows of a scored file one row group at a time (page checksums verified), optionally of one log.
+
+    Memory stays at one row group (one scoring chunk) whatever the file's size.
+    """
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    path = Path(path)
+    read_scored_metadata(path)
+    try:
+        with pq.ParquetFile(path, page_checksum_verification=True) as source:
+            for i in range(source.metadata.num_row_groups):
+                if log_id is not None:
+                    ids = source.read_row_group(i, columns=["log_id"]).column("log_id").unique().to_pylist()
+                    if log_id not in ids:
+                        continue
+                group = pl.from_arrow(source.read_row_group(i, columns=None if columns is None else list(columns)))
+                if log_id is not None and len(ids) > 1:
+                    group = group.filter(pl.col("log_id") == log_id)
+                yield group
+    except (pa.ArrowException, OSError) as exc:
+        raise InputError(path, f"scored file is corrupt or truncated ({' '.join(str(exc).split())[:160]})") from None
+
+
 def check_tables_match(path: str | os.PathLike, meta: Mapping[str, Any],
                        tables: Mapping[str, "ValueTable"], tables_dir: str | os.PathLike) -> None:
     """Refuse tables that differ from the ones a scored file was made with (by checksum)."""
@@ -762,7 +788,7 @@ def check_tables_match(path: str | os.PathLike, meta: Mapping[str, Any],
 __all__ = [
     "Chunk", "DEFAULT_CHUNK_FRAMES", "KEY_COLUMNS", "METADATA_KEY", "PreviousScores", "SCORED_FORMAT", "SCORED_FORMAT_VERSION",
     "STATE_COLUMNS", "check_tables_match", "chunk_rows", "content_sha256", "ego_safety", "inside_column",
-    "is_key_sorted", "iter_scored", "lane_adjacency", "joint_states", "order_for_chunks", "pair_window", "plan_chunks", "read_scored",
+    "is_key_sorted", "iter_scored", "iter_scored_groups", "lane_adjacency", "joint_states", "order_for_chunks", "pair_window", "plan_chunks", "read_scored",
     "read_scored_metadata", "save_scored", "score_chunk", "score_frame", "score_logs", "score_pairs", "scored_metadata",
     "scored_suffixes", "select_tables", "suffix", "unsafe_column", "value_column", "write_scored",
 ]

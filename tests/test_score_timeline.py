@@ -122,3 +122,14 @@ def test_unknown_concept_or_log_id_is_an_input_error(scored_log, tmp_path):
     with pytest.raises(InputError, match="has no log"):
         timeline.write_timeline(path, out=tmp_path / "t.rrd", log_id="nope")
     assert not (tmp_path / "t.rrd").exists()
+
+
+def test_combining_row_group_reductions_equals_one_reduction():
+    scored = _seq([(0, 1, 2, True), (0, 2, 1, False), (1, 1, 2, None), (1, 2, 1, True), (2, 1, 2, True)]).with_columns(
+        pl.lit(0.0).alias("x_a"), pl.lit(0.0).alias("y_a"), pl.lit(1.0).alias("dx"), pl.lit(0.0).alias("dy"))
+    whole = timeline.TimelineData.reduce(scored, ["wc-hj"], "wc-hj")
+    parts = [timeline.TimelineData.reduce(scored.slice(a, b), ["wc-hj"], "wc-hj") for a, b in ((0, 3), (3, 2))]
+    merged = timeline.TimelineData.combine(parts, ["wc-hj"])  # frame 1 is split between the parts
+    assert merged.series.equals(whole.series)
+    assert merged.unsafe.equals(whole.unsafe)
+    assert merged.onsets("L").equals(timeline.unsafe_onsets(scored, "wc-hj"))

@@ -18,6 +18,7 @@ are never decimated).
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import uuid
 from collections.abc import Mapping, Sequence
@@ -35,23 +36,36 @@ SAFE_RGBA = (90, 140, 200, 255)
 UNSAFE_RGBA = (220, 40, 40, 255)
 
 
+UNSAFE_COLUMNS = ("log_id", "frame", "t", "ego_id", "other_id", "dx", "dy", "x_a", "y_a", "value")
+
+
+def unsafe_rows(scored: pl.DataFrame | pl.LazyFrame, concept: str) -> pl.DataFrame:
+    """The rows unsafe under ``concept`` (``UNSAFE_COLUMNS``, ``value`` = its V), in key order."""
+    names = scored.lazy().collect_schema().names()
+    cols = [c for c in UNSAFE_COLUMNS[:-1] if c in names]
+    return (scored.lazy().filter(pl.col(unsafe_column(concept)).fill_null(False))
+            .select(*cols, pl.col(value_column(concept)).alias("value")).collect())
+
+
+def onsets_from(unsafe: pl.DataFrame, frames: pl.DataFrame) -> pl.DataFrame:
+    """Onsets among ``unsafe`` rows given every scored ``(log_id, frame)`` (the frames present in each log)."""
+    order = (frames.lazy().select("log_id", "frame").unique().sort("log_id", "frame")
+             .with_columns(pl.col("frame").shift(1).over("log_id").alias("prev_frame")))
+    previous = unsafe.lazy().select("log_id", pl.col("frame").alias("prev_frame"), "ego_id", "other_id")
+    return (unsafe.lazy().join(order, on=["log_id", "frame"], how="left")
+            .join(previous, on=["log_id", "prev_frame", "ego_id", "other_id"], how="anti")
+            .select("log_id", "frame", "t", "ego_id", "other_id", "value")
+            .sort("log_id", "frame", "ego_id", "other_id").collect())
+
+
 def unsafe_onsets(scored: pl.DataFrame | pl.LazyFrame, concept: str) -> pl.DataFrame:
     """Unsafe onsets: rows where pair ``(ego, other)`` is unsafe and was not unsafe (or absent) the frame before.
 
     "The frame before" is the previous frame index present in that log (frames need not be
     consecutive integers). Returns ``log_id, frame, t, ego_id, other_id, value`` sorted by key.
     """
-    lazy = scored.lazy()
-    col_u, col_v = unsafe_column(concept), value_column(concept)
-    frames = (lazy.select("log_id", "frame").unique().sort("log_id", "frame")
-              .with_columns(pl.col("frame").shift(1).over("log_id").alias("prev_frame")))
-    unsafe = lazy.filter(pl.col(col_u).fill_null(False)).select(
-        "log_id", "frame", "t", "ego_id", "other_id", pl.col(col_v).alias("value"))
-    previous = unsafe.select("log_id", pl.col("frame").alias("prev_frame"), "ego_id", "other_id")
-    return (unsafe.join(frames, on=["log_id", "frame"], how="left")
-            .join(previous, on=["log_id", "prev_frame", "ego_id", "other_id"], how="anti")
-            .select("log_id", "frame", "t", "ego_id", "other_id", "value")
-            .sort("log_id", "frame", "ego_id", "other_id").collect())
+    frames = scored.lazy().select("log_id", "frame").unique().collect()
+    return onsets_from(unsafe_rows(scored, concept), frames)
 
 
 def frame_series(scored: pl.DataFrame | pl.LazyFrame, concepts: Sequence[str],
@@ -73,15 +87,52 @@ def frame_series(scored: pl.DataFrame | pl.LazyFrame, concepts: Sequence[str],
     return agg.sort("frame").collect()
 
 
-def _participants(scored: pl.DataFrame, concept: str) -> pl.DataFrame:
+@dataclasses.dataclass(frozen=True)
+class TimelineData:
+    """What a timeline needs from a scored log, small compared with the scored rows.
+
+    ``series``: :func:`frame_series` over the frames with pairs; ``unsafe``: :func:`unsafe_rows`
+    under the chosen concept; ``egos``: ``frame, t, agent_id, x, y`` of every ego (pair-frame positions).
+    """
+
+    series: pl.DataFrame
+    unsafe: pl.DataFrame
+    egos: pl.DataFrame
+
+    @classmethod
+    def reduce(cls, scored: pl.DataFrame | pl.LazyFrame, concepts: Sequence[str], concept: str) -> "TimelineData":
+        egos = (scored.lazy().select("frame", "t", pl.col("ego_id").alias("agent_id"), pl.col("x_a").alias("x"),
+                                     pl.col("y_a").alias("y")).unique(["frame", "agent_id"], keep="first").collect())
+        return cls(frame_series(scored, concepts), unsafe_rows(scored, concept), egos)
+
+    @classmethod
+    def combine(cls, parts: Sequence["TimelineData"], concepts: Sequence[str]) -> "TimelineData":
+        """Merge reductions of disjoint row sets (a frame may be split between parts)."""
+        from loganalytics.score import suffix
+
+        if len(parts) == 1:
+            return parts[0]
+        series = pl.concat([p.series for p in parts]).group_by("frame").agg(
+            pl.col("t").first(), pl.col("n_pairs").sum(),
+            *(pl.col(f"min_value_{suffix(c)}").min() for c in concepts),
+            *(pl.col(f"n_unsafe_{suffix(c)}").sum() for c in concepts)).sort("frame")
+        unsafe = pl.concat([p.unsafe for p in parts]).sort("log_id", "frame", "ego_id", "other_id")
+        egos = pl.concat([p.egos for p in parts]).unique(["frame", "agent_id"], keep="first")
+        return cls(series.select(parts[0].series.columns), unsafe, egos)
+
+    def onsets(self, log_id: str) -> pl.DataFrame:
+        frames = self.series.select(pl.lit(log_id).alias("log_id"), "frame")
+        return onsets_from(self.unsafe, frames)
+
+
+def _participants(unsafe: pl.DataFrame) -> pl.DataFrame:
     """``(frame, agent_id)`` of every vehicle that is ego or contender in an unsafe pair."""
-    u = scored.filter(pl.col(unsafe_column(concept)).fill_null(False))
-    return pl.concat([u.select("frame", pl.col("ego_id").alias("agent_id")),
-                      u.select("frame", pl.col("other_id").alias("agent_id"))]).unique().with_columns(
+    return pl.concat([unsafe.select("frame", pl.col("ego_id").alias("agent_id")),
+                      unsafe.select("frame", pl.col("other_id").alias("agent_id"))]).unique().with_columns(
         pl.lit(True).alias("unsafe"))
 
 
-def world_rows(scored: pl.DataFrame, concept: str, agents: pl.DataFrame | None) -> pl.DataFrame:
+def world_rows(data: TimelineData, agents: pl.DataFrame | None) -> pl.DataFrame:
     """Boxes to draw: ``frame, t, agent_id, x, y, length, width, unsafe`` sorted by frame, agent.
 
     From the log's agent rows when given, else from the pair frame's ego positions with the
@@ -90,11 +141,8 @@ def world_rows(scored: pl.DataFrame, concept: str, agents: pl.DataFrame | None) 
     if agents is not None:
         base = agents.select("frame", "t", "agent_id", "x", "y", "length", "width")
     else:
-        base = (scored.select("frame", "t", pl.col("ego_id").alias("agent_id"), pl.col("x_a").alias("x"),
-                              pl.col("y_a").alias("y"))
-                .unique(["frame", "agent_id"], keep="first")
-                .with_columns(pl.lit(NOMINAL_SIZE[0]).alias("length"), pl.lit(NOMINAL_SIZE[1]).alias("width")))
-    return (base.join(_participants(scored, concept), on=["frame", "agent_id"], how="left")
+        base = data.egos.with_columns(pl.lit(NOMINAL_SIZE[0]).alias("length"), pl.lit(NOMINAL_SIZE[1]).alias("width"))
+    return (base.join(_participants(data.unsafe), on=["frame", "agent_id"], how="left")
             .with_columns(pl.col("unsafe").fill_null(False)).sort("frame", "agent_id"))
 
 
@@ -130,15 +178,14 @@ def _times(frames: np.ndarray, t: np.ndarray):
     return [rr.TimeColumn("frame", sequence=frames.astype(np.int64)), rr.TimeColumn("time", duration=t.astype(np.float64))]
 
 
-def send_world(rec, world: pl.DataFrame, scored: pl.DataFrame, concept: str, stride: int) -> int:
+def send_world(rec, world: pl.DataFrame, unsafe: pl.DataFrame, stride: int) -> int:
     """Send boxes and unsafe-pair links, a block of frames at a time; returns the number of frames drawn."""
     import rerun as rr
 
     frames = world.select("frame", "t").unique("frame", keep="first").sort("frame")
     if stride > 1:
         frames = frames.gather_every(stride)
-    links = (scored.filter(pl.col(unsafe_column(concept)).fill_null(False))
-             .select("frame", "x_a", "y_a", "dx", "dy").sort("frame"))
+    links = unsafe.select("frame", "x_a", "y_a", "dx", "dy").sort("frame")
     world = world.join(frames.select("frame"), on="frame", how="semi")
     links = links.join(frames.select("frame"), on="frame", how="semi")
     for start in range(0, frames.height, FRAMES_PER_SEND):
@@ -208,29 +255,30 @@ def send_events(rec, onsets: pl.DataFrame, label: str) -> None:
                         columns=rr.TextLog.columns(text=onset_texts(part, label), level=["WARN"] * part.height))
 
 
-def record(rec, scored: pl.DataFrame, meta: Mapping[str, Any], *, log_id: str, concept: str,
+def record(rec, data: TimelineData, meta: Mapping[str, Any], *, log_id: str, concept: str,
            agents: pl.DataFrame | None = None, max_world_rows: int = DEFAULT_MAX_WORLD_ROWS,
            labels: Mapping[str, str] | None = None, colors: Mapping[str, str] | None = None) -> dict[str, Any]:
-    """Log one scored log into the recording stream ``rec``; returns counts (frames, onsets, stride...)."""
+    """Log one scored log (its :class:`TimelineData`) into the recording stream ``rec``; returns counts."""
     import rerun as rr
 
     concepts = list(meta["concepts"])
     labels, colors = dict(labels or {}), dict(colors or {})
-    scored = scored.filter(pl.col("log_id") == log_id)
     if agents is not None:
         agents = agents.filter(pl.col("log_id") == log_id)
-    world = world_rows(scored, concept, agents)
+    world = world_rows(data, agents)
     stride = decimation(world.height, max_world_rows)
-    all_frames = world.select("frame", "t") if world.height else scored.select("frame", "t")
-    series = frame_series(scored, concepts, all_frames.unique("frame"))
-    onsets = unsafe_onsets(scored, concept)
+    all_frames = pl.concat([world.select("frame", "t"), data.series.select("frame", "t")]).unique("frame")
+    series = all_frames.join(data.series.drop("t"), on="frame", how="left").with_columns(
+        pl.col("n_pairs").fill_null(0), *(pl.col(c).fill_null(0) for c in data.series.columns if c.startswith("n_unsafe_"))
+    ).select(data.series.columns).sort("frame")
+    onsets = data.onsets(log_id)
     note = (f"# loganalytics timeline\n\nlog `{log_id}`, onsets and red vehicles under **{labels.get(concept, concept)}**."
             f"\n\nworld positions from {'the log' if agents is not None else 'the pair frame (ego centres, nominal 4.5 x 1.8 m boxes)'}"
             f"; {'every frame' if stride == 1 else f'every {stride}th frame (decimated to about {max_world_rows:,} boxes)'}"
             f" in the road view; scores and events on every frame.\n\nconcepts: {', '.join(concepts)}; "
             f"loganalytics {meta.get('tool_version')}.")
     rec.log("about", rr.TextDocument(note, media_type="text/markdown"), static=True)
-    drawn = send_world(rec, world, scored, concept, stride) if world.height else 0
+    drawn = send_world(rec, world, data.unsafe, stride) if world.height else 0
     send_scores(rec, series, concepts, labels, colors)
     send_events(rec, onsets, labels.get(concept, concept))
     return {"log_id": log_id, "frames": series.height, "world_frames": drawn, "stride": stride,
@@ -301,7 +349,11 @@ def write_timeline(scored_path, *, log=None, log_id: str | None = None, concept:
     chosen = _pick_log_id(scored_path, sorted(log_ids), log_id, from_log, notify)
     cols = ["log_id", "frame", "t", "ego_id", "other_id", "dx", "dy", "x_a", "y_a"]
     cols += [c for k in meta["concepts"] for c in (score.value_column(k), score.unsafe_column(k))]
-    frame, _ = score.read_scored(scored_path, columns=cols, filters=[("log_id", "=", chosen)])
+    parts = [TimelineData.reduce(group, meta["concepts"], concept)  # one row group in memory at a time
+             for group in score.iter_scored_groups(scored_path, columns=cols, log_id=chosen)]
+    data = (TimelineData.combine(parts, meta["concepts"]) if parts
+            else TimelineData.reduce(score.read_scored(scored_path, columns=cols, filters=[("log_id", "=", chosen)])[0],
+                                     meta["concepts"], concept))
     if definition is None:
         definition = dashboard.load_definition()
     styles = {c: dashboard.concept_style(definition, c, i) for i, c in enumerate(meta["concepts"])}
@@ -315,7 +367,7 @@ def write_timeline(scored_path, *, log=None, log_id: str | None = None, concept:
         with atomic_path(out) as tmp:
             rec.save(tmp, default_blueprint=bp)
             try:
-                result = record(rec, frame, meta, **kwargs)
+                result = record(rec, data, meta, **kwargs)
                 rec.flush()
             finally:
                 rec.disconnect()
@@ -323,7 +375,7 @@ def write_timeline(scored_path, *, log=None, log_id: str | None = None, concept:
         return result
     if mode == "spawn":
         rec.spawn(default_blueprint=bp)
-        result = record(rec, frame, meta, **kwargs)
+        result = record(rec, data, meta, **kwargs)
         rec.flush()
         return result
     if mode == "serve":
@@ -332,7 +384,7 @@ def write_timeline(scored_path, *, log=None, log_id: str | None = None, concept:
         import rerun as rr
 
         uri = rec.serve_grpc(default_blueprint=bp)
-        result = record(rec, frame, meta, **kwargs)
+        result = record(rec, data, meta, **kwargs)
         rec.flush()
         rr.serve_web_viewer(connect_to=uri, open_browser=False)
         if notify:
