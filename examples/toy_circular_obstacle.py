@@ -48,7 +48,7 @@ def main(argv: list[str] | None = None) -> int:
     hocbf.save_params(out / "params_gt.json", planner.GROUND_TRUTH, study=summ["study"], note="ground truth")
     atomic_write_text(out / "summary.json", json.dumps(summ, indent=2) + "\n")
     toy_fig = toy.figure(result)
-    atomic_write_text(out / "fig3.html", toy_fig.to_html(include_plotlyjs="cdn", full_html=True))
+    atomic_write_text(out / "fig3.html", toy_fig.to_html(include_plotlyjs=True, full_html=True))
     frame, meta = toy.demo_frame(planner.Planner(config.scenario, planner.GROUND_TRUTH).rollout(
         planner.initial_conditions(config.scenario, config.n_demo_rollouts, config.seed)), config.scenario, config.seed)
     io.write_frame(frame, meta, out / "demos.parquet")
