@@ -65,7 +65,11 @@ def _bad_files(tmp_path):
     nan = " ".join(fields[:4] + ["nan"] + fields[5:])
     t5 = tidy[5].split(",")
     tidy_bad = ",".join(t5[:10] + ["fast"] + t5[11:])  # v_vel, field 11
+    peach = PEACH.read_text(encoding="utf-8-sig").splitlines()
     return {
+        "dtg-long.csv": (write("dtg-long.csv", peach[:7] + [peach[7] + ",extra"] + peach[8:]), 8, None),
+        "dtg-short.csv": (write("dtg-short.csv", peach[:7] + [peach[7].rsplit(",", 3)[0]] + peach[8:]), 8, None),
+        "tidy-long.csv": (write("tidy-long.csv", tidy[:9] + [tidy[9] + ",1"] + tidy[10:]), 10, None),
         "unknown.txt": (write("unknown.txt", ["hello", "1 2 3"]), 1, None),
         "empty.txt": (write("empty.txt", []), None, None),
         "short-line.txt": (write("short-line.txt", good[:7] + [" ".join(fields[:12])] + good[7:]), 8, None),
@@ -87,7 +91,7 @@ def bad_files(tmp_path_factory):
 
 @pytest.mark.parametrize("name", ["unknown.txt", "empty.txt", "short-line.txt", "long-line.txt", "non-numeric.txt", "nan-field.txt",
                                   "negative-speed.txt", "absurd-speed.txt", "conflict.txt", "header-only.csv",
-                                  "tidy-garbage.csv"])
+                                  "tidy-garbage.csv", "dtg-long.csv", "dtg-short.csv", "tidy-long.csv"])
 def test_bad_input_contract(bad_files, tmp_path, capsys, name):
     path, line, col = bad_files[name]
     out = tmp_path / "o.parquet"

@@ -82,6 +82,61 @@ def cast_checked(path: Path, raw: pl.LazyFrame | pl.DataFrame, dtypes: Mapping[s
     return out.drop("_bad")
 
 
+def scan_csv_strings(path: Path) -> tuple[pl.LazyFrame, list[str]]:
+    """A comma-separated file with a header, every field as a string, names lower-cased.
+
+    The header is read here (UTF-8, BOM allowed) and given to polars as the schema, so a line with
+    more fields than the header is a parse error and a line with fewer leaves the last column
+    null: :func:`check_field_counts` turns both into an InputError at that line (an empty last
+    field reads the same as a missing one and is refused too). Columns: ``line`` (1-based file
+    line), the header's names, ``_short``.
+    """
+    with path.open("rb") as fh:
+        first = fh.readline()
+    try:
+        header = first.decode("utf-8-sig").rstrip("\r\n")
+    except UnicodeDecodeError:
+        raise InputError(path, "header is not UTF-8 text", line=1) from None
+    names = [c.strip().strip('"').strip().lower() for c in header.split(",")]
+    if not header.strip() or not all(names):
+        raise InputError(path, "empty or incomplete CSV header", line=1)
+    dupes = sorted({c for c in names if names.count(c) > 1})
+    if dupes:
+        raise InputError(path, f"CSV header repeats column(s) {', '.join(dupes)}", line=1)
+    lf = pl.scan_csv(path, has_header=False, skip_rows=1, schema={c: pl.String() for c in names}, quote_char='"',
+                     row_index_name="line", row_index_offset=2, raise_if_empty=False)
+    blank = pl.all_horizontal(pl.col(c).is_null() for c in names)
+    lf = lf.filter(~blank).with_columns(pl.col(names[-1]).is_null().alias("_short"))
+    return lf, names
+
+
+def check_field_counts(path: Path, table: pl.DataFrame, n_fields: int) -> None:
+    """After :func:`scan_csv_strings`: the first line with fewer fields than the header is an error."""
+    if "_short" in table.columns and table.height and table["_short"].any():
+        line = int(table.filter(pl.col("_short"))["line"][0])
+        raise InputError(path, f"expected {n_fields} comma-separated fields, found fewer (or an empty last field)", line=line)
+
+
+def parse_error(path: Path, exc: Exception, n_fields: int) -> InputError:
+    """An InputError for a polars parse failure of :func:`scan_csv_strings`' frame (too many fields:
+    at the first such line)."""
+    msg = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+    if "more fields" in msg:
+        lines = pl.scan_lines(path, name="text").with_row_index("line", offset=1).filter(pl.col("line") >= 2)
+        counts = lines.select("line", (pl.col("text").str.replace_all(r'"[^"]*"', "")
+                                       .str.count_matches(",", literal=True) + 1).alias("n"))
+        try:
+            hit = counts.filter(pl.col("n") > n_fields).head(1).collect()
+        except pl.exceptions.PolarsError:
+            hit = None
+        if hit is not None and hit.height:
+            return InputError(path, f"expected {n_fields} comma-separated fields, found {hit['n'][0]}", line=int(hit["line"][0]))
+        return InputError(path, f"a line has more than the header's {n_fields} fields")
+    if "utf" in msg.lower():
+        return InputError(path, "not UTF-8 text")
+    return InputError(path, f"not a readable CSV: {msg}")
+
+
 def require(path: Path, table: pl.DataFrame, columns: Sequence[str], positions: Mapping[str, int],
             names: Mapping[str, str] | None = None) -> None:
     """Every listed column is present (non-null) on every line."""

@@ -83,17 +83,7 @@ def read(path: str | Path, *, site: str | None = None, dt: float = _ngsim.NGSIM_
 
     path = Path(path)
     smoothing = smoothing or kin.Smoothing()
-    try:
-        lf = pl.scan_csv(path, infer_schema=False, row_index_name="line", row_index_offset=2, quote_char='"',
-                         raise_if_empty=True)
-        columns = lf.collect_schema().names()
-    except pl.exceptions.NoDataError:
-        raise InputError(path, "empty file") from None
-    except pl.exceptions.PolarsError as exc:
-        raise InputError(path, f"not a readable CSV header: {str(exc).splitlines()[0]}", line=1) from None
-    lower = {c: c.strip().lstrip("\ufeff").lower() for c in columns if c != "line"}
-    lf = lf.rename({c: v for c, v in lower.items() if c != v})
-    cols = list(lower.values())
+    lf, cols = _ngsim.scan_csv_strings(path)
     missing = [c for c in _REQUIRED if c not in cols]
     if missing:
         raise InputError(path, f"NGSIM CSV header lacks {', '.join(missing)}", line=1)
@@ -102,12 +92,11 @@ def read(path: str | Path, *, site: str | None = None, dt: float = _ngsim.NGSIM_
     location = pl.col("location").str.strip_chars().str.to_lowercase().fill_null("") if has_loc else pl.lit(site or "unknown")
     try:
         table = _ngsim.cast_checked(path, lf.with_columns(location.alias("location")), _USED, positions,
-                                    clean_thousands=True, keep=("location",))
-    except pl.exceptions.ComputeError as exc:
-        msg = str(exc).splitlines()[0] if str(exc) else "parse error"
-        if "fields" in msg:
-            raise InputError(path, f"a row has more fields than the {len(cols)}-column header") from None
-        raise InputError(path, f"not a readable NGSIM CSV: {msg}") from None
+                                    clean_thousands=True, keep=("location", "_short"))
+    except pl.exceptions.PolarsError as exc:
+        raise _ngsim.parse_error(path, exc, len(cols)) from None
+    _ngsim.check_field_counts(path, table, len(cols))
+    table = table.drop("_short")
     table = table.filter(~pl.all_horizontal(pl.exclude("line", "location").is_null()))
     if table.height == 0:
         raise InputError(path, "header only, no data rows", line=2)

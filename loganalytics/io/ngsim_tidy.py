@@ -44,22 +44,18 @@ def read(path: str | Path, *, leaders: bool = True, site: str = "i-80", log_id: 
          smoothing: kin.Smoothing | None = None, **_ignored) -> _ngsim.ImportedLog:
     path = Path(path)
     smoothing = smoothing or kin.Smoothing()
+    lf, cols = _ngsim.scan_csv_strings(path)
     try:
-        raw = pl.read_csv(path, infer_schema=False, row_index_name="line", row_index_offset=2, quote_char='"',
-                          encoding="utf8", raise_if_empty=True)
-    except pl.exceptions.NoDataError:
-        raise InputError(path, "empty file") from None
+        raw = lf.collect()
     except pl.exceptions.PolarsError as exc:
-        raise InputError(path, f"not a readable CSV: {str(exc).splitlines()[0]}") from None
-    raw = raw.rename({c: c.strip().lower() for c in raw.columns if c != "line"})
+        raise _ngsim.parse_error(path, exc, len(cols)) from None
+    _ngsim.check_field_counts(path, raw, len(cols))
+    raw = raw.drop("_short")
     missing = [c for c in REQUIRED if c not in raw.columns]
     if missing:
         raise InputError(path, f"tidy NGSIM header lacks {', '.join(missing)}", line=1)
     if raw.height == 0:
         raise InputError(path, "header only, no data rows", line=2)
-    raw = raw.filter(~pl.all_horizontal(pl.exclude("line").is_null()))  # blank lines
-    if raw.height == 0:
-        raise InputError(path, "no data rows", line=2)
     positions = {c: i + 1 for i, c in enumerate(c for c in raw.columns if c != "line")}
     use_leaders = leaders and all(c in raw.columns for c in LEADER)
     numeric = [c for c in REQUIRED[1:] + (LEADER if use_leaders else ()) if c in raw.columns]
