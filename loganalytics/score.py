@@ -129,8 +129,17 @@ def lane_adjacency(import_meta: Mapping[str, Any] | None) -> dict[str, str] | No
     Passed to :func:`loganalytics.pairs.extract_pairs` so that ``lane_relation`` follows the
     site's lane layout (e.g. I-80's on-ramp) instead of "ids differ by one".
     """
+    from loganalytics.io.sites import SITES, canonical_site
+
+    def known(site) -> bool:  # other importers (traffic-weaving) name sites without an NGSIM lane layout
+        try:
+            return canonical_site(site) in SITES
+        except ValueError:
+            return False
+
     logs = (import_meta or {}).get("logs") or {}
-    sites = {str(lid): info["site"] for lid, info in logs.items() if isinstance(info, Mapping) and info.get("site")}
+    sites = {str(lid): info["site"] for lid, info in logs.items()
+             if isinstance(info, Mapping) and info.get("site") and known(info["site"])}
     return sites or None
 
 
