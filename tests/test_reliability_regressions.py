@@ -169,3 +169,16 @@ def test_ctrl_c_during_start_up_imports_is_one_line():
         if proc.returncode == 0 or "init_import_site" in err:
             continue  # finished before the signal, or interrupted Python before any loganalytics code ran
         assert proc.returncode == 130 and "Traceback" not in err and len(err.strip().splitlines()) == 1, (proc.returncode, err)
+
+
+def test_scoring_a_traffic_weaving_log_does_not_crash_on_its_site(tmp_path, capfd):
+    """The traffic-weaving importer records site 'traffic-weaving (VTD simulator)'; the scorer passed
+    it to the NGSIM lane-adjacency lookup, which raised ValueError (exit 1, 'internal error')."""
+    from loganalytics import score
+    from loganalytics.cli import main
+
+    out = tmp_path / "s.parquet"
+    code = main(["score", str(corpus.tw_csv(tmp_path)), "--tables", str(corpus.tables_dir(tmp_path)), "--out", str(out)])
+    assert code == 0, capfd.readouterr().err
+    frame, _ = score.read_scored(out)
+    assert frame.height > 0 and frame["lane_relation"].is_not_null().any()
