@@ -23,9 +23,15 @@ def frame():
 
 
 @pytest.fixture(scope="module")
-def trained(frame):
-    windows = cvae.build_windows(frame, CFG)
-    return windows, cvae.train(windows, CFG, steps=150, lr=1e-2, batch_size=128, kl_warmup=20, seed=0, progress=False, chunk=50)
+def trained(frame, tmp_path_factory):
+    """A tiny run of ``loganalytics learn cvae`` on the five JLD trials (4 train, 1 held out)."""
+    from loganalytics.cli import main
+
+    out = tmp_path_factory.mktemp("cvae") / "model"
+    code = main(["learn", "cvae", str(JLD_DIR), "--out", str(out), "--steps", "150", "--lr", "0.01", "--batch-size", "128",
+                 "--kl-warmup", "20", "--samples", "8", "--quiet"])
+    assert code == 0
+    return cvae.build_windows(frame, CFG), cvae.load(out)
 
 
 def test_window_shapes_and_roles(frame):
@@ -45,11 +51,13 @@ def test_window_shapes_and_roles(frame):
 
 
 def test_loss_drops_and_shapes(trained):
-    windows, res = trained
-    h = res.loss_history
-    assert len(h) == 150 and np.isfinite(h).all()
-    assert h[-20:].mean() < 0.7 * h[:20].mean()
-    mean, std, draws = cvae.predict_first(res.params, CFG, res.normalizer, windows.hist[:7], samples=8, return_draws=True)
+    windows, model = trained
+    t = model.meta["training"]
+    assert t["steps"] == 150 and t["loss_first_last"][1] < 0.7 * t["loss_first_last"][0]
+    assert t["final"]["loss_last_100_steps"] < 0.7 * t["loss_first_last"][0]
+    split = model.meta["split"]
+    assert len(split["test"]) == 1 and len(split["train"]) == 4 and model.meta["held_out"]["n"] > 0
+    mean, std, draws = cvae.predict_first(model.params, CFG, model.normalizer, windows.hist[:7], samples=8, return_draws=True)
     assert mean.shape == std.shape == (7, 2) and draws.shape == (8, 7, 2) and (std > 0).all()
 
 
@@ -63,7 +71,8 @@ def test_interval_is_clipped_to_contender_bounds():
 
 
 def test_checkpoint_round_trip_and_refusals(trained, tmp_path):
-    windows, res = trained
+    windows, model = trained
+    res = cvae.TrainResult(model.params, model.normalizer, np.zeros(0), {})
     out = cvae.save(tmp_path / "m", res.params, CFG, res.normalizer, seed=0, split={"train": [], "test": []})
     model = cvae.load(out)
     a = cvae.predict_first(res.params, CFG, res.normalizer, windows.hist[:5], samples=8, seed=3)
