@@ -94,8 +94,8 @@ def log_confusion(scored: pl.DataFrame | pl.LazyFrame, concepts: Sequence[str], 
 
 
 def report_columns(meta: Mapping[str, Any], available: Sequence[str]) -> list[str]:
-    """The scored columns the report reads (keys, time, lanes, ego position, per-concept triples)."""
-    want = ["log_id", "frame", "t", "ego_id", "other_id", "ego_lane", "other_lane", "lane_relation", "x_a", "y_a"]
+    """The scored columns the report reads (keys, time, lanes, per-concept triples)."""
+    want = ["log_id", "frame", "t", "ego_id", "other_id", "ego_lane", "other_lane", "lane_relation"]
     for c in meta["concepts"]:
         want += [value_column(c), unsafe_column(c), inside_column(c)]
     return [c for c in want if c in available]
@@ -155,7 +155,10 @@ def write_report(scored_path: str | os.PathLike, out_dir: str | os.PathLike, tab
     score.check_tables_match(scored_path, meta, tables, directory)
     tables = {c: tables[c] for c in concepts}
     available = pq.read_schema(scored_path).names
-    frame, _ = score.read_scored(scored_path, columns=report_columns(meta, available))
+    columns = report_columns(meta, available)
+    groups = list(score.iter_scored_groups(scored_path, columns=columns))  # verified, one group converted at a time
+    frame = pl.concat(groups, how="vertical", rechunk=False) if groups else score.read_scored(scored_path, columns)[0]
+    del groups
 
     percentiles = percentile_table(frame, concepts)
     labels = {c: dash.concept_style(definition, c, i)["label"] for i, c in enumerate(concepts)}
