@@ -6,4 +6,6 @@ except KeyboardInterrupt:  # Ctrl-C while the command line is still importing: o
     sys.stderr.write("error: interrupted; no partial output was written\n")
     sys.exit(130)
 
-sys.exit(main())
+from loganalytics.interrupt import exit_process  # noqa: E402
+
+exit_process(main())

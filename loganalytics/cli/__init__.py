@@ -52,8 +52,11 @@ def fail(message: str, code: int = EXIT_BAD_INPUT) -> "typer.Exit":
 
 def main(argv: list[str] | None = None) -> int:
     """Console entry point; returns the process exit status."""
+    from loganalytics.interrupt import interruptible
+
     try:
-        result = app(args=argv, standalone_mode=False)
+        with interruptible():
+            result = app(args=argv, standalone_mode=False)
         if result == EXIT_INTERRUPTED:  # typer turns Ctrl-C inside a command into a silent Exit(130)
             raise KeyboardInterrupt
         return int(result) if isinstance(result, int) else 0
@@ -77,4 +80,6 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def _entry() -> None:  # pragma: no cover - used by python -m
-    sys.exit(main())
+    from loganalytics.interrupt import exit_process
+
+    exit_process(main())
