@@ -182,3 +182,29 @@ def test_scoring_a_traffic_weaving_log_does_not_crash_on_its_site(tmp_path, capf
     assert code == 0, capfd.readouterr().err
     frame, _ = score.read_scored(out)
     assert frame.height > 0 and frame["lane_relation"].is_not_null().any()
+
+
+@pytest.mark.parametrize("case", ["swallowed", "stuck"])
+def test_ctrl_c_cannot_be_lost(case):
+    """SIGINT during a JAX compile landed in JAX's gc callback ("Exception ignored ... KeyboardInterrupt")
+    and `tables build` ran on; after an interrupted XLA call the interpreter teardown segfaulted
+    (status -11). Now a swallowed interrupt or a process that does not unwind in time ends with
+    the one line and 130."""
+    import signal
+
+    body = {
+        "swallowed": "class A:\n    def __del__(self):\n        raise KeyboardInterrupt\n"
+                     "with interruptible():\n    A()\n    time.sleep(30)\n",
+        "stuck": "with interruptible(grace=1.0):\n    signal.raise_signal(signal.SIGINT) if False else None\n"
+                 "    while True:\n        try:\n            time.sleep(30)\n        except KeyboardInterrupt:\n"
+                 "            pass  # native code that cannot unwind\n",
+    }[case]
+    code = "import signal, time\nfrom loganalytics.interrupt import interruptible\n" + body
+    proc = subprocess.Popen([sys.executable, "-c", code], stderr=subprocess.PIPE, text=True)
+    if case == "stuck":
+        import time
+
+        time.sleep(2.0)
+        proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130 and err.strip().splitlines() == ["error: interrupted; no partial output was written"], err
