@@ -3,7 +3,8 @@
 Data: ``loganalytics.io.synthetic.write`` (seeded IDM car-following traffic, 6 lanes, 10 Hz, feet)
 with ``--rows`` rows (default 1,000,000; ``--quick`` 50,000), written with single spaces so the
 bare reader can parse it too: ``polars.read_csv(path, has_header=False, separator=" ")`` (types
-inferred, no checks). Timed, best of ``--repeat`` (3) each, in this order:
+inferred, no checks). After one warm-up import (numba kernel), timed best of ``--repeat`` (3)
+rounds, the three alternating within each round (so load from other processes hits them alike):
 
 - ``read_csv``: the bare baseline;
 - ``parse``: our typed lazy scan of the file to the SI front-centre table (``ngsim_raw._fast``);
@@ -31,13 +32,16 @@ from loganalytics import io
 from loganalytics.io import ngsim_raw, synthetic
 
 
-def best(fn, repeat: int) -> float:
-    times = []
+def best_interleaved(fns: dict, repeat: int) -> dict:
+    """Best time of each function over ``repeat`` rounds, the functions alternating within a
+    round so that load from other processes hits all of them alike."""
+    times = {k: [] for k in fns}
     for _ in range(repeat):
-        t0 = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t0)
-    return min(times)
+        for name, fn in fns.items():
+            t0 = time.perf_counter()
+            fn()
+            times[name].append(time.perf_counter() - t0)
+    return {k: min(v) for k, v in times.items()}
 
 
 def main() -> None:
@@ -50,11 +54,12 @@ def main() -> None:
         path = synthetic.write(Path(tmp) / "trajectories-synthetic.txt", n_rows, args.seed)
         aligned = synthetic.write(Path(tmp) / "trajectories-aligned.txt", n_rows, args.seed, aligned=True)
         size_mb = path.stat().st_size / 1e6
-        bare = best(lambda: pl.read_csv(path, has_header=False, separator=" "), args.repeat)
-        parse = best(lambda: ngsim_raw._fast(path, " ", "bench"), args.repeat)
-        full = best(lambda: io.import_log(path), args.repeat)
-        full_aligned = best(lambda: io.import_log(aligned), max(1, args.repeat - 2))
-        log = io.import_log(path)
+        log = io.import_log(path)  # warm-up: compiles (or loads) the numba kinematics kernel
+        t = best_interleaved({"bare": lambda: pl.read_csv(path, has_header=False, separator=" "),
+                              "parse": lambda: ngsim_raw._fast(path, " ", "bench"),
+                              "full": lambda: io.import_log(path)}, args.repeat)
+        bare, parse, full = t["bare"], t["parse"], t["full"]
+        full_aligned = best_interleaved({"aligned": lambda: io.import_log(aligned)}, 1)["aligned"]
     rows = log.frame.height
     print(f"synthetic NGSIM raw file: {rows} rows, {size_mb:.1f} MB, seed {args.seed}")
     print(f"  bare polars.read_csv      {bare:7.3f} s")
