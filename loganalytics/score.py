@@ -700,12 +700,13 @@ def read_scored_metadata(path: str | os.PathLike) -> dict[str, Any]:
     try:
         file_meta = pq.read_metadata(path)
         schema = file_meta.schema.to_arrow_schema()
-    except (pa.ArrowException, OSError, ValueError) as exc:
+        leaves = [file_meta.schema.column(j).path for j in range(len(file_meta.schema))]
+        chunks = [[file_meta.row_group(i).column(j).path_in_schema for j in range(file_meta.row_group(i).num_columns)]
+                  for i in range(file_meta.num_row_groups)]
+    except (pa.ArrowException, OSError, ValueError) as exc:  # ValueError includes a mis-decoded (UTF-8) name
         raise InputError(path, f"not a readable parquet file ({' '.join(str(exc).split())[:160]})") from None
-    leaves = [file_meta.schema.column(j).path for j in range(len(file_meta.schema))]
-    for i in range(file_meta.num_row_groups):  # the footer has no checksum: its column map must be consistent
-        group = file_meta.row_group(i)
-        if [group.column(j).path_in_schema for j in range(group.num_columns)] != leaves:
+    for i, paths in enumerate(chunks):  # the footer has no checksum: its column map must be consistent
+        if paths != leaves:
             raise InputError(path, f"scored file is corrupt: row group {i}'s column chunks do not match the schema")
     raw = (file_meta.metadata or {}).get(METADATA_KEY)
     if raw is None:
