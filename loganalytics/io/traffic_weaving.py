@@ -403,8 +403,9 @@ def read_traffic_weaving(path: str | Path, layout: str = "auto", spec=None, cent
         "warnings": counts,
         "logs": {t.name: {"site": "traffic-weaving (VTD simulator)", "steps": len(t.car1)} for t in trials},
     }
-    from loganalytics.io.frame import frame_summary
+    from loganalytics.io.frame import frame_summary, validate_frame
 
+    frame = validate_frame(frame, path)  # the frame contract: finite, plausible speeds/accelerations, unique keys
     meta.update(frame_summary(frame))
     return frame, meta
 
