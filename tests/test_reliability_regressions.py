@@ -208,3 +208,27 @@ def test_ctrl_c_cannot_be_lost(case):
         proc.send_signal(signal.SIGINT)
     _, err = proc.communicate(timeout=60)
     assert proc.returncode == 130 and err.strip().splitlines() == ["error: interrupted; no partial output was written"], err
+
+
+def test_scored_footer_with_undecodable_column_name_is_input_error(tmp_path):
+    """A flipped byte inside a column name in the footer raised UnicodeDecodeError out of read_scored."""
+    from loganalytics import score
+
+    data = corpus.scored_parquet(tmp_path).read_bytes()
+    at = data.rfind(b"theta_a") + 2
+    case = tmp_path / "case.parquet"
+    case.write_bytes(data[:at] + b"\xa6" + data[at + 1:])
+    with pytest.raises(InputError):
+        score.read_scored(case)
+
+
+def test_traffic_weaving_absurd_speed_is_refused(tmp_path):
+    """The traffic-weaving readers did not apply the frame contract: xd = 1e40 gave speed 1e40 m/s."""
+    lines = corpus.tw_csv(tmp_path).read_text().splitlines()
+    cells = lines[3].split(",")
+    cells[5] = "9" * 40  # xd1
+    lines[3] = ",".join(cells)
+    path = tmp_path / "absurd.csv"
+    path.write_text("\n".join(lines) + "\n")
+    with pytest.raises(InputError, match="speed"):
+        _import(path)
