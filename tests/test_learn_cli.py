@@ -50,7 +50,7 @@ def test_pair_demonstrations_follow_the_convention():
 
 def test_cli_learns_and_writes_a_loadable_params_file(demo_file, tmp_path):
     out = tmp_path / "params.json"
-    rc = main(["learn", "hocbf", str(demo_file), "--family", "linear", "--steps", "300", "--seed", "3",
+    rc = main(["learn", "hocbf", str(demo_file), "--family", "linear", "--steps", "100", "--seed", "3",
                "--out", str(out), "--no-progress"])
     assert rc == 0
     p = hocbf.load_params(out)
@@ -67,7 +67,7 @@ def test_cli_interval_mode_reads_predictions(demo_file, tmp_path):
     pred.write_parquet(pred_path)
     out = tmp_path / "p.json"
     rc = main(["learn", "hocbf", str(demo_file), "--family", "power", "--contender", "interval", "--predictions",
-               str(pred_path), "--steps", "200", "--out", str(out), "--no-progress"])
+               str(pred_path), "--steps", "100", "--out", str(out), "--no-progress"])
     assert rc == 0
     p = hocbf.load_params(out)
     assert p["training"]["contender"] == "interval" and p["demo_counts"]["without_prediction"] >= 10

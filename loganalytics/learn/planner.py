@@ -207,6 +207,18 @@ class Planner:
         return {k: np.asarray(v) for k, v in out.items()}
 
 
+@functools.lru_cache(maxsize=16)
+def _safe_set_fn(sc: Scenario, family: str):
+    """Jitted ``(p, states (N, 4), margin) -> (N,) bool``: ``b >= 0`` and ``psi_1 >= margin``."""
+    system, barrier = car_system(sc.wheelbase), circle_barrier(sc.obstacle, sc.radius)
+
+    def one(p, x, margin):
+        psi1 = core.psi_chain(barrier, system, _alphas(family, p))[-1]
+        return (barrier(x) >= 0) & (psi1(x) >= margin)
+
+    return jax.jit(jax.vmap(one, in_axes=(None, 0, None)))
+
+
 def initial_conditions(sc: Scenario, n: int, seed: int, params: Mapping[str, Any] | None = GROUND_TRUTH,
                        margin: float = 0.0) -> np.ndarray:
     """Seeded random starts (n, 4): 8-14 m before the obstacle, +-4 m laterally, heading toward the
@@ -219,9 +231,10 @@ def initial_conditions(sc: Scenario, n: int, seed: int, params: Mapping[str, Any
     rng = np.random.default_rng(seed)
     keep_fn = None
     if params is not None:
-        system, barrier = car_system(sc.wheelbase), circle_barrier(sc.obstacle, sc.radius)
-        psi1 = core.psi_chain(barrier, system, core.alphas_from_params(params, degree=2))[-1]
-        keep_fn = jax.jit(jax.vmap(lambda x: (barrier(x) >= 0) & (psi1(x) >= margin)))
+        valid = core.validate_params(params, degree=2)
+        p = jnp.asarray([valid["alpha1"], valid["alpha2"]], jnp.float32)
+        fn = _safe_set_fn(sc, valid["family"])
+        keep_fn = lambda x: fn(p, x, margin)  # noqa: E731
     out, have = [], 0
     for _ in range(100):
         m = max(2 * (n - have), 16)
