@@ -52,11 +52,26 @@ def comparison(name: str, ratio: float, target: float, target_op: str = ">=", *,
     return row
 
 
-def peak_rss_child(cmd: list[str], *, env: dict | None = None, timeout_s: float = 3600.0) -> dict:
-    """Run ``cmd`` and reap it with ``os.wait4``: wall time (s), peak RSS (MiB), CPU times and output.
+def _vm_hwm_kib(pid: int) -> int:
+    """The process's own peak resident set (``VmHWM`` in /proc/PID/status, KiB); 0 once it is gone."""
+    try:
+        with open(f"/proc/{pid}/status", "rb") as fh:
+            for line in fh:
+                if line.startswith(b"VmHWM:"):
+                    return int(line.split()[1])
+    except (FileNotFoundError, ProcessLookupError, PermissionError):
+        pass
+    return 0
 
-    ``ru_maxrss`` from ``wait4`` is that one child's own peak (KiB on Linux), not the maximum
-    over every child this process ever had (which ``RUSAGE_CHILDREN`` would give). Raises on failure.
+
+def peak_rss_child(cmd: list[str], *, env: dict | None = None, timeout_s: float = 3600.0) -> dict:
+    """Run ``cmd``; return its wall time (s), its own peak RSS (MiB), CPU times (s) and output.
+
+    Peak RSS is the child's ``VmHWM``, polled every 10 ms while it runs (a high-water mark, so
+    only growth in its last 10 ms could be missed). Not ``ru_maxrss``: on Linux a child's
+    ``ru_maxrss`` starts from the parent's high-water mark at fork/exec, so a benchmark that
+    generated its data in memory would see its own peak instead of the child's. CPU times come
+    from ``os.wait4`` on that one child. Raises on failure or timeout.
     """
     full_env = None if env is None else os.environ | env
     start = time.perf_counter()
@@ -71,7 +86,9 @@ def peak_rss_child(cmd: list[str], *, env: dict | None = None, timeout_s: float 
     for t in threads:
         t.start()
     deadline = start + timeout_s
+    peak_kib = 0
     while True:
+        peak_kib = max(peak_kib, _vm_hwm_kib(proc.pid))
         pid, status, usage = os.wait4(proc.pid, os.WNOHANG)
         if pid:
             break
@@ -86,7 +103,7 @@ def peak_rss_child(cmd: list[str], *, env: dict | None = None, timeout_s: float 
         t.join()
     if proc.returncode != 0:
         raise RuntimeError(f"{' '.join(map(str, cmd))} exited {proc.returncode}:\n{chunks.get('err', '')[-3000:]}")
-    return {"wall_s": wall, "peak_rss_mib": usage.ru_maxrss / 1024.0, "user_s": usage.ru_utime,
+    return {"wall_s": wall, "peak_rss_mib": peak_kib / 1024.0, "user_s": usage.ru_utime,
             "sys_s": usage.ru_stime, "stdout": chunks.get("out", ""), "stderr": chunks.get("err", "")}
 
 

@@ -6,7 +6,8 @@ Three runs on seeded synthetic NGSIM raw-layout data (benchmarks/README.md), all
 * ``large``: one log of 3N rows (3x the agent rows and about 3x the pair states);
 * ``fleet``: three logs of N rows each, scored in one command (3x the pair states, logs of the small size).
 
-Peak RSS is the child's own ``ru_maxrss`` from ``os.wait4``. The scorer streams chunks of frames
+Peak RSS is the child's own high-water mark (``VmHWM``, see ``_common.peak_rss_child``), after
+one small warm-up run that fills numba's on-disk caches. The scorer streams chunks of frames
 to the parquet file, so the pair states never live in memory at once; what remains is one log's
 imported agent frame. ``fleet / small`` therefore shows whether memory is bounded in the total
 input, ``large / small`` how it scales with the size of ONE log.
@@ -40,6 +41,9 @@ def main() -> None:
         # The floor: an interpreter with the scoring stack imported and nothing read.
         floor = _common.peak_rss_child([sys.executable, "-c", "import loganalytics.cli, loganalytics.score, "
                                         "loganalytics.io, loganalytics.pairs, loganalytics.tables, pyarrow.parquet"])
+        # One small run first, so numba's on-disk caches are filled and no run pays for compilation.
+        warm = _data.ngsim_raw(tmp / "warm.txt", 2_000, seed=args.seed + 99)
+        _common.peak_rss_child(_common.loganalytics_cmd("score", warm, "--tables", tables_dir, "--out", tmp / "w.parquet"))
         runs = {}
         for name, inputs in (("small", [small]), ("large", [large]), ("fleet", fleet)):
             out = tmp / f"{name}.parquet"

@@ -55,3 +55,22 @@ def test_cli_bad_arguments_are_one_line_errors(argv, capsys):
     assert main(argv) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith("error:")
+
+
+@pytest.mark.slow
+def test_repository_benchmarks_quick_smoke(tmp_path, monkeypatch):
+    """The real scripts of benchmarks/ in --quick mode, on tiny tables: every one reports comparisons."""
+    from test_perf_distributed import _tiny_table
+
+    from loganalytics import tables
+
+    for concept, shift in (("brake", 0.5), ("constant", 1.5)):
+        tables.save(_tiny_table(concept, shift), tmp_path / "tables")
+    monkeypatch.setenv("LOGANALYTICS_TABLES", str(tmp_path / "tables"))
+    report = bench.run_all(["scoring", "dask", "memory"], bench.default_dir(), quick=True, timeout_s=900)
+    for rec in report["benchmarks"]:
+        assert rec["status"] == "ok", (rec["name"], rec.get("stderr_tail"))
+        rows = bench.comparisons(rec)
+        assert rows and all(isinstance(r["ratio"], float) for r in rows)
+    dask = next(r for r in report["benchmarks"] if r["name"] == "dask")
+    assert bench.comparisons(dask)[0]["detail"]["byte_identical_to_local"] is True
