@@ -23,6 +23,8 @@ def register(app: typer.Typer) -> None:
         accuracy: str = typer.Option("high", "--accuracy", help="low | medium | high (WENO3+RK3) | very_high (WENO5+RK3)."),
         horizon: float = typer.Option(None, "--horizon", help="Horizon T in s (default: the spec's, 2 s)."),
         spec_path: Path = typer.Option(None, "--spec", help="A concept-spec JSON (default: the built-in spec)."),
+        method: str = typer.Option("hj", "--method", help="hj (solve the PDE) | closed-form (brake and constant only: "
+                                   "the exact open-loop value at the nodes)."),
         progress: bool = typer.Option(True, "--progress/--no-progress", help="Show a progress bar per time step."),
     ) -> None:
         """Solve the backward reachable tube of one safety concept and write its value table."""
@@ -36,6 +38,10 @@ def register(app: typer.Typer) -> None:
             raise fail(f"--concept {concept!r}: choose one of {', '.join(reach.CONCEPTS)}")
         if accuracy not in reach.ACCURACIES:
             raise fail(f"--accuracy {accuracy!r}: choose one of {', '.join(reach.ACCURACIES)}")
+        if method not in ("hj", "closed-form"):
+            raise fail(f"--method {method!r}: choose hj or closed-form")
+        if method == "closed-form" and concept not in ("brake", "constant"):
+            raise fail(f"--method closed-form applies to brake and constant, not {concept}")
         if horizon is not None and not horizon > 0:
             raise fail(f"--horizon must be positive, got {horizon}")
         try:
@@ -55,7 +61,7 @@ def register(app: typer.Typer) -> None:
             if not params.exists():
                 raise InputError(params, "no such file (give --params)")
         table = reach.synthesize(concept, spec=spec, grid=grid, params=params if concept == "hocbf-hj" else None,
-                                 accuracy=accuracy, progress=progress, horizon=horizon)
+                                 accuracy=accuracy, progress=progress, horizon=horizon, method=method)
         command = "loganalytics tables build " + " ".join(shlex.quote(a) for a in sys.argv[sys.argv.index("build") + 1:]) \
             if "build" in sys.argv else None
         if command is not None:
@@ -64,5 +70,6 @@ def register(app: typer.Typer) -> None:
         path = tables.save(table, out)
         meta = table.metadata
         extra = f", fallback states {meta['fallback_states']}" if "fallback_states" in meta else ""
+        extra += ", closed form" if meta.get("method") == "closed-form" else ""
         typer.echo(f"wrote {path}: {table.concept} on {'x'.join(map(str, table.shape))}, unsafe "
                    f"{100 * float((table.values < 0).mean()):.2f}% of points, {meta['wall_time_s']:.1f} s{extra}")

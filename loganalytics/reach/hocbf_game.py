@@ -143,6 +143,8 @@ class HocbfGame(PairwiseGame):
         return G, H, c
 
     def solve_game(self, state, grad_value):
+        """``(H, u_A, u_B, empty)`` at one state (6,) by :func:`constrained_game` (the reference)."""
+        state = state[:6]
         box_a, box_b = boxes.boxes(state, self.spec)
         drift, q_a, q_b = boxes.gains(state, grad_value, self.spec)
         value, u_a, u_b, empty = constrained_game(q_a, q_b, box_a, box_b, *self.constraint(state))
@@ -151,9 +153,39 @@ class HocbfGame(PairwiseGame):
     def optimal_control_and_disturbance(self, state, time, grad_value):
         return self.solve_game(state, grad_value)[1:3]
 
+    # The solver's hot path. Everything that depends on the state alone -- the constraint, the
+    # contender's candidate vertices and their offsets -- is computed once per grid node before
+    # the time loop (:meth:`state_terms`, appended to the solver grid's states by
+    # ``synthesize.solve_tube``); per gradient only the 6 inner LPs remain.
+    N_STATE_TERMS = 21
+
+    def state_terms(self, state):
+        """(21,) gradient-independent terms at one state: ``G (2), empty, r (6), u_B candidates (6x2)``.
+
+        ``r_k = c + H u_B_k`` is NaN where candidate ``k`` is not a vertex of ``U~_B(s)``.
+        """
+        box_a, box_b = boxes.boxes(state, self.spec)
+        G, H, c = self.constraint(state)
+        g_max, corners, slack = reply_slack(box_a, box_b, G, H, c)
+        start, end, chord_ok = _chord(H, -(c + g_max), *box_b)
+        cand_b = jnp.concatenate([corners, start[None], end[None]])
+        valid = jnp.concatenate([slack >= 0, jnp.stack([chord_ok, chord_ok])])
+        r = jnp.where(valid, c + cand_b @ H, jnp.nan)
+        empty = (jnp.max(slack) < 0).astype(G.dtype)
+        return jnp.concatenate([G, empty[None], r, cand_b.reshape(-1)])
+
     def hamiltonian(self, state, time, value, grad_value):
+        """``H(s, p)``; ``state`` is (6,) or (6 + 21,) with :meth:`state_terms` appended."""
         del time, value
-        return self.solve_game(state, grad_value)[0]
+        terms = state[6:] if state.shape[0] > 6 else self.state_terms(state)
+        state = state[:6]
+        G, empty, r, cand_b = terms[:2], terms[2], terms[3:9], terms[9:].reshape(6, 2)
+        (lo_a, hi_a), (lo_b, hi_b) = boxes.boxes(state, self.spec)
+        drift, q_a, q_b = boxes.gains(state, grad_value, self.spec)
+        inner = cut_box_max(q_a, lo_a, hi_a, G, jnp.nan_to_num(r))[0]
+        best = jnp.min(jnp.where(jnp.isnan(r), jnp.inf, inner + cand_b @ q_b))
+        wc = boxes.box_max(q_a, lo_a, hi_a)[0] + boxes.box_min(q_b, lo_b, hi_b)[0]
+        return drift + jnp.where(empty > 0, wc, best)
 
     def fallback(self, state):
         """True where ``U~_B(s)`` is empty (no contender control leaves the ego a reply)."""

@@ -96,10 +96,14 @@ def solve_tube(
     import jax
 
     grid = grids.hj_grid(lo, hi, shape)
+    values = initial_values(grid, game.spec)
+    if hasattr(game, "state_terms"):
+        # Gradient-independent Hamiltonian terms, once per node, ride along as extra state columns.
+        terms = jax.jit(jax.vmap(game.state_terms))(grid.states.reshape(-1, 6))
+        grid = grid.replace(states=jax.numpy.concatenate([grid.states, terms.reshape(grid.shape + (-1,))], -1))
     settings = solver_settings(accuracy)
     n_steps = max(1, math.ceil(horizon / STEP_SECONDS - 1e-9))
     times = np.linspace(0.0, -horizon, n_steps + 1)
-    values = initial_values(grid, game.spec)
     step_s = []
     for k in range(n_steps):
         start = time.perf_counter()
@@ -118,6 +122,7 @@ def solve_tube(
         "solve_s": float(sum(step_s)),
         "compile_s": max(0.0, step_s[0] - steady),
         "step_median_s": steady,
+        "steady_s": float(sum(step_s[1:])),  # every step after the first (which also compiles)
         "device": str(jax.devices()[0]),
     }
     return out, info
@@ -189,6 +194,7 @@ def synthesize(
     progress: bool = True,
     horizon: float | None = None,
     check_closed_form: bool = True,
+    method: str = "hj",
 ):
     """Solve one concept into a :class:`loganalytics.tables.ValueTable`.
 
@@ -196,7 +202,9 @@ def synthesize(
     default preset's domain). ``params``: the learned HOCBF parameters for ``"hocbf-hj"`` (a
     mapping or a JSON path; None reads ``value_tables/hocbf_params.json``); ignored otherwise.
     ``horizon`` overrides ``spec.horizon`` (s). Brake and Constant tables record their error
-    against the closed form in ``metadata["closed_form_check"]``.
+    against the closed form in ``metadata["closed_form_check"]``. ``method="closed-form"``
+    (Brake and Constant only) evaluates the exact open-loop value at the grid nodes instead
+    of solving the PDE (seconds instead of minutes).
     """
     from loganalytics import __version__
     from loganalytics.tables import ValueTable
@@ -206,7 +214,13 @@ def synthesize(
         spec = spec.replace(horizon=float(horizon))
     if concept not in CONCEPTS:
         raise ValueError(f"unknown concept {concept!r}; choose one of {CONCEPTS}")
+    if method not in ("hj", "closed-form"):
+        raise ValueError(f"unknown method {method!r}; choose 'hj' or 'closed-form'")
+    if method == "closed-form" and concept not in ("brake", "constant"):
+        raise ValueError(f"concept {concept!r} has no closed form; only 'brake' and 'constant' do")
     lo, hi, shape, label = grids.parse_grid(grid)
+    if method == "closed-form":
+        return _closed_form_table(concept, spec, lo, hi, shape, label)
     table_params = resolve_params(params) if concept == "hocbf-hj" else None
     game = make_game(concept, spec, table_params)
 
@@ -215,6 +229,7 @@ def synthesize(
         values, info = solve_tube(game, lo, hi, shape, spec.horizon, accuracy, on_step=on_step)
     axes = grids.axes_of(lo, hi, shape)
     metadata: dict[str, Any] = {
+        "method": "hj",
         "solver": "hj_reachability " + _hj_version(),
         "scheme": {"low": "first order + RK1", "medium": "ENO2 + RK2", "high": "WENO3 + RK3",
                    "very_high": "WENO5 + RK3"}[accuracy],
@@ -235,6 +250,28 @@ def synthesize(
     metadata["wall_time_s"] = time.perf_counter() - wall
     return ValueTable(concept=concept, axes=axes, values=values, spec=spec.to_dict(), params=table_params,
                       metadata=metadata)
+
+
+def _closed_form_table(concept, spec, lo, hi, shape, label):
+    from loganalytics import __version__
+    from loganalytics.reach.closed_form import closed_form_value
+    from loganalytics.tables import ValueTable
+
+    wall = time.perf_counter()
+    axes = grids.axes_of(lo, hi, shape)
+    mesh = np.stack(np.meshgrid(*axes, indexing="ij"), -1).reshape(-1, 6)
+    values = closed_form_value(concept, mesh, spec).astype(np.float32).reshape(shape)
+    metadata = {
+        "method": "closed-form",
+        "solver": "analytic min of l over [0, T]" if concept == "constant"
+                  else "min of l over 2001 uniform times in [0, T] plus both stopping times",
+        "grid_preset": label,
+        "grid": {"lo": lo.tolist(), "hi": hi.tolist(), "shape": list(shape)},
+        "tool_version": __version__,
+        "host": platform.node(),
+        "wall_time_s": time.perf_counter() - wall,
+    }
+    return ValueTable(concept=concept, axes=axes, values=values, spec=spec.to_dict(), params=None, metadata=metadata)
 
 
 def _hj_version() -> str:

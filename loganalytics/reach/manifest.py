@@ -1,0 +1,59 @@
+"""``value_tables/manifest.json``: what each shipped table is and how it was built.
+
+    python -m loganalytics.reach.manifest value_tables
+
+One entry per table: file, size, checksum, grid (lo, hi, shape), spec, params (HOCBF-HJ),
+build command, wall time, host, solver settings, closed-form check (Brake / Constant) and the
+fallback count (HOCBF-HJ). Written atomically.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import sys
+from pathlib import Path
+from typing import Any
+
+_KEEP = ("build_command", "wall_time_s", "host", "device", "accuracy", "scheme", "n_steps", "compile_s", "solve_s",
+         "tool_version", "grid_preset", "fallback_states", "fallback_fraction", "closed_form_check")
+
+
+def manifest(directory: str | Path) -> dict[str, Any]:
+    from loganalytics import tables
+
+    directory = Path(directory)
+    entries = {}
+    for concept, table in sorted(tables.load_dir(directory).items()):
+        path = directory / f"{concept}.npz"
+        entries[concept] = {
+            "file": path.name,
+            "bytes": path.stat().st_size,
+            "file_sha256": hashlib.sha256(path.read_bytes()).hexdigest(),
+            "checksum": table.checksum,
+            "grid": {"names": list(tables.AXIS_NAMES), "lo": table.lo.tolist(), "hi": table.hi.tolist(),
+                     "shape": list(table.shape)},
+            "unsafe_fraction": float((table.values < 0).mean()),
+            "spec": table.spec,
+            "params": table.params,
+            **{k: table.metadata[k] for k in _KEEP if k in table.metadata},
+        }
+    params_file = directory / "hocbf_params.json"
+    out: dict[str, Any] = {"tables": entries}
+    if params_file.exists():
+        params = json.loads(params_file.read_text(encoding="utf-8"))
+        out["hocbf_params"] = {"file": params_file.name, "provenance": params.get("provenance"),
+                               "provisional": "PROVISIONAL" in str(params.get("provenance", ""))}
+    return out
+
+
+def write_manifest(directory: str | Path) -> Path:
+    from loganalytics.atomic import atomic_write_text
+
+    target = Path(directory) / "manifest.json"
+    atomic_write_text(target, json.dumps(manifest(directory), indent=2, sort_keys=True) + "\n")
+    return target
+
+
+if __name__ == "__main__":  # pragma: no cover
+    print(write_manifest(sys.argv[1] if len(sys.argv) > 1 else "value_tables"))

@@ -1,0 +1,129 @@
+"""The HJ solver on tiny grids: fixed-control concepts vs closed form, HOCBF-HJ with a slack
+constraint vs WC-HJ, the fallback count, and refinement / accuracy not shrinking the unsafe set."""
+
+import functools
+
+import jax
+import numpy as np
+import pytest
+
+from loganalytics import dynamics, hocbf, reach
+from loganalytics.reach import grids
+from loganalytics.reach.closed_form import brake_value, constant_value
+from loganalytics.spec import ConceptSpec
+
+SPEC = ConceptSpec()
+LO, HI, SHAPE = grids.grid_preset("test")  # 11 x 7 x 5^4 on the shipped domain
+SLACK = {"family": "linear", "alpha1": [1e4], "alpha2": [1e4]}
+
+
+@functools.cache
+def solved(concept, shape=SHAPE, accuracy="high", params=None):
+    game = reach.make_game(concept, SPEC, None if params is None else dict(params))
+    return reach.solve_tube(game, LO, HI, shape, SPEC.horizon, accuracy)[0]
+
+
+def mesh(shape=SHAPE):
+    return np.stack(np.meshgrid(*grids.axes_of(LO, HI, shape), indexing="ij"), -1).reshape(-1, 6)
+
+
+# --------------------------------------------------------------------------- closed form
+
+
+def _rollout_min_l(states, u, n=2000):
+    """Independent check: Euler-integrate the saturated pairwise dynamics, min of l over [0, T]."""
+    dt = SPEC.horizon / n
+    step = jax.jit(jax.vmap(lambda s: s + dt * dynamics.pairwise_dynamics(s, u, u, SPEC)))
+    s = jax.numpy.asarray(states, jax.numpy.float32)
+    a, b = SPEC.ellipse
+    best = np.asarray((s[:, 0] / a) ** 2 + (s[:, 1] / b) ** 2 - 1)
+    for _ in range(n):
+        s = step(s)
+        best = np.minimum(best, np.asarray((s[:, 0] / a) ** 2 + (s[:, 1] / b) ** 2 - 1))
+    return best
+
+
+def test_closed_forms_match_rollouts():
+    rng = np.random.default_rng(0)
+    s = rng.uniform(LO, HI, size=(300, 6))
+    np.testing.assert_allclose(constant_value(s, SPEC), _rollout_min_l(s, np.zeros(2, np.float32)), atol=2e-3)
+    brake = np.array([0.0, -SPEC.brake_decel], np.float32)
+    np.testing.assert_allclose(brake_value(s, SPEC), _rollout_min_l(s, brake), atol=2e-2)
+
+
+@pytest.mark.parametrize("concept", ["brake", "constant"])
+def test_fixed_control_solver_matches_closed_form(concept):
+    values = solved(concept).reshape(-1)
+    exact = reach.closed_form_value(concept, mesh(), SPEC)
+    err = np.abs(values - exact)
+    far = np.abs(exact) > 0.25
+    agree = np.mean(np.sign(values[far]) == np.sign(exact[far]))
+    print(f"{concept}: mean abs err {err.mean():.3f}, max {err.max():.3f}, sign agreement {agree:.4f}")
+    # An 11 x 7 x 5^4 grid (4 m x 2.7 m cells against a 5.4 m x 2.4 m ellipse): coarse, so loose bounds.
+    assert err.mean() < 0.35
+    assert agree > 0.97
+    assert abs(np.mean(values < 0) - np.mean(exact < 0)) < 0.03
+
+
+# --------------------------------------------------------------------------- HOCBF-HJ
+
+
+def test_slack_constraint_reproduces_wc():
+    wc = solved("wc-hj")
+    slack = solved("hocbf-hj", params=tuple(sorted((k, tuple(v) if isinstance(v, list) else v) for k, v in SLACK.items())))
+    np.testing.assert_allclose(slack, wc, atol=1e-5 * np.abs(wc).max())
+
+
+def test_slack_hamiltonian_equals_wc_on_random_states():
+    rng = np.random.default_rng(2)
+    s = rng.uniform(LO, HI, size=(2000, 6)).astype(np.float32)
+    s = s[(s[:, 0] / 5.4) ** 2 + (s[:, 1] / 2.4) ** 2 > 1.05]  # outside the ellipse the slack constraint is inactive
+    p = rng.normal(size=s.shape).astype(np.float32)
+    wc = reach.make_game("wc-hj", SPEC)
+    hj_game = reach.make_game("hocbf-hj", SPEC, SLACK)
+    h = lambda g: np.asarray(jax.jit(jax.vmap(lambda x, q: g.hamiltonian(x, 0.0, 0.0, q)))(s, p))
+    np.testing.assert_allclose(h(hj_game), h(wc), rtol=1e-6, atol=1e-5)
+
+
+def _independent_fallback_count(params, shape):
+    """Count grid states with empty U~_B from hocbf.pairwise_constraint and numpy boxes."""
+    s = mesh(shape).astype(np.float32)
+    G, H, c = hocbf.pairwise_constraint(s, params, SPEC)
+    def box(steer, accel, v):
+        lo = np.stack([np.full(len(v), steer[0]), np.where(v <= SPEC.speed_range[0], 0.0, accel[0])], -1)
+        hi = np.stack([np.full(len(v), steer[1]), np.where(v >= SPEC.speed_range[1], 0.0, accel[1])], -1)
+        return lo, hi
+    lo_a, hi_a = box(SPEC.steer_bounds_a, SPEC.accel_bounds_a, s[:, 3])
+    lo_b, hi_b = box(SPEC.steer_bounds_b, SPEC.accel_bounds_b, s[:, 5])
+    best = (np.maximum(G * lo_a, G * hi_a) + np.maximum(H * lo_b, H * hi_b)).sum(1) + c
+    return int(np.sum(best < 0))
+
+
+def test_fallback_count_is_recorded():
+    params = {"family": "linear", "alpha1": [0.5], "alpha2": [0.5]}
+    shape = (9, 7, 3, 5, 3, 5)
+    table = reach.synthesize("hocbf-hj", SPEC, grid=shape, params=params, progress=False, horizon=0.2)
+    expected = _independent_fallback_count(params, shape)
+    assert expected > 0
+    assert table.metadata["fallback_states"] == expected
+    assert table.metadata["fallback_fraction"] == pytest.approx(expected / np.prod(shape))
+    assert table.params["alpha1"] == [0.5] and table.concept == "hocbf-hj"
+
+
+# --------------------------------------------------------------------------- refinement
+
+
+def test_higher_accuracy_does_not_shrink_unsafe_set():
+    low, high = solved("wc-hj", accuracy="low"), solved("wc-hj")
+    print(f"unsafe: low {np.mean(low < 0):.4f}, high {np.mean(high < 0):.4f}")
+    assert np.mean(high < 0) >= np.mean(low < 0)
+    assert np.mean((low < 0) & (high >= 0)) < 0.005  # what low calls unsafe, high does too
+
+
+def test_grid_refinement_does_not_shrink_unsafe_set():
+    fine_shape = tuple(2 * n - 1 for n in SHAPE[:2]) + SHAPE[2:]  # contains every coarse node
+    coarse = solved("wc-hj")
+    fine = solved("wc-hj", shape=fine_shape)[::2, ::2]
+    print(f"unsafe at the coarse nodes: coarse {np.mean(coarse < 0):.4f}, fine {np.mean(fine < 0):.4f}")
+    assert np.mean(fine < 0) >= np.mean(coarse < 0) - 0.002
+    assert np.mean((coarse < 0) & (fine >= 0)) < 0.01
