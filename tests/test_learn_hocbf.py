@@ -213,3 +213,22 @@ def test_precomputed_jet_matches_the_general_psi_chain(family, p):
     r1, psi1 = learn.sample_terms(p, learn.prepare(batch, barrier, system, 2), barrier, system, family)
     np.testing.assert_allclose(np.asarray(psi1), np.asarray(psi0), rtol=1e-4, atol=1e-4 * float(np.abs(psi0).max()))
     np.testing.assert_allclose(np.asarray(r1), np.asarray(r0), rtol=1e-4, atol=1e-4 * float(np.abs(r0).max()))
+
+
+def test_negative_examples_shrink_the_learned_safe_set():
+    """Negatives just inside the positives-only safe set are pushed out of it (psi_1 < 0)."""
+    k1, k2 = 0.7, 1.3
+    states, u_a, u_b = di_demos(k1, k2, n=200)
+    kw = dict(barrier=DI_BARRIER, system=DI, family="linear", u_b=u_b, steps=4000, lr=0.01, progress=False)
+    plain = learn.fit(states, u_a, **kw)
+    a1 = plain.params["alpha1"][0]
+    rng = np.random.default_rng(1)
+    p = rng.uniform(1.0, 3.0, 50)
+    neg_states = np.stack([p, -a1 * p + 0.05], 1).astype(np.float32)  # psi_1 = +0.05 under the plain fit
+    neg = (neg_states, np.full((50, 1), -5.0, np.float32), np.zeros((50, 1), np.float32))
+    with_neg = learn.fit(states, u_a, negatives=neg, **kw)
+    assert with_neg.params["training"]["n_negative"] == 50
+    ev_plain = learn.evaluate(plain.params, neg[0], neg[1], u_b=neg[2], barrier=DI_BARRIER, system=DI, atol=0.0)
+    ev_neg = learn.evaluate(with_neg.params, neg[0], neg[1], u_b=neg[2], barrier=DI_BARRIER, system=DI, atol=0.0)
+    assert ev_plain["frac_psi_nonneg"] > 0.9 and ev_neg["frac_psi_nonneg"] < 0.5
+    assert with_neg.params["alpha1"][0] < a1
