@@ -700,14 +700,8 @@ def read_scored_metadata(path: str | os.PathLike) -> dict[str, Any]:
     try:
         file_meta = pq.read_metadata(path)
         schema = file_meta.schema.to_arrow_schema()
-        leaves = [file_meta.schema.column(j).path for j in range(len(file_meta.schema))]
-        chunks = [[file_meta.row_group(i).column(j).path_in_schema for j in range(file_meta.row_group(i).num_columns)]
-                  for i in range(file_meta.num_row_groups)]
-    except (pa.ArrowException, OSError, ValueError) as exc:  # ValueError includes a mis-decoded (UTF-8) name
+    except (pa.ArrowException, OSError, ValueError) as exc:
         raise InputError(path, f"not a readable parquet file ({' '.join(str(exc).split())[:160]})") from None
-    for i, paths in enumerate(chunks):  # the footer has no checksum: its column map must be consistent
-        if paths != leaves:
-            raise InputError(path, f"scored file is corrupt: row group {i}'s column chunks do not match the schema")
     raw = (file_meta.metadata or {}).get(METADATA_KEY)
     if raw is None:
         raise InputError(path, "not a scored file: no 'loganalytics' metadata (make one with `loganalytics score`)")
@@ -751,9 +745,34 @@ def read_scored(path: str | os.PathLike, columns: Sequence[str] | None = None,
     try:
         table = pq.read_table(path, columns=None if columns is None else list(columns), filters=filters,
                               page_checksum_verification=True)
+        # no schema metadata for polars (it is returned as ``meta``): from_arrow panics on invalid UTF-8 there
+        table = table.replace_schema_metadata(None)
+        table.validate(full=True)
     except (pa.ArrowException, OSError, ValueError) as exc:
         raise InputError(path, f"scored file is corrupt or truncated ({' '.join(str(exc).split())[:160]})") from None
+    _check_column_map(path, table.column_names)
     return pl.from_arrow(table), meta
+
+
+def _check_column_map(path: Path, names: Sequence[str]) -> None:
+    """Refuse a footer whose column-chunk records do not match the schema (the footer has no checksum:
+    two swapped records would swap two columns' values with every page CRC valid).
+
+    Call only after pyarrow has read ``names``: touching a corrupt chunk record from Python first can
+    abort the process (an untranslated C++ exception).
+    """
+    import pyarrow.parquet as pq
+
+    try:
+        file_meta = pq.read_metadata(path)
+        leaves = [file_meta.schema.column(j).path for j in range(len(file_meta.schema))]
+        wanted = [j for j, leaf in enumerate(leaves) if leaf in set(names)]
+        for i in range(file_meta.num_row_groups):
+            group = file_meta.row_group(i)
+            if group.num_columns != len(leaves) or any(group.column(j).path_in_schema != leaves[j] for j in wanted):
+                raise InputError(path, f"scored file is corrupt: row group {i}'s column chunks do not match the schema")
+    except (OSError, ValueError) as exc:  # ValueError includes a mis-decoded (UTF-8) name
+        raise InputError(path, f"scored file is corrupt ({' '.join(str(exc).split())[:160]})") from None
 
 
 def iter_scored_groups(path: str | os.PathLike, columns: Sequence[str] | None = None,
