@@ -232,3 +232,42 @@ def test_traffic_weaving_absurd_speed_is_refused(tmp_path):
     path.write_text("\n".join(lines) + "\n")
     with pytest.raises(InputError, match="speed"):
         _import(path)
+
+
+def test_scored_footer_check_cannot_abort_the_process(tmp_path):
+    """The footer column-map check (3dc0b2b) touched column-chunk records before pyarrow had read
+    them; on a corrupt record pyarrow threw an untranslated C++ exception: 'Fatal Python error: Aborted'."""
+    code = (
+        "import sys; sys.path.insert(0, 'tests')\n"
+        "from pathlib import Path\n"
+        "from fuzz import corpus\n"
+        "from fuzz.mutations import apply\n"
+        "from loganalytics import score\n"
+        "from loganalytics.errors import InputError\n"
+        f"root = Path({str(tmp_path)!r})\n"
+        "data = corpus.scored_parquet(root).read_bytes()\n"
+        "bad = apply(data, [('drop', 0.21457726706149077, 168, b''), ('flip', 0.3956110045294431, 15, b''),"
+        " ('flip', 0.09888289223717919, 136, b'')])\n"
+        "(root / 'case.parquet').write_bytes(bad)\n"
+        "try:\n    score.read_scored(root / 'case.parquet')\nexcept InputError:\n    print('refused')\n"
+    )
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300,
+                          cwd=Path(__file__).resolve().parents[1])
+    assert proc.returncode == 0 and "Aborted" not in proc.stderr, proc.stderr[-2000:]
+
+
+def test_invalid_utf8_in_parquet_schema_metadata_is_input_error(tmp_path, capfd):
+    """A corrupted byte in the footer's schema metadata made pl.from_arrow panic on invalid UTF-8
+    (PanicException and a Rust backtrace on stderr) after every page CRC had verified."""
+    from fuzz.mutations import apply
+    from loganalytics import score
+
+    data = corpus.scored_parquet(tmp_path).read_bytes()
+    case = tmp_path / "case.parquet"
+    case.write_bytes(apply(data, [("insert", 0.20380689612712516, 242, b""), ("insert", 0.20380689612712516, 242, b""),
+                                  ("flip", 0.7877677284094058, 147, b"")]))
+    try:
+        score.read_scored(case)
+    except InputError:
+        pass
+    assert "panicked" not in capfd.readouterr().err
