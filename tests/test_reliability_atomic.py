@@ -23,8 +23,6 @@ import pytest
 
 from fuzz import corpus
 
-pytestmark = pytest.mark.slow if os.environ.get("LOGANALYTICS_SKIP_KILL") else []
-
 ENV = {**os.environ, "PYTHONUNBUFFERED": "1", "COLUMNS": "120"}
 
 
@@ -96,8 +94,16 @@ def _mid_write(out: Path):
     return lambda: any(p.stat().st_size > 0 for p in _temps(out.parent, out.name) if p.is_file())
 
 
-@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGKILL], ids=["SIGINT", "SIGKILL"])
-@pytest.mark.parametrize("previous", [False, True], ids=["no-previous", "previous"])
+# the default run keeps one kill point per command and signal kind; `pytest -m slow` runs the rest
+SLOW = pytest.mark.slow
+
+
+@pytest.mark.parametrize("sig,previous", [
+    pytest.param(signal.SIGINT, False, id="SIGINT-no-previous", marks=SLOW),
+    pytest.param(signal.SIGKILL, False, id="SIGKILL-no-previous", marks=SLOW),
+    pytest.param(signal.SIGINT, True, id="SIGINT-previous", marks=SLOW),
+    pytest.param(signal.SIGKILL, True, id="SIGKILL-previous"),
+])
 def test_killed_score_leaves_previous_or_nothing(tmp_path, big_log, sig, previous):
     log, tables = big_log
     out = tmp_path / "scored.parquet"
@@ -127,7 +133,7 @@ def test_sigint_mid_write_of_score(tmp_path, big_log):
     _kill_and_check(proc, signal.SIGINT, out, None, _mid_write(out))
 
 
-@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGKILL], ids=["SIGINT", "SIGKILL"])
+@pytest.mark.parametrize("sig", [signal.SIGINT, pytest.param(signal.SIGKILL, marks=SLOW)], ids=["SIGINT", "SIGKILL"])
 def test_killed_tables_build_leaves_previous_or_nothing(tmp_path, sig):
     """Kill ``tables build`` during the HJ solve (JAX): the directory keeps the previous table or none."""
     out = tmp_path / "tables"

@@ -82,6 +82,7 @@ def test_resume_with_other_tables_rescores_everything(tmp_path, fleet, monkeypat
     assert "cannot reuse" in capsys.readouterr().err
 
 
+@pytest.mark.slow
 def test_killed_resume_keeps_the_previous_output(tmp_path, fleet):
     from loganalytics import io, score
     from loganalytics.io import synthetic
