@@ -1,0 +1,142 @@
+"""Fuzzing every reader: a corrupted input loads correctly or fails with the ``error:`` contract.
+
+For each target in :data:`fuzz.targets.TARGETS` (the three NGSIM layouts, traffic-weaving
+JLD/NPZ/CSV, MCAP, imported-frame parquet, value tables, learned-parameter JSON, CVAE checkpoints,
+scored parquet) hypothesis draws 1-3 mutations of a small valid file (byte flips, truncation, line
+drops/duplicates/swaps, junk fields, NaN/inf numbers, header damage, empty and header-only files)
+and the in-process reader must either return a result that passes that format's schema check (for
+checksummed formats: the original content) or raise InputError with a one-line message.
+Identical mutated inputs are run once (the property is deterministic). A second set runs mutated
+files through the CLI and checks exit status 2, one stderr line (file descriptor level, so a Rust
+panic message counts), no traceback and no output file.
+
+Default run: seeded (``derandomize=True``), :data:`DEFAULT_CASES` per target; ``pytest -m fuzz``
+runs :data:`LONG_CASES` per target with fresh randomness. Set ``LOGANALYTICS_FUZZ_COUNTS`` to a
+file to collect the per-target tallies (JSON lines).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import shutil
+from pathlib import Path
+
+import pytest
+from hypothesis import HealthCheck, given, settings
+
+from fuzz.mutations import apply, mutations
+from fuzz.targets import TARGETS, Workspace
+
+# Per-target example counts of the default run, sized so the whole file stays near 3 minutes on the
+# shared 2-core machine: a fast reader costs ~6 ms per example; the NGSIM readers ~15-40 ms (about
+# 30 polars queries per import); the CVAE JSON ~0.4 s (each parse that gets past the JSON builds a
+# flax module), so those get fewer.
+DEFAULT_CASES = {
+    "ngsim-tidy": 600, "ngsim-raw": 600, "ngsim-raw-aligned": 400, "ngsim-dtg": 600,
+    "mcap": 1500, "frame": 1000, "tw-csv": 2000, "tw-npz": 2000, "tw-jld": 2000,
+    "value-table": 2000, "hocbf-params": 2000, "cvae-json": 25, "cvae-msgpack": 2000, "scored": 2000,
+}
+LONG_CASES = 5000
+CLI_CASES = 15
+
+COUNTS_FILE = os.environ.get("LOGANALYTICS_FUZZ_COUNTS")
+
+
+@pytest.fixture(scope="session")
+def workspaces(tmp_path_factory):
+    cache: dict[str, Workspace] = {}
+
+    def get(name: str) -> Workspace:
+        if name not in cache:
+            cache[name] = Workspace(TARGETS[name], tmp_path_factory.mktemp(name.replace("@", "_")))
+        return cache[name]
+
+    return get
+
+
+def run_fuzz(ws: Workspace, n: int, derandomize: bool) -> dict[str, int]:
+    """Run ``n`` hypothesis examples against one workspace; returns the outcome tally."""
+    target = ws.target
+    seen: dict[str, str] = {}
+    tally = {"examples": 0, "distinct": 0, "ok": 0, "error": 0}
+
+    @settings(max_examples=n, deadline=None, derandomize=derandomize, database=None,
+              suppress_health_check=list(HealthCheck))
+    @given(muts=mutations(target.ops))
+    def case(muts):
+        data = apply(ws.original.data, muts)
+        key = hashlib.sha256(data).hexdigest()
+        tally["examples"] += 1
+        if key not in seen:
+            seen[key] = target.run(ws.write(data), ws.original)
+            tally["distinct"] += 1
+            tally[seen[key]] += 1
+
+    case()
+    return tally
+
+
+def _record(name: str, tally: dict[str, int]) -> None:
+    print(f"fuzz {name}: {tally}")
+    if COUNTS_FILE:
+        with open(COUNTS_FILE, "a") as fh:
+            fh.write(json.dumps({"target": name, **tally}) + "\n")
+
+
+@pytest.mark.parametrize("name", sorted(DEFAULT_CASES))
+def test_reader_fuzz(workspaces, name):
+    tally = run_fuzz(workspaces(name), DEFAULT_CASES[name], derandomize=True)
+    _record(name, tally)
+    assert tally["examples"] >= DEFAULT_CASES[name] * 0.9  # hypothesis may stop early only on a tiny space
+    assert tally["error"] > 0  # the corruption reached the reader's checks
+
+
+@pytest.mark.fuzz
+@pytest.mark.parametrize("name", sorted(TARGETS))
+def test_reader_fuzz_long(workspaces, name):
+    tally = run_fuzz(workspaces(name), LONG_CASES if name != "cvae-json" else LONG_CASES // 20, derandomize=False)
+    _record(name, tally)
+    assert tally["error"] > 0
+
+
+# -- the CLI contract --------------------------------------------------------------------------
+CLI_TARGETS = sorted(n for n, t in TARGETS.items() if t.cli)
+
+
+@pytest.mark.parametrize("name", CLI_TARGETS)
+def test_cli_contract_under_corruption(workspaces, capfd, tmp_path, name):
+    """Through ``main()``: status 0, or status 2 with exactly one ``error:`` line and no output."""
+    from loganalytics.cli import main
+
+    ws = workspaces(name)
+    target = ws.target
+    out = tmp_path / "out"
+    codes = []
+
+    @settings(max_examples=CLI_CASES, deadline=None, derandomize=True, database=None,
+              suppress_health_check=list(HealthCheck))
+    @given(muts=mutations(target.ops))
+    def case(muts):
+        path = ws.write(apply(ws.original.data, muts))
+        argv = [a.format(path=path, out=out) for a in target.cli]
+        outputs = [Path(a) for a in argv if a.startswith(str(out))]
+        capfd.readouterr()
+        code = main(argv)
+        _, err = capfd.readouterr()
+        codes.append(code)
+        assert code in (0, 2), f"exit {code}: {err}"
+        assert "Traceback" not in err and "panicked" not in err, err
+        if code == 2:
+            lines = err.strip().splitlines()
+            assert len(lines) == 1 and lines[0].startswith("error: "), err
+            assert not any(p.exists() for p in outputs), "an output file was left behind"
+        for p in outputs:
+            if p.is_dir():
+                shutil.rmtree(p)
+            elif p.exists():
+                p.unlink()
+
+    case()
+    assert 2 in codes
