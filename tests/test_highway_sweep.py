@@ -67,9 +67,36 @@ def test_two_point_sweep(pair_data):
     t = out.table
     assert t.height == 3 and t["candidate"].to_list()[-1] == "steep-reference"
     assert t["selected"].sum() == 1 and t.row(out.selected, named=True)["selected"]
+    assert [p["training"]["steps"] for p in out.params[:2]] == [60, 60]
     for col in ("test_sat", "admitted", "test_median_slack"):
         assert t[col].is_finite().all()
     steep = t.filter(pl.col("candidate") == "steep-reference").row(0, named=True)
     assert steep["test_sat"] >= max(t["test_sat"].to_list()[:2])  # steep satisfies everything ...
     assert steep["admitted"] > max(t["admitted"].to_list()[:2])  # ... because it admits almost everything
     hocbf.validate_params(out.params[out.selected])
+
+
+@pytest.mark.slow
+def test_two_point_sweep_cli(tmp_path, capsys):
+    """``loganalytics learn sweep`` on a two-point grid: table, selection, outputs, steep reference loses."""
+    from loganalytics.cli import main
+
+    out = tmp_path / "sweep"
+    npz = JLD_DIR.parent / "hitl_samples.npz"  # all 72 trials: the shipped CVAE's split holds 14 of them out
+    code = main(["learn", "sweep", str(npz), "--out", str(out), "--steps", "200", "--lr", "0.05", "--b2", "0,0.001", "--b3", "1",
+                 "--b5", "0.001", "--families", "linear", "--region-samples", "2000", "--no-compare", "--quiet"])
+    assert code == 0
+    assert "selected linear-" in capsys.readouterr().out
+    t = pl.read_csv(out / "results.csv")
+    assert t.height == 3 and t["candidate"].to_list()[-1] == "steep-reference"
+    assert t["selected"].sum() == 1
+    for col in ("test_sat", "admitted", "test_median_slack"):
+        assert t[col].is_finite().all()
+    steep = t.filter(pl.col("candidate") == "steep-reference").row(0, named=True)
+    assert steep["test_sat"] >= max(t["test_sat"].to_list()[:2])  # steep satisfies everything ...
+    assert steep["admitted"] > max(t["admitted"].to_list()[:2])  # ... because it admits almost everything
+    params = hocbf.load_params(out / "selected_params.json")
+    assert params["family"] == "linear" and params["training"]["steps"] == 200
+    summary = json.loads((out / "sweep.json").read_text())
+    assert summary["n_test"] > 0 and len(summary["split"]["test"]) == 14 and summary["selected"]["selected"]
+    assert "CVAE's split" in summary["split"]["source"]

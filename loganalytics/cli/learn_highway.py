@@ -100,9 +100,10 @@ def register(app: typer.Typer) -> None:
         data = data.select(has_pred)
         split = net.meta.get("split") or {}
         logs = sorted(set(data.log_id))
-        if split and set(logs) <= set(split.get("train", [])) | set(split.get("test", [])):
+        known = set(split.get("train", [])) | set(split.get("test", []))
+        if set(logs) <= known and set(split.get("test", [])) & set(logs) and set(split.get("train", [])) & set(logs):
             test_ids, split_source = sorted(set(split["test"]) & set(logs)), f"the CVAE's split ({model_dir})"
-        else:
+        else:  # demos the CVAE did not see, or no held-out/training trial among them under its split
             test_ids, split_source = cvae.split_logs(logs, 0.2, seed)[1], f"seeded 80/20 split by trial (seed {seed})"
         is_test = np.isin(data.log_id, test_ids)
         train, test = data.select(~is_test), data.select(is_test)
