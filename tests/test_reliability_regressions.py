@@ -166,8 +166,8 @@ def test_ctrl_c_during_start_up_imports_is_one_line():
         time.sleep(delay)
         proc.send_signal(signal.SIGINT)
         _, err = proc.communicate(timeout=120)
-        if proc.returncode == 0 or "init_import_site" in err:
-            continue  # finished before the signal, or interrupted Python before any loganalytics code ran
+        if proc.returncode == 0 or (proc.returncode != 130 and "loganalytics" not in err):
+            continue  # finished before the signal, or interrupted Python's start-up before any loganalytics code
         assert proc.returncode == 130 and "Traceback" not in err and len(err.strip().splitlines()) == 1, (proc.returncode, err)
 
 
