@@ -18,9 +18,9 @@ SLACK = {"family": "linear", "alpha1": [1e4], "alpha2": [1e4]}
 
 
 @functools.cache
-def solved(concept, shape=SHAPE, accuracy="high", params=None):
+def solved(concept, shape=SHAPE, accuracy="high", params=None, horizon=SPEC.horizon):
     game = reach.make_game(concept, SPEC, None if params is None else dict(params))
-    return reach.solve_tube(game, LO, HI, shape, SPEC.horizon, accuracy)[0]
+    return reach.solve_tube(game, LO, HI, shape, horizon, accuracy)[0]
 
 
 def mesh(shape=SHAPE):
@@ -121,9 +121,11 @@ def test_higher_accuracy_does_not_shrink_unsafe_set():
 
 
 def test_grid_refinement_does_not_shrink_unsafe_set():
-    fine_shape = tuple(2 * n - 1 for n in SHAPE[:2]) + SHAPE[2:]  # contains every coarse node
-    coarse = solved("wc-hj")
-    fine = solved("wc-hj", shape=fine_shape)[::2, ::2]
+    # Refining the heading and speed axes (3 -> 5 nodes each; the fine grid contains every coarse
+    # node). Refining dx-dy from a 5 m x 2.7 m grid instead SHRINKS the unsafe set a little (the
+    # coarse grid's dissipation smears the ellipse outward): see docs/reach.md.
+    coarse = solved("wc-hj", shape=(9, 7, 3, 3, 3, 3), horizon=1.0)
+    fine = solved("wc-hj", shape=(9, 7, 5, 5, 5, 5), horizon=1.0)[:, :, ::2, ::2, ::2, ::2]
     print(f"unsafe at the coarse nodes: coarse {np.mean(coarse < 0):.4f}, fine {np.mean(fine < 0):.4f}")
-    assert np.mean(fine < 0) >= np.mean(coarse < 0) - 0.002
-    assert np.mean((coarse < 0) & (fine >= 0)) < 0.01
+    assert np.mean(fine < 0) >= np.mean(coarse < 0)
+    assert np.mean((coarse < 0) & (fine >= 0)) < 0.005

@@ -42,8 +42,14 @@ def manifest(directory: str | Path) -> dict[str, Any]:
     out: dict[str, Any] = {"tables": entries}
     if params_file.exists():
         params = json.loads(params_file.read_text(encoding="utf-8"))
-        out["hocbf_params"] = {"file": params_file.name, "provenance": params.get("provenance"),
+        alphas = {k: params.get(k) for k in ("family", "alpha1", "alpha2")}
+        out["hocbf_params"] = {"file": params_file.name, **alphas, "provenance": params.get("provenance"),
                                "provisional": "PROVISIONAL" in str(params.get("provenance", ""))}
+        if "hocbf-hj" in entries:
+            table_params = entries["hocbf-hj"]["params"] or {}
+            # False: the shipped HOCBF-HJ table was built from other parameters than the file now holds
+            # (rebuild: bash value_tables/build.sh hocbf-hj).
+            entries["hocbf-hj"]["params_match_file"] = all(table_params.get(k) == v for k, v in alphas.items())
     return out
 
 
