@@ -7,7 +7,7 @@ Writes (self-contained plotly HTML, no network needed to view):
 - ``fig4a_level_sets.html``: the zero level set ``V = 0`` of every table in ``--tables`` on the
   dx-dy slice at v_A = 18 m/s, v_B = 25 m/s, theta_A = theta_B = 0 (paper Fig. 4a), with the
   collision ellipse. Inside a curve is unsafe under that concept.
-- ``fig4b_controls.html``: at a car-following state with B behind (``--dx``, default -8 m, same
+- ``fig4b_controls.html``: at a car-following state with B behind (``--dx``, default -8.5 m, same
   lane), the ego's and the contender's control boxes (steer = tan delta, accel m/s^2), the
   HOCBF-infeasible part shaded gray (for the ego: given the contender's HOCBF-HJ control; for
   the contender: the controls that leave the ego no feasible reply), and the optimal controls of
@@ -77,7 +77,7 @@ def _controls_at(tables: dict, state: np.ndarray):
     return out
 
 
-def control_sets(tables: dict, dx: float = -8.0, v_a: float = 18.0, v_b: float = 25.0, n: int = 201):
+def control_sets(tables: dict, dx: float = -8.5, v_a: float = 18.0, v_b: float = 25.0, n: int = 201):
     import plotly.graph_objects as go
     from plotly.subplots import make_subplots
 
@@ -122,7 +122,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--tables", type=Path, default=None, help="directory of value tables (default: the shipped ones)")
     ap.add_argument("--out", type=Path, required=True)
-    ap.add_argument("--dx", type=float, default=-8.0, help="car-following gap for Fig. 4b (m, negative: B behind)")
+    ap.add_argument("--dx", type=float, default=-8.5, help="car-following gap for Fig. 4b (m, negative: B behind)")
     args = ap.parse_args()
 
     from loganalytics import tables as tables_mod
