@@ -95,5 +95,5 @@ def test_cli_needs_other_when_a_log_has_several_contenders(tmp_path, capsys):
     out = tmp_path / "p.json"
     assert main(["learn", "hocbf", str(path), "--family", "linear", "--out", str(out), "--steps", "5", "--no-progress"]) == 2
     assert "--other" in capsys.readouterr().err
-    assert main(["learn", "hocbf", str(path), "--family", "linear", "--other", "3", "--out", str(out), "--steps", "5",
-                 "--no-progress"]) == 0
+    d = demos.pair_demonstrations(io.read_log(path), ego=1, other=3, window=None)
+    assert d.counts["samples"] == 20 and np.allclose(d.states[:, 1], f.filter(pl.col("agent_id") == 2)["y"] - 6.0)

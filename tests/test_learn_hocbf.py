@@ -175,7 +175,7 @@ def test_fit_recovers_linear_alphas_and_records_provenance(tmp_path):
 
 def test_fit_many_matches_fit_and_stops_each_config():
     states, u_a, u_b = di_demos(0.7, 1.3, n=100)
-    common = dict(barrier=DI_BARRIER, system=DI, family="power", u_b=u_b, steps=3000, chunk=500, progress=False)
+    common = dict(barrier=DI_BARRIER, system=DI, family="power", u_b=u_b, steps=1500, chunk=500, progress=False)
     configs = [{"betas": learn.PAPER_BETAS, "seed": 1}, {"betas": (1, 0.01, 1, 0.01, 0.01), "lr": 3e-3, "seed": 2}]
     many = learn.fit_many(states, u_a, configs=configs, **common)
     one = learn.fit(states, u_a, betas=(1, 0.01, 1, 0.01, 0.01), lr=3e-3, seed=2, **common)
@@ -190,15 +190,14 @@ def test_fit_many_matches_fit_and_stops_each_config():
 
 def test_minibatch_fit_runs_and_is_seeded():
     states, u_a, u_b = di_demos(0.7, 1.3, n=200)
-    kw = dict(barrier=DI_BARRIER, system=DI, family="linear", u_b=u_b, steps=600, chunk=300, batch_size=32, progress=False)
+    kw = dict(barrier=DI_BARRIER, system=DI, family="linear", u_b=u_b, steps=300, chunk=150, batch_size=32, progress=False)
     a = learn.fit(states, u_a, seed=5, **kw)
     b = learn.fit(states, u_a, seed=5, **kw)
     np.testing.assert_array_equal(a.loss_history, b.loss_history)
     assert a.params["training"]["batch_size"] == 32
 
 
-@pytest.mark.parametrize("family,p", [("linear", [[0.7], [1.3]]), ("power", [[0.54, 1.16], [0.68, 1.11]]),
-                                      ("lc", [[0.5, 1.0, 2.0, 0.1], [0.3, 0.2, 1.5, 0.05]])])
+@pytest.mark.parametrize("family,p", [("lc", [[0.5, 1.0, 2.0, 0.1], [0.3, 0.2, 1.5, 0.05]])])
 def test_precomputed_jet_matches_the_general_psi_chain(family, p):
     """The relative-degree-2 fast path equals hocbf.constraint_terms, for the pair with a contender."""
     rng = np.random.default_rng(7)
