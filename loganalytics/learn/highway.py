@@ -53,7 +53,11 @@ def read_demos(paths: Sequence[str | Path], spec=None, min_steps: int = 1):
     for path in map(Path, paths):
         if not path.exists():
             raise InputError(path, "no such file or directory")
-        head = b"" if path.is_dir() else path.open("rb").read(1024)
+        if path.is_dir():
+            head = b""
+        else:
+            with path.open("rb") as fh:
+                head = fh.read(1024)
         if tw.sniff(path, head) is not None:
             frame, meta = tw.read_traffic_weaving(path, spec=spec, min_steps=min_steps)
         else:
