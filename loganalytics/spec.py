@@ -100,6 +100,32 @@ class ConceptSpec:
         return dataclasses.replace(self, **changes)
 
 
+def load_spec(path) -> ConceptSpec:
+    """Read a concept-spec JSON file (the :meth:`ConceptSpec.to_dict` form).
+
+    Raises :class:`~loganalytics.errors.InputError` naming the file when it is missing, not
+    JSON, or not a valid spec.
+    """
+    import json
+    from pathlib import Path
+
+    from loganalytics.errors import InputError
+
+    path = Path(path)
+    try:
+        data = json.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise InputError(path, "no such file") from None
+    except (OSError, UnicodeDecodeError, ValueError) as exc:
+        raise InputError(path, f"not a valid concept spec: {exc}") from None
+    if not isinstance(data, Mapping):
+        raise InputError(path, "not a valid concept spec: expected a JSON object")
+    try:
+        return ConceptSpec.from_dict(data)
+    except (ValueError, TypeError) as exc:
+        raise InputError(path, f"not a valid concept spec: {exc}") from None
+
+
 def as_spec(spec: "ConceptSpec | Mapping[str, Any] | None") -> ConceptSpec:
     """Accept a ConceptSpec, its dict form, or None (the defaults)."""
     if spec is None:

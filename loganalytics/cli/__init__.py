@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import importlib
 import os
-import sys
 
 import click
 import typer
@@ -79,7 +78,7 @@ def main(argv: list[str] | None = None) -> int:
         return 1
 
 
-def _entry() -> None:  # pragma: no cover - used by python -m
+def _entry() -> None:  # pragma: no cover - the console script
     from loganalytics.interrupt import exit_process
 
     exit_process(main())

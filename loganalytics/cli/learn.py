@@ -7,7 +7,6 @@ modules can add commands to it (``loganalytics/cli/learn_highway.py`` adds ``cva
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import typer
@@ -60,12 +59,11 @@ def hocbf_command(
     --contender. The barrier is the spec's collision ellipse. See docs/learn.md.
     """
     from loganalytics.cli import fail
-    from loganalytics.errors import InputError
 
     from loganalytics import hocbf, io
     from loganalytics.learn import demos as demo_mod
     from loganalytics.learn import hocbf as learn
-    from loganalytics.spec import ConceptSpec
+    from loganalytics.spec import ConceptSpec, load_spec
 
     if family not in hocbf.FAMILIES:
         raise fail(f"--family {family!r}: choose one of {', '.join(sorted(hocbf.FAMILIES))}")
@@ -79,14 +77,7 @@ def hocbf_command(
     if any(b < 0 for b in beta_values):
         raise fail("--betas must be non-negative")
     win = None if window.strip().lower() == "all" else _floats(window, "--window", 2)
-    spec = ConceptSpec()
-    if spec_path is not None:
-        try:
-            spec = ConceptSpec.from_dict(json.loads(spec_path.read_text(encoding="utf-8")))
-        except FileNotFoundError:
-            raise InputError(spec_path, "no such file") from None
-        except (ValueError, TypeError, AttributeError) as exc:
-            raise InputError(spec_path, f"not a valid concept spec: {exc}") from None
+    spec = ConceptSpec() if spec_path is None else load_spec(spec_path)
 
     parts = []
     for path in demos:

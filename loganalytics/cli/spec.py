@@ -14,16 +14,7 @@ def register(app: typer.Typer) -> None:
         path: Path = typer.Argument(None, help="A concept-spec JSON to validate and print; omit for the defaults."),
     ) -> None:
         """Print the concept spec (physical bounds, SI units) as JSON."""
-        from loganalytics.errors import InputError
-        from loganalytics.spec import ConceptSpec
+        from loganalytics.spec import ConceptSpec, load_spec
 
-        if path is None:
-            spec = ConceptSpec()
-        else:
-            try:
-                spec = ConceptSpec.from_dict(json.loads(path.read_text(encoding="utf-8")))
-            except FileNotFoundError:
-                raise InputError(path, "no such file") from None
-            except (ValueError, TypeError, AttributeError) as exc:
-                raise InputError(path, f"not a valid concept spec: {exc}") from None
+        spec = ConceptSpec() if path is None else load_spec(path)
         typer.echo(json.dumps(spec.to_dict(), indent=2))

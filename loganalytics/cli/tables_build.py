@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 import shlex
 import sys
 from pathlib import Path
@@ -30,7 +29,7 @@ def register(app: typer.Typer) -> None:
         """Solve the backward reachable tube of one safety concept and write its value table."""
         from loganalytics.cli import fail
         from loganalytics.errors import InputError
-        from loganalytics.spec import ConceptSpec
+        from loganalytics.spec import load_spec
 
         from loganalytics import reach, tables
 
@@ -48,14 +47,7 @@ def register(app: typer.Typer) -> None:
             reach.parse_grid(grid)
         except ValueError as exc:
             raise fail(f"--grid: {exc}") from None
-        spec = None
-        if spec_path is not None:
-            try:
-                spec = ConceptSpec.from_dict(json.loads(spec_path.read_text(encoding="utf-8")))
-            except FileNotFoundError:
-                raise InputError(spec_path, "no such file") from None
-            except (ValueError, TypeError, AttributeError) as exc:
-                raise InputError(spec_path, f"not a valid concept spec: {exc}") from None
+        spec = None if spec_path is None else load_spec(spec_path)
         if concept == "hocbf-hj" and params is None:
             params = reach.synthesize_module.default_params_path()
             if not params.exists():
