@@ -55,10 +55,14 @@ def register(app: typer.Typer) -> None:
         chunk_frames: int = typer.Option(600, "--chunk-frames", min=1, help="Frames per scoring chunk (bounds memory)."),
         per_ego: Path = typer.Option(None, "--per-ego", help="Also write the per-ego-per-frame minimum over "
                                                             "contenders to this .parquet."),
+        cluster: str = typer.Option(None, "--cluster", help="Score on a dask cluster: local:N (N worker processes here) "
+                                                           "or a scheduler address tcp://host:port; same output."),
         resume: bool = typer.Option(False, "--resume", help="Copy logs already scored in --out (same content hash, "
                                                            "tables, tool version) instead of re-scoring them."),
     ) -> None:
         """Score every ordered vehicle pair of every frame under each concept's value table."""
+        from functools import partial
+
         from rich.console import Console
 
         from loganalytics import score
@@ -71,10 +75,17 @@ def register(app: typer.Typer) -> None:
                 raise InputError(target, "is a directory; give a .parquet file name")
         console = Console(stderr=True)
         bar, report = _progress_reporter(console)
+        notify = lambda msg: console.print(msg, markup=False, highlight=False, soft_wrap=True)  # noqa: E731
+        write = partial(score.write_scored, resume=resume, notify=notify)
+        if cluster is not None:  # see docs/perf.md
+            if resume:
+                raise InputError(None, "--resume is not available with --cluster yet; score locally to resume")
+            from loganalytics import distributed
+
+            write = partial(distributed.write_scored, cluster=cluster)
         with bar:
-            meta = score.write_scored(logs, out, tables_dir=tables, concepts=_concept_list(concepts), format=format,
-                                      chunk_frames=chunk_frames, per_ego=per_ego, progress=report, resume=resume,
-                                      notify=lambda msg: console.print(msg, markup=False, highlight=False, soft_wrap=True))
+            meta = write(logs, out, tables_dir=tables, concepts=_concept_list(concepts), format=format,
+                         chunk_frames=chunk_frames, per_ego=per_ego, progress=report)
         n_logs = sum(len(r["log_ids"]) for r in meta["logs"])
         typer.echo(f"scored {meta['pair_states']:,} pair states from {n_logs} log(s) in {len(meta['logs'])} file(s) "
                    f"under {', '.join(meta['concepts'])} -> {out}" + (f" (per ego: {per_ego})" if per_ego else ""))
