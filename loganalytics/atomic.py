@@ -38,11 +38,15 @@ def atomic_path(target: str | Path, suffix: str | None = None) -> Iterator[Path]
         raise
 
 
-def _ordinary_file_mode() -> int:
-    """The mode ``open()`` would give a new file (``mkstemp`` creates it 0600)."""
+def _umask() -> int:
     umask = os.umask(0)
     os.umask(umask)
-    return 0o666 & ~umask
+    return umask
+
+
+def _ordinary_file_mode() -> int:
+    """The mode ``open()`` would give a new file (``mkstemp`` creates it 0600, ``mkdtemp`` 0700)."""
+    return 0o666 & ~_umask()
 
 
 @contextlib.contextmanager
@@ -53,6 +57,7 @@ def atomic_dir(target: str | Path) -> Iterator[Path]:
     tmp_path = Path(tempfile.mkdtemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent))
     try:
         yield tmp_path
+        os.chmod(tmp_path, _ordinary_file_mode() | (0o111 & ~_umask()))
         if target.exists():
             old = Path(tempfile.mkdtemp(prefix=f".{target.name}.", suffix=".old", dir=target.parent))
             os.replace(target, old / "previous")

@@ -625,13 +625,6 @@ def parquet_options(schema) -> dict[str, Any]:
     return {"compression": "zstd", "write_page_checksum": True, "use_dictionary": strings}
 
 
-def ordinary_permissions(path: Path) -> None:
-    """Give a temporary output (``mkstemp`` makes it 0600) the permissions of a file created normally."""
-    umask = os.umask(0)
-    os.umask(umask)
-    os.chmod(path, 0o666 & ~umask)
-
-
 class _ChunkWriter:
     """Parquet writer of sorted chunks, one row group each; reorders the groups by key on finish."""
 
@@ -662,7 +655,6 @@ class _ChunkWriter:
         self.writer = None
         if self.groups != sorted(self.groups):
             _reorder_row_groups(self.path, self.groups, raw)
-        ordinary_permissions(self.path)
 
     def abort(self) -> None:
         if self.writer is not None:

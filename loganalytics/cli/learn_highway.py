@@ -154,7 +154,6 @@ def register(app: typer.Typer) -> None:
             save_params(tmp / "selected_params.json", params, training=training,
                         provenance={k: summary[k] for k in ("rule", "selected", "split", "cvae", "data", "command", "tool_version")})
             (tmp / "sweep.json").write_text(json.dumps(summary, indent=2, sort_keys=True, default=str) + "\n")
-            cvae.open_permissions(tmp)
         flag = "" if result.eligible_found else f" (no candidate reached sat >= {min_sat}: largest J overall)"
         typer.echo(f"selected {win['candidate']} ({win['family']}, b2={win['b2']:g}, b3={win['b3']:g}, b5={win['b5']:g}): held-out "
                    f"sat {win['test_sat']:.3f}, median slack {win['test_median_slack']:.3g}, admitted {win['admitted']:.3f}, "

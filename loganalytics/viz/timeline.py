@@ -371,7 +371,6 @@ def write_timeline(scored_path, *, log=None, log_id: str | None = None, concept:
                 rec.flush()
             finally:
                 rec.disconnect()
-            score.ordinary_permissions(tmp)
         return result
     if mode == "spawn":
         rec.spawn(default_blueprint=bp)
