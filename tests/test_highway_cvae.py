@@ -89,10 +89,15 @@ def test_checkpoint_round_trip_and_refusals(trained, tmp_path):
     out = cvae.save(tmp_path / "m", res.params, CFG, res.normalizer)
     meta = json.loads(meta_path.read_text())
     for key, value, match in (("format_version", 99, "version"), ("format", "other", "not a CVAE"),
-                              ("config", dict(meta["config"], hidden=16), "do not fit")):
+                              ("config", dict(meta["config"], hidden=16), "checksum")):
         meta_path.write_text(json.dumps(dict(meta, **{key: value})))
         with pytest.raises(InputError, match=match):
             cvae.load(out)
+    edited = dict(meta, config=dict(meta["config"], hidden=16))  # consistently re-stamped, but not the params' shape
+    edited["checksum"] = cvae._meta_checksum(edited)
+    meta_path.write_text(json.dumps(edited))
+    with pytest.raises(InputError, match="do not fit"):
+        cvae.load(out)
     (out / cvae.PARAMS_FILE).unlink()
     with pytest.raises(InputError, match="no such file"):
         cvae.load(out)

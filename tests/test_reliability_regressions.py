@@ -124,20 +124,31 @@ def test_scored_footer_column_swap_is_refused(tmp_path):
     assert frame.equals(original), "a footer-corrupted scored file loaded with different rows"
 
 
-@pytest.mark.xfail(strict=True, reason="cvae.json config values are not type-checked: 'hidden': 1e309 reaches flax "
-                                       "as inf and raises TypeError (loganalytics/learn/cvae.py is the HIGHWAY "
-                                       "engineer's, not yet committed; reported)")
-def test_cvae_config_garbage_is_input_error(tmp_path):
+@pytest.mark.parametrize("edit", ["config", "normalizer"])
+def test_cvae_json_edits_are_refused(tmp_path, edit):
+    """cvae.json config values were not type-checked ('hidden': inf reached flax and raised
+    TypeError), and its checksum covered only the msgpack, so an edited normalizer loaded."""
     import json
 
     from loganalytics.learn import cvae
 
     model = corpus.cvae_dir(tmp_path)
     meta = json.loads((model / "cvae.json").read_text())
-    meta["config"]["hidden"] = float("inf")
+    if edit == "config":
+        meta["config"]["hidden"] = float("inf")
+    else:
+        meta["normalizer"]["x_mean"][0] += 1.0
     (model / "cvae.json").write_text(json.dumps(meta))
-    with pytest.raises(InputError):
+    with pytest.raises(InputError, match="checksum"):
         cvae.load(model)
+
+
+def test_cvae_config_values_are_type_checked():
+    from loganalytics.learn import cvae
+
+    for bad in ({"hidden": float("inf")}, {"latent": 0}, {"history": True}, {"features": []}):
+        with pytest.raises(ValueError, match="CVAE config"):
+            cvae.CVAEConfig.from_dict(bad)
 
 
 def test_ctrl_c_inside_a_command_prints_one_line_and_exits_130(tmp_path, capfd, monkeypatch):

@@ -53,6 +53,16 @@ class CVAEConfig:
     features: tuple[str, ...] = FEATURE_NAMES
     controls: tuple[str, ...] = CONTROL_NAMES
 
+    def __post_init__(self) -> None:
+        for name in ("history", "horizon", "hidden", "latent"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or not 1 <= value <= 10_000:
+                raise ValueError(f"CVAE config {name!r} must be an integer in [1, 10000], got {value!r}")
+        for name in ("features", "controls"):
+            value = getattr(self, name)
+            if not isinstance(value, tuple) or not value or not all(isinstance(v, str) for v in value):
+                raise ValueError(f"CVAE config {name!r} must be a non-empty list of names, got {value!r}")
+
     def to_dict(self) -> dict[str, Any]:
         return {k: list(v) if isinstance(v, tuple) else v for k, v in dataclasses.asdict(self).items()}
 
@@ -477,6 +487,13 @@ def _sha256(data: bytes) -> str:
     return hashlib.sha256(data).hexdigest()
 
 
+def _meta_checksum(meta: Mapping[str, Any]) -> str:
+    """sha256 of the canonical JSON of ``cvae.json`` without its ``checksum`` field (covers the
+    config and the normalizer, which the parameters' own sha256 does not)."""
+    body = {k: v for k, v in meta.items() if k != "checksum"}
+    return _sha256(json.dumps(body, sort_keys=True, separators=(",", ":")).encode("utf-8"))
+
+
 def save(out_dir: str | Path, params, config: CVAEConfig, normalizer: Normalizer, **meta: Any) -> Path:
     """Write ``<out_dir>/cvae.msgpack`` (flax.serialization msgpack of the parameter tree, no
     pickle) and ``<out_dir>/cvae.json`` (format, version, config, normalizer, sha256 of the
@@ -497,21 +514,13 @@ def save(out_dir: str | Path, params, config: CVAEConfig, normalizer: Normalizer
         "params_sha256": _sha256(blob),
         **meta,
     }
+    body = json.loads(json.dumps(body, default=_json_default))  # plain JSON, as load() will see it
+    body["checksum"] = _meta_checksum(body)
     out_dir = Path(out_dir)
     with atomic_dir(out_dir) as tmp:
         (tmp / PARAMS_FILE).write_bytes(blob)
         (tmp / META_FILE).write_text(json.dumps(body, indent=2, sort_keys=True, default=_json_default) + "\n")
-        open_permissions(tmp)
     return out_dir
-
-
-def open_permissions(path: Path) -> None:
-    """Give a directory made by ``atomic_dir`` (mkdtemp: 0700) the ordinary umask permissions."""
-    import os
-
-    umask = os.umask(0)
-    os.umask(umask)
-    os.chmod(path, 0o777 & ~umask)
 
 
 def _json_default(obj):
@@ -544,6 +553,8 @@ def load(model_dir: str | Path) -> CVAEModel:
         raise InputError(meta_path, f"not a CVAE checkpoint (format {meta.get('format') if isinstance(meta, dict) else None!r}, want {FORMAT!r})")
     if meta.get("format_version") != FORMAT_VERSION:
         raise InputError(meta_path, f"checkpoint format version {meta.get('format_version')!r}, this tool reads {FORMAT_VERSION}")
+    if meta.get("checksum") != _meta_checksum(meta):
+        raise InputError(meta_path, "checksum mismatch: cvae.json was modified or corrupted")
     blob = params_path.read_bytes()
     if _sha256(blob) != meta.get("params_sha256"):
         raise InputError(params_path, "checksum mismatch: the parameters do not match cvae.json (modified or corrupted)")
