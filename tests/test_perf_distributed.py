@@ -15,11 +15,9 @@ from loganalytics import distributed, score, tables
 from loganalytics.errors import InputError
 from loganalytics.spec import ConceptSpec
 
-DATA = Path(__file__).resolve().parents[2] / "shared" / "data" / "ngsim"
-if not DATA.is_dir():  # a clone outside the team layout: the repo's own copy of the excerpts
-    DATA = Path(__file__).resolve().parents[1] / "examples" / "data"
-TIDY = DATA / "i80_0400-0415_emd_reconstructed_cf_pairs_metric_excerpt.csv"
-PEACH = DATA / "peachtree_dtg_export_first1000rows.csv"
+REPO = Path(__file__).resolve().parents[1]  # the repo's own copies of the real excerpts (see their PROVENANCE)
+TIDY = REPO / "examples" / "data" / "ngsim" / "i80_0400-0415_emd_reconstructed_cf_pairs_metric_excerpt.csv"
+PEACH = REPO / "tests" / "data" / "ngsim" / "peachtree_dtg_export_first1000rows.csv"
 
 
 def _tiny_table(concept: str, shift: float) -> tables.ValueTable:
