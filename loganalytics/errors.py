@@ -32,5 +32,17 @@ class InputError(Exception):
         return f"{where}: {self.message}" if where else self.message
 
 
+def check_format_version(path: str | Path, version: object, supported: int, what: str, remedy: str) -> None:
+    """Refuse a file whose ``format_version`` is not a positive integer or is newer than ``supported``.
+
+    ``what`` names the kind of file ("value-table"), ``remedy`` says what to do about a newer one.
+    """
+    if not isinstance(version, int) or isinstance(version, bool) or version < 1:
+        raise InputError(path, f"unknown {what} format version {version!r}")
+    if version > supported:
+        raise InputError(path, f"{what} format version {version} is newer than this loganalytics reads "
+                               f"({supported}); {remedy}")
+
+
 class InputWarning(UserWarning):
     """A recoverable row-level problem (counted, reported, never silently dropped)."""

@@ -32,7 +32,7 @@ import numpy as np
 import polars as pl
 
 from loganalytics.atomic import atomic_path
-from loganalytics.errors import InputError
+from loganalytics.errors import InputError, check_format_version
 
 if TYPE_CHECKING:  # pragma: no cover
     from loganalytics.tables import ValueTable
@@ -704,12 +704,8 @@ def read_scored_metadata(path: str | os.PathLike) -> dict[str, Any]:
     if not isinstance(meta, dict) or meta.get("format") != SCORED_FORMAT:
         got = meta.get("format") if isinstance(meta, dict) else None
         raise InputError(path, f"not a scored file: format is {got!r}, expected {SCORED_FORMAT!r}")
-    version = meta.get("format_version")
-    if not isinstance(version, int) or isinstance(version, bool) or version < 1:
-        raise InputError(path, f"unknown scored-file format version {version!r}")
-    if version > SCORED_FORMAT_VERSION:
-        raise InputError(path, f"scored-file format version {version} is newer than this loganalytics reads "
-                               f"({SCORED_FORMAT_VERSION}); upgrade loganalytics or re-score")
+    check_format_version(path, meta.get("format_version"), SCORED_FORMAT_VERSION, "scored-file",
+                         "upgrade loganalytics or re-score")
     concepts = meta.get("concepts")
     if not isinstance(concepts, list) or not concepts or not all(isinstance(c, str) for c in concepts):
         raise InputError(path, "scored file metadata lists no concepts")

@@ -29,7 +29,7 @@ from typing import Any
 import numpy as np
 
 from loganalytics.atomic import atomic_path
-from loganalytics.errors import InputError
+from loganalytics.errors import InputError, check_format_version
 from loganalytics.tables.table import AXIS_NAMES, NDIM, ValueTable
 
 FORMAT_NAME = "loganalytics.value_table"
@@ -144,12 +144,8 @@ def _parse_header(path: Path, npz) -> dict[str, Any]:
     if not isinstance(header, dict) or header.get("format") != FORMAT_NAME:
         got = header.get("format") if isinstance(header, dict) else None
         raise InputError(path, f"not a value table: format is {got!r}, expected {FORMAT_NAME!r}")
-    version = header.get("format_version")
-    if not isinstance(version, int) or isinstance(version, bool) or version < 1:
-        raise InputError(path, f"unknown value-table format version {version!r}")
-    if version > FORMAT_VERSION:
-        raise InputError(path, f"value-table format version {version} is newer than this loganalytics reads "
-                               f"({FORMAT_VERSION}); upgrade loganalytics or rebuild the table")
+    check_format_version(path, header.get("format_version"), FORMAT_VERSION, "value-table",
+                         "upgrade loganalytics or rebuild the table")
     return header
 
 
