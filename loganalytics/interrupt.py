@@ -19,8 +19,9 @@ import sys
 import threading
 from collections.abc import Iterator
 
+from loganalytics.errors import EXIT_INTERRUPTED
+
 MESSAGE = b"error: interrupted; no partial output was written\n"
-EXIT_INTERRUPTED = 130
 
 
 def hard_exit() -> None:
