@@ -31,3 +31,18 @@ def test_bad_spec_is_one_error_line(tmp_path):
     lines = out.stderr.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("error:") and "bad.json" in lines[0]
     assert "Traceback" not in out.stderr
+
+
+def test_version_flag(capsys):
+    from loganalytics import __version__
+
+    assert main(["--version"]) == 0
+    assert capsys.readouterr().out.strip() == __version__
+
+
+def test_usage_errors_exit_2_with_click_usage_not_internal_error(capsys):
+    # typer raises its vendored copies of click's exceptions; they are usage errors, not bugs
+    assert main(["no-such-command"]) == 2
+    assert main(["score"]) == 2
+    err = capsys.readouterr().err
+    assert "internal error" not in err and "Usage:" in err

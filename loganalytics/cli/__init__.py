@@ -16,6 +16,11 @@ import typer
 
 from loganalytics.errors import EXIT_BAD_INPUT, EXIT_INTERRUPTED, InputError
 
+# typer >= 0.2x raises its own vendored copies of click's exceptions; accept both.
+_USAGE_ERRORS = (click.exceptions.ClickException, typer.exceptions.TyperException)
+_ABORTS = (KeyboardInterrupt, click.exceptions.Abort, typer.Abort)
+_EXITS = (click.exceptions.Exit, typer.Exit)
+
 # Modules under loganalytics.cli that add commands; each defines register(app).
 COMMAND_MODULES = ("spec", "bench", "tables", "tables_build", "io", "score", "report", "timeline", "predict", "learn", "learn_highway")
 
@@ -28,15 +33,20 @@ app = typer.Typer(
 )
 
 
-@app.callback()
-def _root(
-    version: bool = typer.Option(False, "--version", help="Print the version and exit.", is_eager=True),
-) -> None:
-    if version:
+def _print_version(value: bool) -> None:
+    if value:
         from loganalytics import __version__
 
         typer.echo(__version__)
         raise typer.Exit()
+
+
+@app.callback()
+def _root(
+    version: bool = typer.Option(False, "--version", help="Print the version and exit.", is_eager=True,
+                                 callback=_print_version),
+) -> None:
+    """Learn AV safety concepts from demonstrations, synthesize HJ value tables, and score driving logs."""
 
 
 for _name in COMMAND_MODULES:
@@ -62,12 +72,12 @@ def main(argv: list[str] | None = None) -> int:
     except InputError as exc:
         typer.echo(f"error: {exc.one_line()}", err=True)
         return EXIT_BAD_INPUT
-    except (KeyboardInterrupt, click.exceptions.Abort):
+    except _ABORTS:
         typer.echo("error: interrupted; no partial output was written", err=True)
         return EXIT_INTERRUPTED
-    except click.exceptions.Exit as exc:
+    except _EXITS as exc:
         return exc.exit_code
-    except click.exceptions.ClickException as exc:
+    except _USAGE_ERRORS as exc:
         exc.show()
         return exc.exit_code
     except Exception as exc:  # a bug, not bad input: one line unless debugging
