@@ -179,7 +179,8 @@ def table_slice(ctx, spec):
         st = ctx.style(c)
         fig.add_trace(go.Contour(x=dx, y=dy, z=values.T, name=st["label"], showlegend=True, showscale=False,
                                  contours=dict(start=0.0, end=0.0, size=1.0, coloring="lines"),
-                                 line=dict(color=st["color"], width=2.5), hoverinfo="skip"))
+                                 line=dict(color=st["color"], width=2.5), hoverinfo="skip",
+                                 colorscale=[[0, st["color"]], [1, st["color"]]]))  # "lines" colouring ignores line.color
     a, b = ctx.tables[ctx.concepts[0]].spec.get("ellipse", (5.4, 2.4))
     ang = np.linspace(0, 2 * np.pi, 121)
     fig.add_trace(go.Scatter(x=a * np.cos(ang), y=b * np.sin(ang), mode="lines", name="collision ellipse (target)",
