@@ -9,54 +9,21 @@ Default run: 60 examples per layout (seeded, derandomized); ``pytest -m fuzz`` r
 
 from __future__ import annotations
 
-import shutil
 from pathlib import Path
 
 import pytest
 from hypothesis import HealthCheck, given, settings
-from hypothesis import strategies as st
 
+from fuzz.mutations import apply as mutate
+from fuzz.mutations import mutations
 from io_fixtures import PEACH, raw_subset, tidy_subset
 from loganalytics import io
 from loganalytics.cli import main
 from loganalytics.errors import InputError
 from loganalytics.io.frame import validate_frame
 
-GARBAGE = [b"", b"x", b"nan", b"inf", b"-1e309", b"1,2", b'"', b"\x00", b"\xff\xfe", b"  ", b"\t", b"-", b"9" * 40,
-           b"1e5", b"-0", b"\r", b"\n", b"\xef\xbb\xbf", b"PAR1", b"\x89MCAP0\r\n"]
-
-
-@st.composite
-def mutations(draw):
-    return draw(st.lists(st.tuples(st.sampled_from(["flip", "truncate", "drop", "dup", "field", "insert"]),
-                                   st.floats(0, 1), st.integers(0, 255), st.sampled_from(GARBAGE)), min_size=1, max_size=3))
-
-
-def mutate(data: bytes, ops) -> bytes:
-    for op, where, byte, junk in ops:
-        if not data:
-            return data
-        i = min(int(where * len(data)), len(data) - 1)
-        if op == "flip":
-            data = data[:i] + bytes([byte]) + data[i + 1:]
-        elif op == "truncate":
-            data = data[:i]
-        elif op == "insert":
-            data = data[:i] + junk + data[i:]
-        else:
-            lines = data.split(b"\n")
-            k = min(int(where * len(lines)), len(lines) - 1)
-            if op == "drop":
-                del lines[k]
-            elif op == "dup":
-                lines.insert(k, lines[k])
-            else:  # replace one field of a line by garbage
-                sep = b"," if b"," in lines[k] else b" "
-                fields = lines[k].split(sep)
-                fields[byte % len(fields)] = junk
-                lines[k] = sep.join(fields)
-            data = b"\n".join(lines)
-    return data
+# The reliability suite's shared corruption kit, restricted to the edits of a text log.
+TEXT_LOG_OPS = ("flip", "truncate", "drop", "dup", "field", "insert")
 
 
 @pytest.fixture(scope="module")
@@ -101,7 +68,7 @@ def _fuzz(corpus, tmp_path_factory, layout, ops):
 
 @pytest.mark.parametrize("layout", LAYOUTS)
 @settings(max_examples=60, deadline=None, derandomize=True, suppress_health_check=[HealthCheck.function_scoped_fixture])
-@given(ops=mutations())
+@given(ops=mutations(TEXT_LOG_OPS))
 def test_corruption_never_crashes(corpus, tmp_path_factory, layout, ops):
     _fuzz(corpus, tmp_path_factory, layout, ops)
 
@@ -109,14 +76,14 @@ def test_corruption_never_crashes(corpus, tmp_path_factory, layout, ops):
 @pytest.mark.fuzz
 @pytest.mark.parametrize("layout", LAYOUTS)
 @settings(max_examples=2000, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
-@given(ops=mutations())
+@given(ops=mutations(TEXT_LOG_OPS))
 def test_corruption_never_crashes_long(corpus, tmp_path_factory, layout, ops):
     _fuzz(corpus, tmp_path_factory, layout, ops)
 
 
 @pytest.mark.parametrize("layout", LAYOUTS)
 @settings(max_examples=5, deadline=None, derandomize=True, suppress_health_check=[HealthCheck.function_scoped_fixture])
-@given(ops=mutations())
+@given(ops=mutations(TEXT_LOG_OPS))
 def test_cli_contract_under_corruption(corpus, tmp_path_factory, capsys, layout, ops):
     path, data = corpus[layout]
     base = tmp_path_factory.getbasetemp()
