@@ -317,7 +317,6 @@ def score_distributed(paths: Sequence[str | os.PathLike], tables_dir: str | os.P
     import polars as pl
 
     from loganalytics import score
-    from loganalytics.atomic import atomic_path
 
     if client is None:
         raise ValueError("score_distributed needs a dask client (see loganalytics.distributed.connect)")
@@ -334,29 +333,7 @@ def score_distributed(paths: Sequence[str | os.PathLike], tables_dir: str | os.P
         frame = (pl.concat(parts, how="vertical").sort(list(score.KEY_COLUMNS), maintain_order=True) if parts
                  else score._empty_scored(tables, window))
         return frame, score.scored_metadata(tables, logs, window, directory)
-    # Mirrors score.write_scored with the distributed stream in place of iter_scored.
-    with contextlib.ExitStack() as stack:
-        writers = [score._ChunkWriter(stack.enter_context(atomic_path(out)))]
-        if per_ego is not None:
-            writers.append(score._ChunkWriter(stack.enter_context(atomic_path(per_ego))))
-        try:
-            for record, scored in stream:
-                if scored is None:
-                    logs.append(record)
-                    continue
-                writers[0].write(scored)
-                if per_ego is not None:
-                    writers[1].write(score.ego_safety(scored))
-            meta = score.scored_metadata(tables, logs, window, directory)
-            empty = score._empty_scored(tables, window)
-            writers[0].finish(meta, empty)
-            if per_ego is not None:
-                writers[1].finish({**meta, "kind": "ego_safety"}, score.ego_safety(empty))
-        except BaseException:
-            for w in writers:
-                w.abort()
-            raise
-    return meta
+    return score.write_stream(stream, out, tables, window, directory, per_ego=per_ego)
 
 
 def write_scored(paths: Sequence[str | os.PathLike], out: str | os.PathLike, tables_dir=None,

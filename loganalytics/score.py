@@ -497,17 +497,28 @@ def write_scored(paths: Sequence[str | os.PathLike], out: str | os.PathLike, tab
     out = Path(out)
     directory, tables = select_tables(tables_dir, concepts)
     window = pair_window(tables) if window is None else window
-    logs: list[dict[str, Any]] = []
     with contextlib.ExitStack() as stack:
         previous = None
         if resume and out.exists():
             previous = stack.enter_context(PreviousScores.open(out, tables, window, notify))
+        stream = iter_scored(paths, tables, format=format, chunk_frames=chunk_frames, window=window,
+                             progress=progress, previous=previous)
+        return write_stream(stream, out, tables, window, directory, per_ego=per_ego)
+
+
+def write_stream(stream, out: str | os.PathLike, tables, window, directory, *,
+                 per_ego: str | os.PathLike | None = None) -> dict[str, Any]:
+    """Write a stream of ``(log record, None)`` / ``(None, scored chunk)`` items (as yielded by
+    :func:`iter_scored`, locally or from a cluster) into the scored parquet, atomically; returns
+    the metadata written. Chunks must arrive in key order per log (row groups are reordered by
+    key at the end)."""
+    logs: list[dict[str, Any]] = []
+    with contextlib.ExitStack() as stack:
         writers = [_ChunkWriter(stack.enter_context(atomic_path(out)))]
         if per_ego is not None:
             writers.append(_ChunkWriter(stack.enter_context(atomic_path(per_ego))))
         try:
-            for record, scored in iter_scored(paths, tables, format=format, chunk_frames=chunk_frames,
-                                              window=window, progress=progress, previous=previous):
+            for record, scored in stream:
                 if scored is None:
                     logs.append(record)
                     continue
