@@ -7,20 +7,23 @@ window, with
     log_id, frame, t, ego_id, other_id, dx, dy, theta_a, v_a, theta_b, v_b,
     ego_lane, other_lane, lane_relation ("same" | "adjacent" | "other" | null), x_a, y_a
 
-Algorithm (sort-based band join, memory bounded): rows are sorted by (log, frame, x) and
-given a key ``group * stride + x`` so that the contenders of an ego are one contiguous run of
-the sorted array, found by two ``searchsorted`` calls (the x band). The runs are expanded in
-chunks of at most ``chunk_pairs`` candidate pairs (whole frames where possible), then filtered
-exactly on the dx/dy window. No Python loop over rows or frames; peak memory is O(rows +
-chunk_pairs) whatever the density of a frame. :func:`iter_pairs` yields the chunks (for
-streaming scorers); :func:`extract_pairs` concatenates them.
+Algorithm (a fused band join, memory bounded): rows are sorted by (log, frame, agent), and
+each frame's rows also by x. Two numba passes, parallel over rows, scan each ego's x band
+[x + dx_lo, x + dx_hi] outwards from its own position: the first counts the contenders that
+also pass the dy test, the second writes them, sorted by agent id, together with the pair's
+float columns (the six state coordinates in the (6, N) layout the table lookup reads, and the
+ego's position). Rows are expanded in chunks of at most ``chunk_pairs`` pairs (whole frames
+where possible), so peak memory is O(rows + chunk_pairs) whatever the density of a frame.
+:func:`iter_pairs` yields the chunks (for streaming scorers); :func:`extract_pairs`
+concatenates them; :func:`pair_blocks` gives the raw arrays the scorer uses.
 """
 
 from __future__ import annotations
 
 from collections.abc import Iterator, Mapping
-from typing import Any
+from typing import Any, NamedTuple
 
+import numba
 import numpy as np
 import polars as pl
 
@@ -69,94 +72,307 @@ def as_window(window: Any) -> Window:
     return (a, b), (c, d)
 
 
-def _relation(adjacency: Mapping[str, str | None] | str | None, log_ids: list[str]) -> tuple[pl.Expr, pl.DataFrame | None]:
-    base = (pl.when(pl.col("ego_lane").is_null() | pl.col("other_lane").is_null()).then(None)
-            .when(pl.col("ego_lane") == pl.col("other_lane")).then(pl.lit("same")))
-    if adjacency is None:
-        expr = base.when((pl.col("ego_lane") - pl.col("other_lane")).abs() == 1).then(pl.lit("adjacent")).otherwise(pl.lit("other"))
-        return expr, None
-    from loganalytics.io.sites import adjacency_table
-
-    table = pl.DataFrame(adjacency_table(adjacency, log_ids), schema={"log_id": pl.String, "ego_lane": pl.Int64, "other_lane": pl.Int64})
-    table = table.with_columns(pl.lit(True).alias("_adj"))
-    expr = base.when(pl.col("_adj").fill_null(False)).then(pl.lit("adjacent")).otherwise(pl.lit("other"))
-    return expr, table
+# -- the band join -----------------------------------------------------------------------------
+FLOAT_ROWS = ("dx", "dy", "theta_a", "v_a", "theta_b", "v_b", "x_a", "y_a")  # rows of PairBlock.floats
 
 
-def iter_pairs(frame: pl.DataFrame, window: Any = None, *, adjacency: Mapping[str, str | None] | str | None = None,
-               chunk_pairs: int = CHUNK_PAIRS) -> Iterator[pl.DataFrame]:
-    """Yield the pair frame in chunks (each sorted by log_id, frame, ego_id, other_id; chunks in
-    frame order). ``adjacency``: None (lanes adjacent when ids differ by one), an NGSIM site name
-    for all logs, or a mapping log_id -> site (see :mod:`loganalytics.io.sites`)."""
+@numba.njit(inline="always")
+def _scan(p, a, b, by_x, x, y, dx_lo, dx_hi, dy_lo, dy_hi, out, n_out):
+    """The contenders of the ego at x-position ``p`` of its frame's x-sorted rows ``by_x[a:b]``.
+
+    Writes their row indices to ``out[n_out:]`` (when ``out`` has room) and returns the new
+    count. Walks left then right from ``p`` and stops at the first row past the band (NaN x
+    sort last and stop the walk, so neither a NaN ego nor a NaN contender makes a pair).
+    """
+    i = by_x[p]
+    xi, yi = x[i], y[i]
+    q = p - 1
+    while q >= a:
+        j = by_x[q]
+        d = x[j] - xi
+        if not d >= dx_lo:
+            break
+        e = y[j] - yi
+        if d <= dx_hi and e >= dy_lo and e <= dy_hi:
+            if n_out < out.shape[0]:
+                out[n_out] = j
+            n_out += 1
+        q -= 1
+    q = p + 1
+    while q < b:
+        j = by_x[q]
+        d = x[j] - xi
+        if not d <= dx_hi:
+            break
+        e = y[j] - yi
+        if d >= dx_lo and e >= dy_lo and e <= dy_hi:
+            if n_out < out.shape[0]:
+                out[n_out] = j
+            n_out += 1
+        q += 1
+    return n_out
+
+
+@numba.njit(parallel=True, cache=True, nogil=True)
+def _sort_frames_by_x(starts, x):
+    """(by_x, pos): the rows of each frame ``starts[g]:starts[g + 1]`` sorted by x (stable, NaN
+    last), and the inverse permutation (row -> its position in ``by_x``)."""
+    n = x.shape[0]
+    by_x = np.empty(n, np.int64)
+    pos = np.empty(n, np.int64)
+    for g in numba.prange(starts.shape[0] - 1):
+        a, b = starts[g], starts[g + 1]
+        order = np.argsort(x[a:b], kind="mergesort")
+        for k in range(b - a):
+            by_x[a + k] = a + order[k]
+            pos[a + order[k]] = a + k
+    return by_x, pos
+
+
+@numba.njit(parallel=True, cache=True, nogil=True)
+def _band_counts(group, starts, by_x, pos, x, y, dx_lo, dx_hi, dy_lo, dy_hi):
+    """(N,) int64: the number of in-window contenders of every row."""
+    n = x.shape[0]
+    counts = np.empty(n, np.int64)
+    none = np.empty(0, np.int64)
+    for i in numba.prange(n):
+        g = group[i]
+        counts[i] = _scan(pos[i], starts[g], starts[g + 1], by_x, x, y, dx_lo, dx_hi, dy_lo, dy_hi, none, 0)
+    return counts
+
+
+@numba.njit(parallel=True, cache=True, nogil=True)
+def _band_fill(r0, r1, offsets, group, starts, by_x, pos, x, y, heading, speed, dx_lo, dx_hi, dy_lo, dy_hi):
+    """The pairs of ego rows ``[r0, r1)``: (ego rows, contender rows, floats (8, M)) in key order.
+
+    ``offsets[i]`` is the first output slot of row ``i`` (cumulative counts). Each ego's
+    contenders are sorted by row index, which is agent-id order within a frame. ``floats``
+    rows follow :data:`FLOAT_ROWS`.
+    """
+    base = offsets[r0]
+    m = offsets[r1] - base
+    ego = np.empty(m, np.int64)
+    other = np.empty(m, np.int64)
+    floats = np.empty((8, m), np.float64)
+    for i in numba.prange(r0, r1):
+        lo = offsets[i] - base
+        hi = offsets[i + 1] - base
+        g = group[i]
+        _scan(pos[i], starts[g], starts[g + 1], by_x, x, y, dx_lo, dx_hi, dy_lo, dy_hi, other[lo:hi], 0)
+        for k in range(lo + 1, hi):  # insertion sort: a handful of contenders per ego
+            v = other[k]
+            q = k - 1
+            while q >= lo and other[q] > v:
+                other[q + 1] = other[q]
+                q -= 1
+            other[q + 1] = v
+        for k in range(lo, hi):
+            j = other[k]
+            ego[k] = i
+            floats[0, k] = x[j] - x[i]
+            floats[1, k] = y[j] - y[i]
+            floats[2, k] = heading[i]
+            floats[3, k] = speed[i]
+            floats[4, k] = heading[j]
+            floats[5, k] = speed[j]
+            floats[6, k] = x[i]
+            floats[7, k] = y[i]
+    return ego, other, floats
+
+
+class PairBlock:
+    """One chunk of pairs as arrays: ``ego`` / ``other`` (row indices into the frame's rows sorted
+    by log, frame, agent), ``floats`` (8, M) float64 with rows :data:`FLOAT_ROWS` (``floats[:6]``
+    is the joint state, one row per coordinate), and :meth:`frame` to build the pair frame."""
+
+    def __init__(self, rows: "_Rows", ego: np.ndarray, other: np.ndarray, floats: np.ndarray):
+        self._rows, self.ego, self.other, self.floats = rows, ego, other, floats
+
+    def __len__(self) -> int:
+        return int(self.ego.shape[0])
+
+    @property
+    def states(self) -> np.ndarray:
+        """(6, M) float64: dx, dy, theta_a, v_a, theta_b, v_b (a view of :attr:`floats`)."""
+        return self.floats[:6]
+
+    def frame(self) -> pl.DataFrame:
+        """The pair frame of this chunk (columns :data:`PAIR_COLUMNS`, sorted by key)."""
+        rows, ego, other = self._rows, self.ego, self.other
+        first, last = np.searchsorted(rows.log_starts, [ego[0], ego[-1]], side="right") - 1
+        if first == last:  # one log (the scorer's chunks): no string gather
+            log_id = pl.repeat(rows.log_names[first], len(ego), eager=True, dtype=pl.String)
+        else:
+            log_id = rows.log_id.gather(ego)
+        ego_lane, other_lane = rows.lane.gather(ego), rows.lane.gather(other)
+        floats = dict(zip(FLOAT_ROWS, self.floats))
+        columns = {
+            "log_id": log_id,
+            "frame": rows.frame[ego],
+            "t": rows.t[ego],
+            "ego_id": rows.agent[ego],
+            "other_id": rows.agent[other],
+            **{k: floats[k] for k in ("dx", "dy", "theta_a", "v_a", "theta_b", "v_b")},
+            "ego_lane": ego_lane,
+            "other_lane": other_lane,
+            "lane_relation": rows.relation(ego, other),
+            "x_a": floats["x_a"],
+            "y_a": floats["y_a"],
+        }
+        return pl.DataFrame(columns).select(PAIR_COLUMNS)
+
+
+class _Rows(NamedTuple):
+    """The agent rows of :func:`pair_blocks` (sorted by log, frame, agent) that pair columns gather from."""
+
+    log_id: pl.Series
+    lane: pl.Series
+    frame: np.ndarray
+    t: np.ndarray
+    agent: np.ndarray
+    log_starts: np.ndarray  # first row of each log
+    log_names: list[str]
+    relation: Any  # (ego rows, contender rows) -> lane_relation
+
+
+# -- lane relation ------------------------------------------------------------------------------
+_RELATIONS = ("same", "adjacent", "other")
+
+
+def _adjacent_matrix(pairs) -> tuple[int, np.ndarray]:
+    """``(lowest lane, M)`` with ``M[a - lowest, b - lowest]`` true for the adjacent ordered pairs."""
+    lanes = sorted({lane for pair in pairs for lane in pair})
+    if not lanes:
+        return 0, np.zeros((0, 0), bool)
+    low = lanes[0]
+    m = np.zeros((lanes[-1] - low + 1,) * 2, bool)
+    for a, b in pairs:
+        m[a - low, b - low] = True
+    return low, m
+
+
+_NO_MATRIX = np.zeros((0, 0), np.bool_)
+
+
+@numba.njit(parallel=True, cache=True, nogil=True)
+def _relation_codes(ego, other, lane, lane_ok, low, adjacent, out):
+    """Lane relation codes of pairs: -1 null, 0 same, 1 adjacent, 2 other. ``adjacent[a - low, b - low]``
+    says which ordered lane pairs are adjacent; an empty matrix means "ids differ by one"."""
+    size = adjacent.shape[0]
+    for k in numba.prange(ego.shape[0]):
+        i, j = ego[k], other[k]
+        if not (lane_ok[i] and lane_ok[j]):
+            out[k] = -1
+            continue
+        a, b = lane[i], lane[j]
+        if a == b:
+            out[k] = 0
+        elif size == 0:
+            out[k] = 1 if abs(a - b) == 1 else 2
+        else:
+            ia, ib = a - low, b - low
+            out[k] = 1 if (0 <= ia < size and 0 <= ib < size and adjacent[ia, ib]) else 2
+
+
+def _relation_fn(adjacency: Mapping[str, str | None] | str | None, lanes: pl.Series, log_starts: np.ndarray,
+                 log_names: list[str]):
+    """``(ego rows, contender rows) -> lane_relation`` (String, null where a lane is).
+
+    ``adjacency`` None: lanes are adjacent when their ids differ by one. A site name (all logs)
+    or ``{log_id: site}``: the site's lane layout (:func:`loganalytics.io.sites.adjacent_pairs`);
+    a log the mapping does not name gets the generic rule for lane ids 0-99. ``log_starts`` /
+    ``log_names``: the first row and the id of each log in the sorted rows, ``lanes`` their lanes.
+    """
+    lane = lanes.fill_null(0).cast(pl.Int64).to_numpy()
+    lane_ok = lanes.is_not_null().to_numpy()
+    matrices = None
+    if adjacency is not None:
+        from loganalytics.io.sites import adjacent_pairs
+
+        def site_of(lid):
+            return adjacency.get(lid) if isinstance(adjacency, Mapping) else adjacency
+
+        matrices = [_adjacent_matrix(adjacent_pairs(site_of(lid)) if site_of(lid) else adjacent_pairs(None, range(0, 100)))
+                    for lid in log_names]
+
+    def relation(ego: np.ndarray, other: np.ndarray) -> pl.Series:
+        import pyarrow as pa
+
+        code = np.empty(len(ego), np.int8)
+        if matrices is None:
+            _relation_codes(ego, other, lane, lane_ok, 0, _NO_MATRIX, code)
+        else:  # ego rows increase and rows are sorted by log, so each log's pairs are one slice
+            cuts = np.append(np.searchsorted(ego, log_starts), len(ego))
+            for (low, m), p0, p1 in zip(matrices, cuts[:-1], cuts[1:]):
+                _relation_codes(ego[p0:p1], other[p0:p1], lane, lane_ok, low, m, code[p0:p1])
+        arrow = pa.DictionaryArray.from_arrays(pa.array(code, mask=code < 0), pa.array(_RELATIONS))
+        return pl.from_arrow(arrow).cast(pl.String).alias("lane_relation")
+
+    return relation
+
+
+# -- public API --------------------------------------------------------------------------------
+def pair_blocks(frame: pl.DataFrame, window: Any = None, *, adjacency: Mapping[str, str | None] | str | None = None,
+                chunk_pairs: int = CHUNK_PAIRS) -> Iterator[PairBlock]:
+    """The pairs of ``frame`` as :class:`PairBlock` chunks in key order (see :func:`iter_pairs`)."""
     (dx_lo, dx_hi), (dy_lo, dy_hi) = as_window(window)
-    f = frame.select("log_id", "agent_id", "frame", "t", "x", "y", "heading", "speed", "lane").sort("log_id", "frame", "x")
+    if chunk_pairs < 1:
+        raise ValueError(f"chunk_pairs must be >= 1, got {chunk_pairs}")
+    f = frame.select("log_id", "agent_id", "frame", "t", "x", "y", "heading", "speed", "lane")
+    f = f.sort("log_id", "frame", "agent_id")
     n = f.height
     if n == 0:
         return
-    group = f.select(pl.struct("log_id", "frame").rank("dense") - 1).to_series().to_numpy().astype(np.int64)
-    x = f["x"].to_numpy().astype(np.float64)
-    y = f["y"].to_numpy().astype(np.float64)
-    x0 = float(x.min())
-    stride = float(x.max() - x0) + (dx_hi - dx_lo) + 2.0
-    key = group * stride + (x - x0)
-    eps = 1e-6 * max(1.0, stride)
-    lo = np.searchsorted(key, key + dx_lo - eps, side="left")
-    hi = np.searchsorted(key, key + dx_hi + eps, side="right")
-    counts = (hi - lo).astype(np.int64)
-    expr, adj = _relation(adjacency, f["log_id"].unique().to_list())
+    new_log = f.select((pl.col("log_id") != pl.col("log_id").shift(1)).fill_null(True)).to_series().to_numpy()
+    new_group = new_log | np.concatenate([[True], np.diff(f["frame"].to_numpy()) != 0])
+    group = np.cumsum(new_group) - 1
+    starts = np.append(np.flatnonzero(new_group), n).astype(np.int64)
+    log_starts = np.flatnonzero(new_log)
+    log_names = [str(v) for v in f["log_id"].gather(log_starts).to_list()]
+    x = np.ascontiguousarray(f["x"].cast(pl.Float64).to_numpy(), dtype=np.float64)
+    y = np.ascontiguousarray(f["y"].cast(pl.Float64).to_numpy(), dtype=np.float64)
+    heading = np.ascontiguousarray(f["heading"].cast(pl.Float64).to_numpy(), dtype=np.float64)
+    speed = np.ascontiguousarray(f["speed"].cast(pl.Float64).to_numpy(), dtype=np.float64)
+    by_x, pos = _sort_frames_by_x(starts, x)
+    win = (float(dx_lo), float(dx_hi), float(dy_lo), float(dy_hi))
+    counts = _band_counts(group, starts, by_x, pos, x, y, *win)
+    offsets = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
+    rows = _Rows(f["log_id"], f["lane"], f["frame"].to_numpy(), f["t"].to_numpy(), f["agent_id"].to_numpy(),
+                 log_starts, log_names, _relation_fn(adjacency, f["lane"], log_starts, log_names))
+    for r0, r1 in _chunk_bounds(offsets, starts, chunk_pairs):
+        if offsets[r1] == offsets[r0]:
+            continue
+        ego, other, floats = _band_fill(r0, r1, offsets, group, starts, by_x, pos, x, y, heading, speed, *win)
+        yield PairBlock(rows, ego, other, floats)
 
-    # chunk boundaries: whole frames while they fit, single frames split by ego rows if needed
-    cum = np.concatenate([[0], np.cumsum(counts)])
-    gstart = np.flatnonzero(np.concatenate([[True], group[1:] != group[:-1]]))
+
+def _chunk_bounds(offsets: np.ndarray, starts: np.ndarray, chunk_pairs: int) -> list[tuple[int, int]]:
+    """Row ranges ``[r0, r1)`` of at most about ``chunk_pairs`` pairs: whole frames while they fit,
+    a frame with more pairs than that cut at the first ego row past the budget."""
     bounds = [0]
-    for s in gstart[1:]:  # one entry per frame; cheap compared with the pairs themselves
-        if cum[s] - cum[bounds[-1]] > chunk_pairs:
+    for s in starts[1:-1]:  # one entry per frame; cheap compared with the pairs themselves
+        if offsets[s] - offsets[bounds[-1]] > chunk_pairs:
             bounds.append(int(s))
-    bounds.append(n)
+    bounds.append(int(starts[-1]))
     refined = [bounds[0]]
     for a, b in zip(bounds[:-1], bounds[1:]):
-        while cum[b] - cum[a] > chunk_pairs and b - a > 1:
-            cut = int(np.searchsorted(cum, cum[a] + chunk_pairs, side="right")) - 1
+        while offsets[b] - offsets[a] > chunk_pairs and b - a > 1:
+            cut = int(np.searchsorted(offsets, offsets[a] + chunk_pairs, side="right")) - 1
             cut = min(max(cut, a + 1), b)
             refined.append(cut)
             a = cut
         refined.append(b)
     refined = sorted(set(refined))
+    return list(zip(refined[:-1], refined[1:]))
 
-    agent = f["agent_id"].to_numpy()
-    heading = f["heading"].to_numpy()
-    speed = f["speed"].to_numpy()
-    for a, b in zip(refined[:-1], refined[1:]):
-        c = counts[a:b]
-        total = int(c.sum())
-        if total == 0:
-            continue
-        ego = np.repeat(np.arange(a, b), c)
-        offsets = np.repeat(np.cumsum(c) - c, c)
-        other = np.repeat(lo[a:b], c) + (np.arange(total) - offsets)
-        dx = x[other] - x[ego]
-        dy = y[other] - y[ego]
-        keep = (other != ego) & (group[other] == group[ego]) & (dx >= dx_lo) & (dx <= dx_hi) & (dy >= dy_lo) & (dy <= dy_hi)
-        ego, other, dx, dy = ego[keep], other[keep], dx[keep], dy[keep]
-        if len(ego) == 0:
-            continue
-        ego_idx = pl.Series(ego)
-        other_idx = pl.Series(other)
-        out = pl.DataFrame({
-            "log_id": f["log_id"].gather(ego_idx),
-            "frame": f["frame"].gather(ego_idx),
-            "t": f["t"].gather(ego_idx),
-            "ego_id": agent[ego],
-            "other_id": agent[other],
-            "dx": dx, "dy": dy,
-            "theta_a": heading[ego], "v_a": speed[ego], "theta_b": heading[other], "v_b": speed[other],
-            "ego_lane": f["lane"].gather(ego_idx), "other_lane": f["lane"].gather(other_idx),
-            "x_a": x[ego], "y_a": y[ego],
-        })
-        if adj is not None:
-            out = out.join(adj, on=["log_id", "ego_lane", "other_lane"], how="left")
-        out = out.with_columns(expr.alias("lane_relation")).select(PAIR_COLUMNS)
-        yield out.sort("log_id", "frame", "ego_id", "other_id")
+
+def iter_pairs(frame: pl.DataFrame, window: Any = None, *, adjacency: Mapping[str, str | None] | str | None = None,
+               chunk_pairs: int = CHUNK_PAIRS) -> Iterator[pl.DataFrame]:
+    """Yield the pair frame in chunks (each sorted by log_id, frame, ego_id, other_id; chunks in
+    key order). ``adjacency``: None (lanes adjacent when ids differ by one), an NGSIM site name
+    for all logs, or a mapping log_id -> site (see :mod:`loganalytics.io.sites`)."""
+    for block in pair_blocks(frame, window, adjacency=adjacency, chunk_pairs=chunk_pairs):
+        yield block.frame()
 
 
 def extract_pairs(frame: pl.DataFrame, window: Any = None, *, adjacency: Mapping[str, str | None] | str | None = None,
@@ -166,12 +382,7 @@ def extract_pairs(frame: pl.DataFrame, window: Any = None, *, adjacency: Mapping
     ``((dx_lo, dx_hi), (dy_lo, dy_hi))`` in metres (inclusive), a ``{"dx": .., "dy": ..}``
     mapping, or a ValueTable."""
     chunks = list(iter_pairs(frame, window, adjacency=adjacency, chunk_pairs=chunk_pairs))
-    if not chunks:
-        return empty_pairs()
-    out = pl.concat(chunks)
-    if len(chunks) > 1:
-        out = out.sort("log_id", "frame", "ego_id", "other_id")
-    return out
+    return pl.concat(chunks) if chunks else empty_pairs()
 
 
 def empty_pairs() -> pl.DataFrame:

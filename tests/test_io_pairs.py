@@ -102,3 +102,16 @@ def test_dense_frame_is_chunked():
     sizes = [c.height for c in iter_pairs(frame, ((-20, 20), (-8, 8)), chunk_pairs=50_000)]
     assert len(sizes) >= 12 and sum(sizes) == n * (n - 1)
     assert max(sizes) <= 50_000 + n  # a chunk ends at the first ego row past the budget
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_nan_positions_make_no_pairs_and_do_not_stop_the_band(seed):
+    """A NaN x or y (a gap the importer could not fill) pairs with nobody; the rows around it still pair."""
+    frame = random_frame(seed)
+    rng = np.random.default_rng(seed)
+    nan_x, nan_y = rng.random(frame.height) < 0.15, rng.random(frame.height) < 0.1
+    frame = frame.with_columns(pl.when(pl.Series(nan_x)).then(float("nan")).otherwise(pl.col("x")).alias("x"),
+                               pl.when(pl.Series(nan_y)).then(float("nan")).otherwise(pl.col("y")).alias("y"))
+    window = ((-20.0, 15.0), (-4.0, 8.0))
+    got = extract_pairs(frame, window, chunk_pairs=13)
+    assert got.height > 0 and as_set(got) == brute_force(frame, window)
