@@ -169,3 +169,42 @@ def test_default_path_orders_large_batches_on_large_tables(monkeypatch):
     ref, ref_inside = lk.lookup_numpy(table, states)
     np.testing.assert_array_equal(inside, ref_inside)
     np.testing.assert_allclose(values, ref, atol=1e-5)
+
+
+def _with_values(table, values, concept):
+    return tables.ValueTable(concept, table.axes, values.astype(np.float32), {})
+
+
+def test_table_set_fused_lookup_equals_each_tables_lookup_bit_for_bit():
+    """Four concepts on one grid, interleaved: the same float32 values and flags as four separate lookups,
+    including NaN, outside and boundary states."""
+    import pickle
+
+    base = random_table(seed=4)
+    rng = np.random.default_rng(5)
+    members = {c: _with_values(base, rng.normal(size=base.shape) * 3, c) for c in ("wc-hj", "hocbf-hj", "brake", "constant")}
+    stack = tables.TableSet(members)
+    assert stack.stack is not None and stack.stack.values.shape == (*base.shape, 4)
+    states = np.concatenate([in_grid_states(base, 3000, seed=6), rng.uniform(base.lo - 3, base.hi + 3, (3000, 6)),
+                             np.stack([base.lo, base.hi, np.full(6, np.nan)])])
+    states[5, 3] = np.nan
+    values, inside = stack.lookup(states.T)
+    assert values.shape == inside.shape == (4, len(states)) and values.dtype == np.float32
+    for k, table in enumerate(members.values()):
+        want_v, want_in = table.lookup(states)
+        np.testing.assert_array_equal(inside[k], want_in)
+        np.testing.assert_array_equal(values[k], want_v)  # NaN where outside, in both
+    assert 0 < inside[0].mean() < 1
+    again = pickle.loads(pickle.dumps(stack))  # the stack is rebuilt, not shipped
+    assert list(again) == list(stack) and again._stack is False
+    np.testing.assert_array_equal(again.lookup(states.T)[0], values)
+
+
+def test_table_set_falls_back_to_separate_lookups_when_grids_differ():
+    a, b = random_table(seed=7), random_table(shape=(4, 4, 3, 3, 3, 3), seed=8)
+    both = tables.TableSet({"wc-hj": a, "brake": _with_values(b, b.values, "brake")})
+    assert both.stack is None
+    states = in_grid_states(a, 500, seed=9)
+    values, inside = both.lookup(states.T)
+    np.testing.assert_array_equal(values[0], a.lookup(states)[0])
+    np.testing.assert_array_equal(inside[1], b.lookup(states)[1])
