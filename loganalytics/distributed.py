@@ -4,8 +4,10 @@
 any other address names the scheduler of an existing cluster (``tcp://host:port``). Workers
 receive only small task descriptions (a log path, a frame window, the tables directory and the
 tables' checksums): they read the log and load the tables themselves from the paths, check the
-checksums against the client's, and return Arrow IPC bytes. The client assembles the chunks in
-plan order, so the scored frame is the same as a local run's, row for row.
+checksums against the client's, score a chunk and encode it as the scored file's row group
+(:func:`loganalytics.score.encode_chunk`). The client only concatenates those parts, in plan
+order (:mod:`loganalytics.parquet_concat`), so the output is the same file, byte for byte, as a
+local run's, and the encoding, the most expensive step of writing, runs on the workers.
 """
 
 from __future__ import annotations
@@ -13,7 +15,6 @@ from __future__ import annotations
 import collections
 import contextlib
 import functools
-import io
 import logging
 import os
 import re
@@ -28,6 +29,7 @@ if TYPE_CHECKING:  # pragma: no cover
     import polars as pl
     from distributed import Client
 
+    from loganalytics import score
     from loganalytics.tables import ValueTable
 
 _LOCAL = re.compile(r"^local(?::(\d+))?$")
@@ -144,28 +146,30 @@ def _worker_tables(tables_dir: str, concepts: tuple[str, ...], checksums: tuple[
 
 
 @_remote_errors
-def _import_task(path: str, fmt: str, chunk_frames: int) -> tuple["pl.DataFrame", dict[str, Any], list]:
-    """Import one log on a worker: (frame in chunk order, the log's record, its chunk plan)."""
+def _import_task(path: str, fmt: str, chunk_frames: int) -> tuple["pl.DataFrame", dict[str, Any], list, Any]:
+    """Import one log on a worker: (frame in chunk order, the log's record, its chunk plan, its lane adjacency)."""
     from loganalytics import score
 
-    imported = score._import(Path(path), fmt)
+    imported = score.import_log_file(Path(path), fmt)
     frame = imported.frame
     log_ids = sorted(str(x) for x in frame.get_column("log_id").unique().to_list()) if frame.height else []
     record = score.log_record(Path(path), imported, fmt, log_ids)
     ordered = score.order_for_chunks(frame)
-    return ordered, record, score.plan_chunks(ordered, chunk_frames)
+    return ordered, record, score.plan_chunks(ordered, chunk_frames), score.lane_adjacency(imported.meta)
 
 
 @_remote_errors
 def _warm_task(tables_dir: str, concepts: tuple[str, ...], checksums: tuple[str, ...]) -> dict[str, Any]:
-    """Load the tables on this worker and run one lookup each (numba kernels compiled or loaded from cache)."""
-    import numpy as np
+    """Load the tables on this worker and score two agents once (numba kernels compiled or loaded from cache)."""
+    import polars as pl
 
-    from loganalytics import io, pairs  # noqa: F401  (imported now, not inside the first chunk's timing)
+    from loganalytics import score
 
     tables = _worker_tables(tables_dir, concepts, checksums)
-    for table in tables.values():
-        table.lookup(np.zeros((1, 6)))
+    two = pl.DataFrame({"log_id": ["warm-up", "warm-up"], "agent_id": [1, 2], "frame": [0, 0], "t": [0.0, 0.0],
+                        "x": [0.0, 5.0], "y": [0.0, 0.0], "heading": [0.0, 0.0], "speed": [10.0, 10.0],
+                        "lane": [1, 1]})
+    score.encode_chunk(score.score_chunk(two, tables))
     return {"pid": os.getpid(), "host": os.uname().nodename, "version": __version__}
 
 
@@ -176,15 +180,16 @@ def _plan_of(prepared) -> tuple[dict[str, Any], list]:
 
 @_remote_errors
 def _score_task(prepared, chunk, tables_dir: str, concepts: tuple[str, ...], checksums: tuple[str, ...],
-                window) -> bytes:
-    """Score one chunk on a worker; the scored rows travel back as Arrow IPC bytes (no pickled frames)."""
+                window, per_ego: bool) -> "score.EncodedChunk | int":
+    """Score and encode one chunk on a worker: its row group(s) as parquet bytes, or 0 when it has no pairs."""
     from loganalytics import score
 
     tables = _worker_tables(tables_dir, concepts, checksums)
-    scored = score.score_chunk(score.chunk_rows(prepared[0], chunk), tables, window)
-    buf = io.BytesIO()
-    scored.write_ipc(buf, compression="lz4")
-    return buf.getvalue()
+    scored = score.score_chunk(score.chunk_rows(prepared[0], chunk), tables, window, prepared[3])
+    if scored.height == 0:
+        return 0
+    ego = score.encode_chunk(score.ego_safety(scored)) if per_ego else None
+    return score.EncodedChunk(score.chunk_key(scored), scored.height, score.encode_chunk(scored), ego)
 
 
 # -- client side -------------------------------------------------------------------------------
@@ -220,16 +225,17 @@ def warm_up(client: "Client", tables: Mapping[str, "ValueTable"], tables_dir: st
 def iter_scored_distributed(paths: Sequence[str | os.PathLike], tables: Mapping[str, "ValueTable"], client: "Client", *,
                             tables_dir: str | os.PathLike, format: str = "auto", chunk_frames: int | None = None,
                             window=None, progress=None, in_flight: int | None = None,
-                            logs_ahead: int | None = None) -> Iterator[tuple[dict[str, Any], "pl.DataFrame | None"]]:
-    """:func:`loganalytics.score.iter_scored` over a dask cluster: the same ``(record, chunk)`` sequence.
+                            logs_ahead: int | None = None,
+                            per_ego: bool = False) -> Iterator[tuple[dict[str, Any], "score.EncodedChunk | None"]]:
+    """:func:`loganalytics.score.iter_scored` over a dask cluster: the same ``(record, chunk)`` sequence,
+    with each chunk as an :class:`~loganalytics.score.EncodedChunk` (``per_ego``: with its
+    :func:`~loganalytics.score.ego_safety` encoded too).
 
     Workers import the logs (``logs_ahead`` at a time, default workers + 1) and keep each
     imported frame in their memory; the client receives only each log's chunk plan, then keeps
     ``in_flight`` chunk tasks running (default 2 per worker + 1) and yields their results strictly
-    in plan order. Memory on the client is bounded by the in-flight chunks' scored rows.
+    in plan order. Memory on the client is bounded by the in-flight chunks' encoded parts.
     """
-    import polars as pl
-
     from loganalytics import score
 
     chunk_frames = score.DEFAULT_CHUNK_FRAMES if chunk_frames is None else chunk_frames
@@ -267,7 +273,7 @@ def iter_scored_distributed(paths: Sequence[str | os.PathLike], tables: Mapping[
                 progress("plan", {"index": i, "n_chunks": len(plan), "path": paths[i]})
             for chunk in plan:
                 yield i, record, chunk, client.submit(_score_task, prepared, chunk, directory, names, checksums, window,
-                                                      pure=False)
+                                                      per_ego, pure=False)
             del prepared, plan_future  # the chunk tasks keep the imported frame alive while they need it
             yield i, record, None, None
 
@@ -286,13 +292,14 @@ def iter_scored_distributed(paths: Sequence[str | os.PathLike], tables: Mapping[
             if future is None:
                 yield record, None
                 continue
-            scored = pl.read_ipc(io.BytesIO(_result(future)))
+            encoded = _result(future)
             future.release()
-            record["pair_states"] += scored.height
+            n_rows = encoded.n_rows if encoded else 0
+            record["pair_states"] += n_rows
             if progress:
-                progress("chunk", {"index": i, "chunk": chunk, "pairs": scored.height})
-            if scored.height:
-                yield record, scored
+                progress("chunk", {"index": i, "chunk": chunk, "pairs": n_rows})
+            if n_rows:
+                yield record, encoded
     finally:
         for _, _, _, future in window_q:
             if future is not None:
@@ -324,14 +331,15 @@ def score_distributed(paths: Sequence[str | os.PathLike], tables_dir: str | os.P
     window = score.pair_window(tables) if window is None else window
     warm_up(client, tables, directory)
     stream = iter_scored_distributed(paths, tables, client, tables_dir=directory, format=format,
-                                     chunk_frames=chunk_frames, window=window, progress=progress, in_flight=in_flight)
+                                     chunk_frames=chunk_frames, window=window, progress=progress, in_flight=in_flight,
+                                     per_ego=per_ego is not None and out is not None)
     logs: list[dict[str, Any]] = []
     if out is None:
         parts = []
-        for record, scored in stream:
-            (logs.append(record) if scored is None else parts.append(scored))
+        for record, encoded in stream:
+            (logs.append(record) if encoded is None else parts.append(encoded.frame()))
         frame = (pl.concat(parts, how="vertical").sort(list(score.KEY_COLUMNS), maintain_order=True) if parts
-                 else score._empty_scored(tables, window))
+                 else score.empty_scored(tables, window))
         return frame, score.scored_metadata(tables, logs, window, directory)
     return score.write_stream(stream, out, tables, window, directory, per_ego=per_ego)
 

@@ -22,6 +22,7 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import hashlib
+import io
 import json
 import os
 from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
@@ -35,7 +36,7 @@ from loganalytics.atomic import atomic_path
 from loganalytics.errors import InputError, check_format_version
 
 if TYPE_CHECKING:  # pragma: no cover
-    from loganalytics.tables import ValueTable
+    from loganalytics.tables import TableSet, ValueTable
 
 SCORED_FORMAT = "loganalytics.scored"
 SCORED_FORMAT_VERSION = 1
@@ -86,41 +87,49 @@ def pair_window(tables: Mapping[str, "ValueTable"]) -> tuple[tuple[float, float]
 
 def joint_states(pairs: pl.DataFrame) -> np.ndarray:
     """(N, 6) C-contiguous float64 joint states ``(dx, dy, theta_a, v_a, theta_b, v_b)``; nulls -> NaN."""
-    out = np.empty((pairs.height, len(STATE_COLUMNS)), dtype=np.float64)
+    return np.ascontiguousarray(_state_rows(pairs).T)
+
+
+def _state_rows(pairs: pl.DataFrame) -> np.ndarray:
+    """(6, N) float64: the joint-state columns as rows (the layout of :meth:`TableSet.lookup`)."""
+    out = np.empty((len(STATE_COLUMNS), pairs.height), dtype=np.float64)
     for i, name in enumerate(STATE_COLUMNS):
-        column = pairs.get_column(name)
-        if column.dtype != pl.Float64:
-            column = column.cast(pl.Float64)
-        out[:, i] = column.to_numpy()  # polars turns float nulls into NaN, which no grid contains
+        out[i] = pairs.get_column(name).cast(pl.Float64).to_numpy()  # float nulls -> NaN, which no grid contains
     return out
 
 
+def as_table_set(tables: Mapping[str, "ValueTable"]) -> "TableSet":
+    """``tables`` as a :class:`loganalytics.tables.TableSet` (itself when it is one)."""
+    from loganalytics.tables import TableSet
+
+    return tables if isinstance(tables, TableSet) else TableSet(tables)
+
+
 def score_pairs(pairs: pl.DataFrame, tables: Mapping[str, "ValueTable"]) -> pl.DataFrame:
-    """Add ``value_/unsafe_/inside_<c>`` for every table to a pair frame (one batched lookup per table).
+    """Add ``value_/unsafe_/inside_<c>`` for every table to a pair frame (one fused lookup for all tables).
 
     The row order is kept. ``value`` is float32 and null where the state is outside the grid;
     ``unsafe`` is ``value < 0`` and null there too; ``inside`` is never null.
     """
-    states = joint_states(pairs)
+    return _with_scores(pairs, as_table_set(tables), _state_rows(pairs))
+
+
+def _with_scores(pairs: pl.DataFrame, tables: "TableSet", states: np.ndarray) -> pl.DataFrame:
+    """``pairs`` plus the score columns of ``states`` (6, N), the pairs' joint states."""
+    import pyarrow as pa
+
+    values, inside = tables.lookup(states)
     new: list[pl.Series] = []
-    for concept, table in tables.items():
-        values, inside = table.lookup(states)
-        values = np.asarray(values, dtype=np.float32)
-        inside = np.asarray(inside, dtype=bool) & np.isfinite(values)
+    for k, concept in enumerate(tables):
+        ins = inside[k] & ~np.isnan(values[k])
+        outside = pa.py_buffer(np.packbits(ins, bitorder="little"))  # arrow validity: 1 = valid
+        n = len(ins)
         new += [
-            pl.Series(value_column(concept), values, dtype=pl.Float32),
-            pl.Series(inside_column(concept), inside, dtype=pl.Boolean),
+            pl.from_arrow(pa.Array.from_buffers(pa.float32(), n, [outside, pa.py_buffer(values[k])])).alias(value_column(concept)),
+            pl.from_arrow(pa.Array.from_buffers(pa.bool_(), n, [outside, pa.py_buffer(np.packbits(values[k] < 0, bitorder="little"))])).alias(unsafe_column(concept)),
+            pl.Series(inside_column(concept), ins, dtype=pl.Boolean),
         ]
-    out = pairs.with_columns(new)
-    exprs = []
-    for concept in tables:
-        v, ins = pl.col(value_column(concept)), pl.col(inside_column(concept))
-        exprs += [pl.when(ins).then(v).otherwise(None).alias(value_column(concept)),
-                  pl.when(ins).then(v < 0).otherwise(None).alias(unsafe_column(concept))]
-    ordered = [c for c in pairs.columns]
-    for concept in tables:
-        ordered += [value_column(concept), unsafe_column(concept), inside_column(concept)]
-    return out.with_columns(exprs).select(ordered)
+    return pairs.with_columns(new)
 
 
 def lane_adjacency(import_meta: Mapping[str, Any] | None) -> dict[str, str] | None:
@@ -153,12 +162,14 @@ def score_chunk(frame_chunk: pl.DataFrame, tables: Mapping[str, "ValueTable"], w
     """
     from loganalytics import pairs as pairs_mod
 
+    tables = as_table_set(tables)
     if window is None:
         window = pair_window(tables)
-    pair_frame = pairs_mod.extract_pairs(frame_chunk, window=window, adjacency=adjacency)
-    if not is_key_sorted(pair_frame):  # extract_pairs sorts already; moving every column again is costly
-        pair_frame = pair_frame.sort(list(KEY_COLUMNS))
-    return score_pairs(pair_frame, tables)
+    parts = [_with_scores(block.frame(), tables, block.states)
+             for block in pairs_mod.pair_blocks(frame_chunk, window=window, adjacency=adjacency)]
+    if not parts:
+        return score_pairs(pairs_mod.empty_pairs(), tables)
+    return parts[0] if len(parts) == 1 else pl.concat(parts, how="vertical")
 
 
 def is_key_sorted(frame: pl.DataFrame) -> bool:
@@ -298,7 +309,7 @@ def ego_safety(scored: pl.DataFrame | pl.LazyFrame) -> pl.DataFrame | pl.LazyFra
 
 # -- logs -> scored parquet --------------------------------------------------------------------
 def select_tables(tables_dir: str | os.PathLike | None = None,
-                  concepts: Sequence[str] | None = None) -> tuple[Path, dict[str, "ValueTable"]]:
+                  concepts: Sequence[str] | None = None) -> tuple[Path, "TableSet"]:
     """Load the tables of ``tables_dir`` (default :func:`tables.default_dir`), keep ``concepts``.
 
     Concepts are ordered as listed, or as in the paper (WC-HJ, HOCBF-HJ, Brake, Constant, then
@@ -310,12 +321,12 @@ def select_tables(tables_dir: str | os.PathLike | None = None,
     found = tables_mod.load_dir(directory)
     if concepts is None or len(concepts) == 0:
         known = [c for c in tables_mod.KNOWN_CONCEPTS if c in found]
-        return directory, {c: found[c] for c in known + sorted(set(found) - set(known))}
+        return directory, tables_mod.TableSet({c: found[c] for c in known + sorted(set(found) - set(known))})
     missing = [c for c in concepts if c not in found]
     if missing:
         raise InputError(directory, f"no table for concept(s) {', '.join(missing)}; "
                                     f"this directory has {', '.join(sorted(found))}")
-    return directory, {c: found[c] for c in dict.fromkeys(concepts)}
+    return directory, tables_mod.TableSet({c: found[c] for c in dict.fromkeys(concepts)})
 
 
 def content_sha256(path: str | os.PathLike) -> str:
@@ -346,7 +357,8 @@ def _jsonable(obj: Any) -> Any:
     return json.loads(json.dumps(obj, default=lambda o: o.item() if isinstance(o, np.generic) else str(o)))
 
 
-def _import(path: Path, fmt: str):
+def import_log_file(path: Path, fmt: str):
+    """:func:`loganalytics.io.import_log` of ``path``, with a missing file as an :class:`InputError`."""
     from loganalytics import io
 
     if not path.exists():
@@ -408,7 +420,7 @@ def iter_scored(paths: Sequence[str | os.PathLike], tables: Mapping[str, "ValueT
                     yield record, chunk
                 yield record, None
                 continue
-        imported = _import(path, format)
+        imported = import_log_file(path, format)
         frame = imported.frame
         log_ids = sorted(str(x) for x in frame.get_column("log_id").unique().to_list()) if frame.height else []
         claim(path, log_ids)
@@ -467,11 +479,11 @@ def score_logs(paths: Sequence[str | os.PathLike], tables_dir: str | os.PathLike
     if parts:
         frame = pl.concat(parts, how="vertical").sort(list(KEY_COLUMNS), maintain_order=True)
     else:
-        frame = _empty_scored(tables, window)
+        frame = empty_scored(tables, window)
     return frame, scored_metadata(tables, logs, window, directory)
 
 
-def _empty_scored(tables, window) -> pl.DataFrame:
+def empty_scored(tables, window) -> pl.DataFrame:
     """A zero-row scored frame with the full schema (from an empty agent frame)."""
     empty = pl.DataFrame(schema={"log_id": pl.String, "agent_id": pl.Int64, "frame": pl.Int64, "t": pl.Float64,
                                  "x": pl.Float64, "y": pl.Float64, "heading": pl.Float64, "speed": pl.Float64,
@@ -514,19 +526,24 @@ def write_stream(stream, out: str | os.PathLike, tables, window, directory, *,
     key at the end)."""
     logs: list[dict[str, Any]] = []
     with contextlib.ExitStack() as stack:
-        writers = [_ChunkWriter(stack.enter_context(atomic_path(out)))]
+        pool = stack.enter_context(_encoder_pool())
+        writers = [_ChunkWriter(stack.enter_context(atomic_path(out)), pool)]
         if per_ego is not None:
-            writers.append(_ChunkWriter(stack.enter_context(atomic_path(per_ego))))
+            writers.append(_ChunkWriter(stack.enter_context(atomic_path(per_ego)), pool))
         try:
             for record, scored in stream:
                 if scored is None:
                     logs.append(record)
-                    continue
-                writers[0].write(scored)
-                if per_ego is not None:
-                    writers[1].write(ego_safety(scored))
+                elif isinstance(scored, EncodedChunk):
+                    writers[0].write_encoded(scored.key, scored.scored)
+                    if per_ego is not None:
+                        writers[1].write_encoded(scored.key, scored.ego_safety or encode_chunk(ego_safety(scored.frame())))
+                else:
+                    writers[0].write(scored)
+                    if per_ego is not None:
+                        writers[1].write(ego_safety(scored))
             meta = scored_metadata(tables, logs, window, directory)
-            empty = _empty_scored(tables, window)
+            empty = empty_scored(tables, window)
             writers[0].finish(meta, empty)
             if per_ego is not None:
                 writers[1].finish({**meta, "kind": "ego_safety"}, ego_safety(empty))
@@ -537,12 +554,53 @@ def write_stream(stream, out: str | os.PathLike, tables, window, directory, *,
     return meta
 
 
+@dataclasses.dataclass(frozen=True)
+class EncodedChunk:
+    """A scored chunk already encoded as a one-row-group parquet file (:func:`encode_chunk`), as
+    dask workers return it: ``key`` is ``(log_id, first frame)``, ``ego_safety`` the encoded
+    :func:`ego_safety` of the chunk when it was asked for."""
+
+    key: tuple[str, int]
+    n_rows: int
+    scored: bytes
+    ego_safety: bytes | None = None
+
+    def frame(self) -> pl.DataFrame:
+        import pyarrow.parquet as pq
+
+        return pl.from_arrow(pq.read_table(io.BytesIO(self.scored)).replace_schema_metadata(None))
+
+
+def chunk_key(chunk: pl.DataFrame) -> tuple[str, int]:
+    """``(log_id, first frame)`` of a non-empty scored chunk: the order of row groups in a scored file."""
+    return str(chunk["log_id"][0]), int(chunk["frame"][0])
+
+
+def encode_chunk(chunk: pl.DataFrame) -> bytes:
+    """A scored (or ego-safety) chunk as a standalone parquet file of one row group, with the
+    scored files' writer options; :class:`_ChunkWriter` concatenates such parts."""
+    from loganalytics.parquet_concat import encode
+
+    table = chunk.to_arrow()
+    return encode(table, **parquet_options(table.schema))
+
+
+@contextlib.contextmanager
+def _encoder_pool():
+    """Threads that encode chunks (pyarrow releases the GIL): one per core, at most 4."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    with ThreadPoolExecutor(max_workers=max(1, min(4, os.cpu_count() or 1)),
+                            thread_name_prefix="loganalytics-encode") as pool:
+        yield pool
+
+
 def save_scored(scored: pl.DataFrame, meta: Mapping[str, Any], out: str | os.PathLike,
                 chunk_rows: int = 1 << 20) -> Path:
     """Write an in-memory scored frame (sorted by key) and its metadata atomically, as :func:`write_scored` does."""
     out = Path(out)
-    with atomic_path(out) as tmp:
-        writer = _ChunkWriter(tmp)
+    with _encoder_pool() as pool, atomic_path(out) as tmp:
+        writer = _ChunkWriter(tmp, pool)
         try:
             for start in range(0, scored.height, chunk_rows):
                 writer.write(scored.slice(start, chunk_rows))
@@ -624,69 +682,96 @@ class PreviousScores:
 
 
 def parquet_options(schema) -> dict[str, Any]:
-    """Writer options of scored files: zstd, page CRCs, dictionaries only for the string columns.
+    """Writer options of scored files: zstd, page CRCs, dictionaries only for the string columns,
+    statistics only for the key and value columns.
 
     Dictionary-encoding float columns is wasted work (every value differs): leaving it out
-    writes about 30% faster and slightly smaller.
+    writes about 30% faster and slightly smaller. Statistics serve row-group skipping (by log,
+    frame, agent, or ``value_<c> < 0`` for the unsafe moments); computing them for the state and
+    lane columns too cost about 10% of the encoding time.
     """
     import pyarrow as pa
 
     strings = [f.name for f in schema if pa.types.is_string(f.type) or pa.types.is_large_string(f.type)
                or pa.types.is_string_view(f.type) or pa.types.is_dictionary(f.type)]
-    return {"compression": "zstd", "write_page_checksum": True, "use_dictionary": strings}
+    stats = [f.name for f in schema if f.name in KEY_COLUMNS or f.name == "t" or f.name.startswith(("value_", "min_value_"))]
+    return {"compression": "zstd", "write_page_checksum": True, "use_dictionary": strings,
+            "write_statistics": stats or False}
 
 
 class _ChunkWriter:
-    """Parquet writer of sorted chunks, one row group each; reorders the groups by key on finish."""
+    """One parquet file of sorted chunks, one row group each, written as concatenated parts.
 
-    def __init__(self, path: Path):
-        self.path, self.writer, self.groups = path, None, []
+    Each chunk is encoded on its own (:func:`encode_chunk`, on a thread of ``pool``, or on a
+    dask worker) and the parts are appended in arrival order, so encoding overlaps scoring and
+    runs on every core. Parts that did not arrive in key order are moved into key order by
+    :meth:`finish` (byte copies, no re-encoding), so the file does not depend on the order of
+    the inputs or of the workers.
+    """
 
-    def _open(self, schema):
-        import pyarrow.parquet as pq
+    MAX_PENDING = 4  # chunks encoding at once (memory: their rows and parts)
 
-        self.writer = pq.ParquetWriter(self.path, schema, **parquet_options(schema))
+    def __init__(self, path: Path, pool=None):
+        from loganalytics.parquet_concat import Concatenator
+
+        self.path, self._pool = Path(path), pool
+        self._fh = open(self.path, "wb")
+        self._cat = Concatenator(self._fh)
+        self._pending: list[tuple[tuple[str, int], Any]] = []  # (key, future or bytes), arrival order
+        self._keys: list[tuple[str, int]] = []
 
     def write(self, chunk: pl.DataFrame) -> None:
         if chunk.height == 0:
             return
-        table = chunk.to_arrow()
-        if self.writer is None:
-            self._open(table.schema)
-        self.writer.write_table(table, row_group_size=table.num_rows)
-        self.groups.append((str(chunk["log_id"][0]), int(chunk["frame"][0])))
+        job = self._pool.submit(encode_chunk, chunk) if self._pool is not None else encode_chunk(chunk)
+        self._pending.append((chunk_key(chunk), job))
+        self._drain(self.MAX_PENDING)
+
+    def write_encoded(self, key: tuple[str, int], part: bytes) -> None:
+        self._pending.append((key, part))
+        self._drain(self.MAX_PENDING)
+
+    def _drain(self, keep: int) -> None:
+        """Append finished parts in order; wait while more than ``keep`` are pending."""
+        while self._pending:
+            key, job = self._pending[0]
+            if not isinstance(job, bytes):
+                if len(self._pending) <= keep and not job.done():
+                    return
+                job = job.result()
+            self._cat.append(job)
+            self._keys.append(key)
+            self._pending.pop(0)
 
     def finish(self, meta: Mapping[str, Any], empty: pl.DataFrame) -> None:
-        if self.writer is None:
-            self._open(empty.to_arrow().schema)
-            self.writer.write_table(empty.to_arrow())
-        raw = json.dumps(meta, sort_keys=True).encode("utf-8")
-        self.writer.add_key_value_metadata({METADATA_KEY: raw})
-        self.writer.close()
-        self.writer = None
-        if self.groups != sorted(self.groups):
-            _reorder_row_groups(self.path, self.groups, raw)
+        self._drain(0)
+        if not self._keys:
+            self._cat.append(encode_chunk(empty))
+        raw = {METADATA_KEY: json.dumps(meta, sort_keys=True).encode("utf-8")}
+        if self._keys == sorted(self._keys):
+            self._cat.finish(raw)
+            self._fh.close()
+            return
+        self._fh.close()
+        self._rewrite_in_key_order(raw)
+
+    def _rewrite_in_key_order(self, raw: Mapping[bytes, bytes]) -> None:
+        from loganalytics.parquet_concat import Concatenator
+
+        layout = self._cat.layout
+        order = sorted(range(len(self._keys)), key=self._keys.__getitem__)
+        with atomic_path(self.path) as tmp, open(self.path, "rb") as source, open(tmp, "wb") as fh:
+            cat = Concatenator(fh)
+            cat.copy_parts(source, [layout[i] for i in order])
+            cat.finish(raw)
 
     def abort(self) -> None:
-        if self.writer is not None:
-            with contextlib.suppress(Exception):
-                self.writer.close()
-            self.writer = None
-
-
-def _reorder_row_groups(path: Path, groups: list[tuple[str, int]], meta: bytes) -> None:
-    """Rewrite ``path`` with its row groups sorted by (log_id, first frame): one group in memory at a time."""
-    import pyarrow.parquet as pq
-
-    order = sorted(range(len(groups)), key=groups.__getitem__)
-    with atomic_path(path) as tmp:
-        with pq.ParquetFile(path) as source:
-            schema = source.schema_arrow.remove_metadata()
-            with pq.ParquetWriter(tmp, schema, **parquet_options(schema)) as writer:
-                for i in order:
-                    group = source.read_row_group(i).replace_schema_metadata(None)
-                    writer.write_table(group, row_group_size=group.num_rows)
-                writer.add_key_value_metadata({METADATA_KEY: meta})
+        for _, job in self._pending:
+            if not isinstance(job, bytes):
+                job.cancel()
+        self._pending.clear()
+        with contextlib.suppress(Exception):
+            self._fh.close()
 
 
 # -- reading scored files ----------------------------------------------------------------------
@@ -814,9 +899,9 @@ def check_tables_match(path: str | os.PathLike, meta: Mapping[str, Any],
 
 
 __all__ = [
-    "Chunk", "DEFAULT_CHUNK_FRAMES", "KEY_COLUMNS", "METADATA_KEY", "PreviousScores", "SCORED_FORMAT", "SCORED_FORMAT_VERSION",
+    "Chunk", "EncodedChunk", "chunk_key", "encode_chunk", "DEFAULT_CHUNK_FRAMES", "KEY_COLUMNS", "METADATA_KEY", "PreviousScores", "SCORED_FORMAT", "SCORED_FORMAT_VERSION",
     "STATE_COLUMNS", "check_tables_match", "chunk_rows", "content_sha256", "ego_safety", "inside_column",
-    "is_key_sorted", "iter_scored", "iter_scored_groups", "lane_adjacency", "joint_states", "order_for_chunks", "pair_window", "plan_chunks", "read_scored",
+    "empty_scored", "import_log_file", "is_key_sorted", "iter_scored", "iter_scored_groups", "lane_adjacency", "joint_states", "order_for_chunks", "pair_window", "plan_chunks", "read_scored",
     "read_scored_metadata", "save_scored", "score_chunk", "score_frame", "score_logs", "score_pairs", "scored_metadata",
     "scored_suffixes", "select_tables", "suffix", "unsafe_column", "value_column", "write_scored",
 ]

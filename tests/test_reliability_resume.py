@@ -34,13 +34,13 @@ def _imports(monkeypatch) -> list[str]:
     from loganalytics import score
 
     calls: list[str] = []
-    real = score._import
+    real = score.import_log_file
 
     def counting(path, fmt):
         calls.append(path.name)
         return real(path, fmt)
 
-    monkeypatch.setattr(score, "_import", counting)
+    monkeypatch.setattr(score, "import_log_file", counting)
     return calls
 
 
