@@ -2,7 +2,10 @@
 
 A reader never sees a partial output: either the previous complete file (or none) or the
 new complete one. Temporary files live beside the target (same filesystem, so
-:func:`os.replace` is atomic) and are removed when the write fails or is interrupted.
+:func:`os.replace` is atomic) and are removed when the write fails or is interrupted; the
+temporaries still open are listed (:func:`remove_open_temporaries`) so that
+:func:`loganalytics.interrupt.hard_exit`, which ends the process without unwinding, can remove
+them too.
 """
 
 from __future__ import annotations
@@ -13,6 +16,18 @@ import shutil
 import tempfile
 from collections.abc import Iterator
 from pathlib import Path
+
+# The temporaries of the atomic writes in progress in this process. Process-wide on purpose: the
+# interrupt backstop that ends the process without unwinding has no other way to find them.
+_OPEN: set[Path] = set()
+
+
+def remove_open_temporaries() -> None:
+    """Best-effort removal of every temporary an atomic write in progress holds (files and directories)."""
+    for path in list(_OPEN):
+        with contextlib.suppress(OSError):
+            shutil.rmtree(path) if path.is_dir() else path.unlink()
+        _OPEN.discard(path)
 
 
 @contextlib.contextmanager
@@ -27,6 +42,7 @@ def atomic_path(target: str | Path, suffix: str | None = None) -> Iterator[Path]
     fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=(target.suffix if suffix is None else suffix) + ".tmp", dir=target.parent)
     os.close(fd)
     tmp_path = Path(tmp)
+    _OPEN.add(tmp_path)
     try:
         yield tmp_path
         if tmp_path.is_file():
@@ -36,6 +52,8 @@ def atomic_path(target: str | Path, suffix: str | None = None) -> Iterator[Path]
         with contextlib.suppress(FileNotFoundError):
             tmp_path.unlink()
         raise
+    finally:
+        _OPEN.discard(tmp_path)
 
 
 def _umask() -> int:
@@ -55,6 +73,7 @@ def atomic_dir(target: str | Path) -> Iterator[Path]:
     target = Path(target)
     target.parent.mkdir(parents=True, exist_ok=True)
     tmp_path = Path(tempfile.mkdtemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent))
+    _OPEN.add(tmp_path)
     try:
         yield tmp_path
         os.chmod(tmp_path, _ordinary_file_mode() | (0o111 & ~_umask()))
@@ -68,6 +87,8 @@ def atomic_dir(target: str | Path) -> Iterator[Path]:
     except BaseException:
         shutil.rmtree(tmp_path, ignore_errors=True)
         raise
+    finally:
+        _OPEN.discard(tmp_path)
 
 
 def atomic_write_bytes(target: str | Path, data: bytes) -> Path:

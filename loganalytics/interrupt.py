@@ -6,8 +6,9 @@ dropped, so a long JAX compile or solve could swallow Ctrl-C and run on. :func:`
 keeps the normal path (KeyboardInterrupt unwinds, temporary outputs are removed, ``main()``
 prints the line) and adds two backstops: a swallowed interrupt ends the process at once, and a
 process still alive ``grace`` seconds after Ctrl-C is ended by a watchdog. Both print the one
-``error:`` line and exit 130 without unwinding, so a temporary ``.<name>.*.tmp`` beside an output
-may remain, as after SIGKILL; it is never read as an output.
+``error:`` line and exit 130 without unwinding; they remove the temporaries of the atomic writes
+in progress first (a write into one may still be running on another thread, so a temporary
+``.<name>.*.tmp`` can rarely remain, as after SIGKILL; it is never read as an output).
 """
 
 from __future__ import annotations
@@ -25,7 +26,12 @@ MESSAGE = b"error: interrupted; no partial output was written\n"
 
 
 def hard_exit() -> None:
-    """Print the interrupt line and end the process now (no unwinding, no interpreter teardown)."""
+    """Remove the open atomic-write temporaries, print the interrupt line and end the process now
+    (no unwinding, no interpreter teardown)."""
+    from loganalytics.atomic import remove_open_temporaries
+
+    with contextlib.suppress(Exception):
+        remove_open_temporaries()
     with contextlib.suppress(Exception):
         sys.stdout.flush()
     os.write(2, MESSAGE)

@@ -59,9 +59,24 @@ def fail(message: str, code: int = EXIT_BAD_INPUT) -> "typer.Exit":
     return typer.Exit(code)
 
 
+def _caused_by_interrupt(exc: BaseException) -> bool:
+    """Whether ``exc`` was raised because of a KeyboardInterrupt (anywhere in its cause/context chain)."""
+    seen = set()
+    while exc is not None and id(exc) not in seen:
+        if isinstance(exc, KeyboardInterrupt):
+            return True
+        seen.add(id(exc))
+        exc = exc.__cause__ or exc.__context__
+    return False
+
+
 def main(argv: list[str] | None = None) -> int:
     """Console entry point; returns the process exit status."""
     from loganalytics.interrupt import interruptible
+
+    # numba's OpenMP threads otherwise spin for a while after each parallel kernel, taking the
+    # cores the parquet encoder threads need (about 2 s of 19 s CPU when scoring 10M pair states).
+    os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
     try:
         with interruptible():
@@ -81,6 +96,9 @@ def main(argv: list[str] | None = None) -> int:
         exc.show()
         return exc.exit_code
     except Exception as exc:  # a bug, not bad input: one line unless debugging
+        if _caused_by_interrupt(exc):  # Ctrl-C inside a numba kernel surfaces as SystemError from KeyboardInterrupt
+            typer.echo("error: interrupted; no partial output was written", err=True)
+            return EXIT_INTERRUPTED
         if os.environ.get("LOGANALYTICS_DEBUG"):
             raise
         typer.echo(f"error: internal error: {exc.__class__.__name__}: {' '.join(str(exc).split())} "
