@@ -3,8 +3,9 @@
 ``--part throughput``: one seeded synthetic NGSIM raw-layout log of >= 1,000,000 agent rows
 (benchmarks/_data.py), scored with all four concepts by ``loganalytics score`` in a fresh
 subprocess (wall time from process start to the renamed parquet, and the child's peak RSS), then
-the same stages in-process to show where the time goes: import, pair extraction, one fused
-lookup pass per concept on all pair states.
+the same log with one concept, then the stages in-process to show where the time goes: import,
+chunk planning, the numba pair join, the pair columns, one fused lookup of all concepts, and
+parquet encoding of the chunks (on one thread; the CLI encodes on every core).
 
 ``--part dask``: 4 logs scored through :func:`loganalytics.distributed.score_distributed` on a
 local cluster of 1, then 2, single-threaded worker processes (cluster start-up is timed apart),
@@ -33,9 +34,17 @@ def _sha(path: Path) -> str:
     return hashlib.sha256(path.read_bytes()).hexdigest()
 
 
+def _cli_run(raw: Path, out: Path, tables_dir: Path, concepts: list[str] | None = None) -> dict:
+    argv = ["score", raw, "--tables", tables_dir, "--out", out]
+    if concepts:
+        argv += ["--concepts", ",".join(concepts)]
+    load = os.getloadavg()[0]
+    run = _common.peak_rss_child(_common.loganalytics_cmd(*argv))
+    return run | {"cpu_s": run["user_s"] + run["sys_s"], "loadavg_1min": load, "meta": _data.scored_meta(out)}
+
+
 def throughput(args, tmp: Path, tables_dir: Path) -> tuple[list[dict], dict]:
     import numpy as np
-    import polars as pl
 
     from loganalytics import io, pairs, score
 
@@ -45,16 +54,18 @@ def throughput(args, tmp: Path, tables_dir: Path) -> tuple[list[dict], dict]:
     # Warm the numba on-disk cache once so the timed run measures scoring, not compilation.
     warm = _data.ngsim_raw(tmp / "warm.txt", 2_000, seed=args.seed + 99)
     _common.peak_rss_child(_common.loganalytics_cmd("score", warm, "--tables", tables_dir, "--out", tmp / "warm.parquet"))
-    load = os.getloadavg()[0]
-    cli = _common.peak_rss_child(_common.loganalytics_cmd("score", raw, "--tables", tables_dir, "--out", out))
-    meta = _data.scored_meta(out)
-    n_pairs, n_rows = meta["pair_states"], meta["logs"][0]["agent_rows"]
-    concepts = meta["concepts"]
-    cli_cpu = cli["user_s"] + cli["sys_s"]
+    cli = _cli_run(raw, out, tables_dir)
+    meta = cli["meta"]
+    n_pairs, n_rows, concepts = meta["pair_states"], meta["logs"][0]["agent_rows"], meta["concepts"]
     e2e_rate = n_pairs / cli["wall_s"]
     print(f"loganalytics score: {n_rows:,} agent rows -> {n_pairs:,} pair states x {len(concepts)} concepts in "
-          f"{cli['wall_s']:.2f} s wall, {cli_cpu:.2f} s CPU (load {load:.1f}): {e2e_rate / 1e6:.2f} M pair states/s, "
-          f"{n_pairs / cli_cpu / 1e6:.2f} M per CPU-s; peak RSS {cli['peak_rss_mib']:.0f} MiB")
+          f"{cli['wall_s']:.2f} s wall, {cli['cpu_s']:.2f} s CPU (load {cli['loadavg_1min']:.1f}): "
+          f"{e2e_rate / 1e6:.2f} M pair states/s = {e2e_rate * len(concepts) / 1e6:.2f} M concept evaluations/s; "
+          f"peak RSS {cli['peak_rss_mib']:.0f} MiB")
+    one = _cli_run(raw, tmp / "scored_one.parquet", tables_dir, concepts[:1])
+    one_rate = n_pairs / one["wall_s"]
+    print(f"loganalytics score --concepts {concepts[0]}: {one['wall_s']:.2f} s wall, {one['cpu_s']:.2f} s CPU: "
+          f"{one_rate / 1e6:.2f} M pair states/s")
 
     # In-process stage split on the same file (wall and CPU seconds of each stage).
     stages = {}
@@ -63,47 +74,51 @@ def throughput(args, tmp: Path, tables_dir: Path) -> tuple[list[dict], dict]:
     stages["import"] = sw.record()
     _, tables = score.select_tables(tables_dir, concepts)
     window = score.pair_window(tables)
-    ordered = score.order_for_chunks(frame)
     with _common.Stopwatch() as sw:
+        ordered = score.order_for_chunks(frame)
         plan = score.plan_chunks(ordered)
-        pair_parts = [pairs.extract_pairs(score.chunk_rows(ordered, c).sort(["log_id", "agent_id", "frame"]),
-                                          window=window) for c in plan]
-    stages["pairs"] = sw.record()
-    all_pairs = pl.concat(pair_parts)
-    del pair_parts
+    stages["order + plan"] = sw.record()
     with _common.Stopwatch() as sw:
-        states = score.joint_states(all_pairs)
-    stages["joint_states"] = sw.record()
-    per_concept = {}
-    for c, table in tables.items():
-        table.lookup(states[:1000])  # compile / warm
-        with _common.Stopwatch() as sw:
-            values, inside = table.lookup(states)
-        per_concept[c] = sw.record() | {"rate_wall": states.shape[0] / sw.wall_s, "rate_cpu": states.shape[0] / sw.cpu_s,
-                                        "inside_fraction": float(np.mean(inside)),
-                                        "unsafe_fraction": float(np.mean(values[inside] < 0))}
+        blocks = [b for c in plan for b in pairs.pair_blocks(score.chunk_rows(ordered, c), window=window)]
+    stages["pair join (numba)"] = sw.record()
     with _common.Stopwatch() as sw:
-        score.score_pairs(all_pairs, tables)
-    stages["score_pairs (lookups + columns)"] = sw.record()
-    for c, v in per_concept.items():
-        print(f"  lookup {c:9s} {v['wall_s'] * 1e3:7.1f} ms wall {v['cpu_s'] * 1e3:7.1f} ms CPU  "
-              f"{v['rate_wall'] / 1e6:6.1f} M states/s")
+        frames = [b.frame() for b in blocks]
+    stages["pair columns"] = sw.record()
+    tables.lookup(blocks[0].states[:, :1000])  # compile / warm
+    with _common.Stopwatch() as sw:
+        looked = [tables.lookup(b.states) for b in blocks]
+    stages[f"fused lookup ({len(concepts)} concepts)"] = sw.record()
+    lookup_s, lookup_cpu = sw.wall_s, sw.cpu_s
+    with _common.Stopwatch() as sw:
+        scored = [score._with_scores(f, tables, b.states) for f, b in zip(frames, blocks)]
+    stages["lookup + score columns"] = sw.record()
+    with _common.Stopwatch() as sw:
+        encoded = sum(len(score.encode_chunk(c)) for c in scored)
+    stages["parquet encoding (1 thread)"] = sw.record()
+    inside = np.concatenate([i[0] for _, i in looked])
+    unsafe = {c: float(np.mean(np.concatenate([v[k] for v, _ in looked])[inside] < 0)) for k, c in enumerate(concepts)}
+    print(f"  fused lookup, {len(concepts)} concepts: {lookup_s * 1e3:.0f} ms wall, {lookup_cpu * 1e3:.0f} ms CPU: "
+          f"{n_pairs / lookup_s / 1e6:.1f} M pair states/s")
     print("  stages (wall / CPU s): " + ", ".join(f"{k} {v['wall_s']:.2f}/{v['cpu_s']:.2f}" for k, v in stages.items()))
 
+    detail = dict(pair_states=n_pairs, agent_rows=n_rows, cpu_s=cli["cpu_s"], loadavg_1min=cli["loadavg_1min"],
+                  peak_rss_mib=cli["peak_rss_mib"])
     rows_out = [
         _common.comparison(f"end-to-end CLI, all {len(concepts)} concepts: pair states/s (each scored under every concept)",
-                           e2e_rate, TARGET_RATE, ">=", ours_s=cli["wall_s"], unit="/s",
-                           concept_evaluations_per_s=e2e_rate * len(concepts), pair_states=n_pairs, agent_rows=n_rows,
-                           cpu_s=cli_cpu, pair_states_per_cpu_s=n_pairs / cli_cpu, loadavg_1min=load,
-                           peak_rss_mib=cli["peak_rss_mib"]),
+                           e2e_rate, TARGET_RATE, ">=", ours_s=cli["wall_s"], unit="/s", **detail),
+        _common.comparison(f"end-to-end CLI, all {len(concepts)} concepts: concept evaluations/s (pair states x concepts)",
+                           e2e_rate * len(concepts), TARGET_RATE, ">=", ours_s=cli["wall_s"], unit="/s", **detail),
+        _common.comparison(f"end-to-end CLI, one concept ({concepts[0]}): pair states/s", one_rate, TARGET_RATE, ">=",
+                           ours_s=one["wall_s"], unit="/s", cpu_s=one["cpu_s"], peak_rss_mib=one["peak_rss_mib"]),
+        _common.comparison(f"fused lookup only, {len(concepts)} concepts: pair states/s", n_pairs / lookup_s, TARGET_RATE,
+                           ">=", ours_s=lookup_s, unit="/s", cpu_s=lookup_cpu),
     ]
-    rows_out += [_common.comparison(f"lookup only, {c}: pair states/s", v["rate_wall"], TARGET_RATE, ">=",
-                                    ours_s=v["wall_s"], unit="/s", cpu_s=v["cpu_s"], rate_per_cpu_s=v["rate_cpu"])
-                 for c, v in per_concept.items()]
     metrics = {"agent_rows": n_rows, "pair_states": n_pairs, "pairs_per_agent_row": n_pairs / max(1, n_rows),
-               "concepts": concepts, "cli_wall_s": cli["wall_s"], "cli_cpu_s": cli_cpu, "cli_loadavg_1min": load,
-               "cli_peak_rss_mib": cli["peak_rss_mib"], "input_bytes": raw.stat().st_size,
-               "output_bytes": out.stat().st_size, "stages": stages, "per_concept": per_concept,
+               "concepts": concepts, "cli_wall_s": cli["wall_s"], "cli_cpu_s": cli["cpu_s"],
+               "cli_loadavg_1min": cli["loadavg_1min"], "cli_peak_rss_mib": cli["peak_rss_mib"],
+               "one_concept_wall_s": one["wall_s"], "one_concept_cpu_s": one["cpu_s"],
+               "input_bytes": raw.stat().st_size, "output_bytes": out.stat().st_size, "encoded_bytes": encoded,
+               "stages": stages, "unsafe_fraction": unsafe, "inside_fraction": float(inside.mean()),
                "tables": {c: list(t.shape) for c, t in tables.items()}}
     return rows_out, metrics
 
