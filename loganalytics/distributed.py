@@ -154,7 +154,7 @@ def _import_task(path: str, fmt: str, chunk_frames: int) -> tuple["pl.DataFrame"
     frame = imported.frame
     log_ids = sorted(str(x) for x in frame.get_column("log_id").unique().to_list()) if frame.height else []
     record = score.log_record(Path(path), imported, fmt, log_ids)
-    ordered = score.order_for_chunks(frame)
+    ordered = score.order_for_chunks(frame).select(score.SCORING_INPUT_COLUMNS)
     return ordered, record, score.plan_chunks(ordered, chunk_frames), score.lane_adjacency(imported.meta)
 
 

@@ -207,15 +207,17 @@ def _set_field(fields: list[list], fid: int, kind: int, value: Any) -> None:
 
 
 # -- parts -------------------------------------------------------------------------------------
-def split(part: bytes) -> tuple[bytes, list[list]]:
-    """``(column-chunk bytes, decoded footer)`` of a standalone parquet file held in memory."""
-    if len(part) < 12 or part[:4] != MAGIC or part[-4:] != MAGIC:
+def split(part: bytes) -> tuple[memoryview, list[list], bytes]:
+    """``(column-chunk bytes (a view, not a copy), decoded footer, raw footer)`` of a standalone
+    parquet file held in memory."""
+    view = memoryview(part)
+    if len(view) < 12 or view[:4] != MAGIC or view[-4:] != MAGIC:
         raise ParquetPartError("not a parquet file (no PAR1 magic at both ends)")
-    (length,) = struct.unpack("<I", part[-8:-4])
-    if length + 12 > len(part):
+    (length,) = struct.unpack("<I", view[-8:-4])
+    if length + 12 > len(view):
         raise ParquetPartError("footer length exceeds the file")
-    footer = decode_footer(part[-8 - length:-8])
-    return part[4:-8 - length], footer
+    raw = bytes(view[-8 - length:-8])
+    return view[4:-8 - length], decode_footer(raw), raw
 
 
 def _shift_row_group(group: list[list], delta: int, ordinal: int) -> None:
@@ -260,10 +262,9 @@ class Concatenator:
 
     def append(self, part: bytes) -> None:
         """Copy the row groups of ``part`` (a standalone parquet file's bytes) to the output."""
-        body, footer = split(part)
-        self._append(body, footer, part[len(MAGIC) + len(body):-8])
+        self._append(*split(part))
 
-    def _append(self, body: bytes, footer: list[list], raw_footer: bytes) -> None:
+    def _append(self, body, footer: list[list], raw_footer: bytes) -> None:
         schema = _field(footer, _FMD_SCHEMA)
         schema_bytes = encode_footer([schema]) if schema else b""
         if self._head is None:
