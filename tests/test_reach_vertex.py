@@ -5,7 +5,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from loganalytics.reach.hocbf_game import constrained_game, cut_box_max
+from loganalytics.reach.hocbf_game import constrained_game, cut_box_max, cut_box_values
 
 game = jax.jit(jax.vmap(constrained_game))
 
@@ -112,3 +112,29 @@ def test_cut_box_max_matches_dense_search():
         dense = _dense_inner(q, lo, hi, w, r, _box_points(lo, hi, 41, 400))
         np.testing.assert_allclose(value, dense, atol=0.01 * np.abs(q) @ (hi - lo))
         assert np.all(u @ w + r >= -1e-4)
+        closed = np.asarray(jax.jit(lambda *a: jnp.stack(cut_box_values(*a[:4], list(a[4]))))(
+            *(jnp.asarray(x, jnp.float32) for x in (q, lo, hi, w, r))))
+        np.testing.assert_allclose(closed, value, rtol=1e-5, atol=1e-5)  # the solver's value-only form
+
+
+def test_solver_hamiltonian_with_precomputed_terms_equals_the_reference_game():
+    """What the solver runs (state-only terms hoisted, 12 per node) gives the reference enumeration's H,
+    including the states where U~_B is empty (WC-HJ fallback) and the saturated speeds."""
+    from loganalytics import reach
+    from loganalytics.spec import ConceptSpec
+
+    hg = reach.make_game("hocbf-hj", ConceptSpec(), {"family": "linear", "alpha1": [2.0], "alpha2": [2.0]})
+    lo, hi, _ = reach.grid_preset("default")
+    rng = np.random.default_rng(11)
+    states = rng.uniform(lo, hi, (4000, 6))
+    states[:200, 3] = hi[3]  # ego at the speed limit
+    states[200:400, 5] = lo[5]  # contender stopped
+    s = jnp.asarray(states, jnp.float32)
+    p = jnp.asarray(rng.normal(size=(4000, 6)), jnp.float32)
+    aug = jnp.concatenate([s, jax.jit(jax.vmap(hg.state_terms))(s)], -1)
+    assert aug.shape[1] == 6 + hg.N_STATE_TERMS
+    fast = jax.jit(jax.vmap(lambda x, q: hg.hamiltonian(x, 0.0, 0.0, q)))(aug, p)
+    ref = jax.jit(jax.vmap(lambda x, q: hg.solve_game(x, q)[0]))(s, p)
+    empty = jax.jit(jax.vmap(hg.fallback))(s)
+    assert 0 < int(empty.sum()) < len(states)  # both branches are exercised
+    np.testing.assert_allclose(np.asarray(fast), np.asarray(ref), rtol=1e-5, atol=1e-5)

@@ -14,6 +14,11 @@ with ``G u_A + H u_B + c >= 0`` the learned HOCBF constraint at ``s``
   polygon ``U~_B``: one of the 4 box corners (if feasible) or the 2 ends of the chord
   ``H u_B = -c - max G u_A`` (if it crosses the box) -- 6 candidates, masked.
 
+The solver's Hamiltonian reads the state-only parts (constraint, candidates, offsets) from
+terms precomputed per grid node and evaluates the inner LPs' values in closed form
+(:func:`cut_box_values`); :meth:`HocbfGame.solve_game` is the reference that recomputes
+everything and also returns the optimal controls.
+
 Where ``U~_B(s)`` is empty (``s`` lies outside the learned invariant set) the WC-HJ
 Hamiltonian applies; :func:`fallback_mask` marks those states. Everything is written for
 one state; the solver vmaps over the grid, so there are no Python loops over states.
@@ -78,6 +83,44 @@ def cut_box_max(q, lo, hi, w, r):
     u_cut = jnp.clip(u0 + t[:, None] * e, lo, hi)
     u = jnp.where(box_ok[:, None], u_box, u_cut)
     return u @ q, u
+
+
+def cut_box_values(q, lo, hi, w, offsets):
+    """The values of :func:`cut_box_max` for each offset in ``offsets`` (a sequence of scalars),
+    without the maximizers, in closed form and as scalar arithmetic.
+
+    On the cut line ``u = s w + t e`` (``s = -r / |w|^2``, ``e = +-perp(w)`` the direction
+    that raises ``q.u``) the optimum is where the line leaves the box, at the smallest exit
+    parameter ``t`` over the two axes. Written on scalars (no (K, 2) arrays), so that under ``vmap`` over a grid
+    every operation is one elementwise pass that XLA fuses; the solver's Hamiltonian uses
+    this, the reference game keeps :func:`cut_box_max`.
+    """
+    q0, q1, w0, w1 = q[0], q[1], w[0], w[1]
+    u0 = jnp.where(q0 >= 0, hi[0], lo[0])
+    u1 = jnp.where(q1 >= 0, hi[1], lo[1])
+    best, wu = q0 * u0 + q1 * u1, w0 * u0 + w1 * u1
+    ww = w0 * w0 + w1 * w1
+    inv_ww = 1.0 / jnp.where(ww > 0, ww, 1.0)
+    qd = q1 * w0 - q0 * w1  # q . perp(w), perp(w) = (-w1, w0)
+    sign = jnp.where(qd >= 0, 1.0, -1.0)
+    e0, e1 = -w1 * sign, w0 * sign
+    b0 = jnp.where(e0 > 0, hi[0], lo[0])
+    b1 = jnp.where(e1 > 0, hi[1], lo[1])
+    inv_e0 = 1.0 / jnp.where(e0 != 0, e0, 1.0)
+    inv_e1 = 1.0 / jnp.where(e1 != 0, e1, 1.0)
+    values = []
+    for r in offsets:
+        s_ = -r * inv_ww
+        t0 = jnp.where(e0 != 0, (b0 - s_ * w0) * inv_e0, jnp.inf)
+        t1 = jnp.where(e1 != 0, (b1 - s_ * w1) * inv_e1, jnp.inf)
+        t = jnp.minimum(t0, t1)
+        t = jnp.where(jnp.isfinite(t), t, 0.0)
+        # the end point, clipped into the box as cut_box_max does (it matters where the cut only
+        # touches the box: a chord end's offset sits on that boundary up to rounding)
+        c0 = jnp.clip(s_ * w0 + t * e0, lo[0], hi[0])
+        c1 = jnp.clip(s_ * w1 + t * e1, lo[1], hi[1])
+        values.append(jnp.where(wu + r >= 0, best, q0 * c0 + q1 * c1))
+    return values
 
 
 def reply_slack(box_a, box_b, G, H, c):
@@ -154,38 +197,48 @@ class HocbfGame(PairwiseGame):
         return self.solve_game(state, grad_value)[1:3]
 
     # The solver's hot path. Everything that depends on the state alone -- the constraint, the
-    # contender's candidate vertices and their offsets -- is computed once per grid node before
-    # the time loop (:meth:`state_terms`, appended to the solver grid's states by
-    # ``synthesize.solve_tube``); per gradient only the 6 inner LPs remain.
-    N_STATE_TERMS = 21
+    # contender's chord vertices and the candidates' offsets -- is computed once per grid node
+    # before the time loop (:meth:`state_terms`, appended to the solver grid's states by
+    # ``synthesize.solve_tube``); per gradient only the 6 inner LPs remain. The terms are kept
+    # few (12 floats per node; the box corners are recomputed, emptiness is "no valid
+    # candidate") because the solver reads them for every node at every Runge-Kutta stage.
+    N_STATE_TERMS = 12
 
     def state_terms(self, state):
-        """(21,) gradient-independent terms at one state: ``G (2), empty, r (6), u_B candidates (6x2)``.
+        """(12,) gradient-independent terms at one state: ``G (2), r (6), chord ends (2x2)``.
 
-        ``r_k = c + H u_B_k`` is NaN where candidate ``k`` is not a vertex of ``U~_B(s)``.
+        ``r_k = c + H u_B_k`` for the candidates (4 box corners of ``U_B``, then the 2 chord
+        ends); NaN where candidate ``k`` is not a vertex of ``U~_B(s)``, and all NaN where
+        ``U~_B(s)`` is empty (the WC-HJ fallback).
         """
         box_a, box_b = boxes.boxes(state, self.spec)
         G, H, c = self.constraint(state)
         g_max, corners, slack = reply_slack(box_a, box_b, G, H, c)
         start, end, chord_ok = _chord(H, -(c + g_max), *box_b)
         cand_b = jnp.concatenate([corners, start[None], end[None]])
-        valid = jnp.concatenate([slack >= 0, jnp.stack([chord_ok, chord_ok])])
+        valid = jnp.concatenate([slack >= 0, jnp.stack([chord_ok, chord_ok])]) & (jnp.max(slack) >= 0)
         r = jnp.where(valid, c + cand_b @ H, jnp.nan)
-        empty = (jnp.max(slack) < 0).astype(G.dtype)
-        return jnp.concatenate([G, empty[None], r, cand_b.reshape(-1)])
+        return jnp.concatenate([G, r, start, end])
 
     def hamiltonian(self, state, time, value, grad_value):
-        """``H(s, p)``; ``state`` is (6,) or (6 + 21,) with :meth:`state_terms` appended."""
+        """``H(s, p)``; ``state`` is (6,) or (6 + 12,) with :meth:`state_terms` appended."""
         del time, value
         terms = state[6:] if state.shape[0] > 6 else self.state_terms(state)
         state = state[:6]
-        G, empty, r, cand_b = terms[:2], terms[2], terms[3:9], terms[9:].reshape(6, 2)
+        G, r, ends = terms[:2], terms[2:8], terms[8:12]
         (lo_a, hi_a), (lo_b, hi_b) = boxes.boxes(state, self.spec)
         drift, q_a, q_b = boxes.gains(state, grad_value, self.spec)
-        inner = cut_box_max(q_a, lo_a, hi_a, G, jnp.nan_to_num(r))[0]
-        best = jnp.min(jnp.where(jnp.isnan(r), jnp.inf, inner + cand_b @ q_b))
+        # contender candidates: the 4 corners of U_B, then the 2 chord ends (scalar form)
+        b0 = (lo_b[0], lo_b[0], hi_b[0], hi_b[0], ends[0], ends[2])
+        b1 = (lo_b[1], hi_b[1], lo_b[1], hi_b[1], ends[1], ends[3])
+        offsets = [jnp.nan_to_num(r[k]) for k in range(6)]
+        inner = cut_box_values(q_a, lo_a, hi_a, G, offsets)
+        best = jnp.inf
+        for k in range(6):
+            total = inner[k] + q_b[0] * b0[k] + q_b[1] * b1[k]
+            best = jnp.minimum(best, jnp.where(jnp.isnan(r[k]), jnp.inf, total))
         wc = boxes.box_max(q_a, lo_a, hi_a)[0] + boxes.box_min(q_b, lo_b, hi_b)[0]
-        return drift + jnp.where(empty > 0, wc, best)
+        return drift + jnp.where(jnp.isinf(best), wc, best)
 
     def fallback(self, state):
         """True where ``U~_B(s)`` is empty (no contender control leaves the ego a reply)."""
