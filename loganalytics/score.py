@@ -117,18 +117,25 @@ def score_pairs(pairs: pl.DataFrame, tables: Mapping[str, "ValueTable"]) -> pl.D
 
 
 def _with_scores(pairs: pl.DataFrame, tables: "TableSet", states: np.ndarray) -> pl.DataFrame:
-    """``pairs`` plus the score columns of ``states`` (6, N), the pairs' joint states."""
+    """``pairs`` plus the score columns of ``states`` (6, N), the pairs' joint states.
+
+    ``value`` and ``unsafe`` are built as Arrow arrays over the lookup's own buffers with the
+    inside flags as their validity bitmap: nulls outside the grid without another pass.
+    """
     import pyarrow as pa
+
+    def masked(kind, n: int, data: np.ndarray, valid) -> pl.Series:
+        return pl.from_arrow(pa.Array.from_buffers(kind, n, [valid, pa.py_buffer(data)]))
 
     values, inside = tables.lookup(states)
     new: list[pl.Series] = []
     for k, concept in enumerate(tables):
         ins = inside[k] & ~np.isnan(values[k])
-        outside = pa.py_buffer(np.packbits(ins, bitorder="little"))  # arrow validity: 1 = valid
-        n = len(ins)
+        valid = pa.py_buffer(np.packbits(ins, bitorder="little"))  # Arrow validity bits: 1 = not null
+        unsafe_bits = np.packbits(values[k] < 0, bitorder="little")
         new += [
-            pl.from_arrow(pa.Array.from_buffers(pa.float32(), n, [outside, pa.py_buffer(values[k])])).alias(value_column(concept)),
-            pl.from_arrow(pa.Array.from_buffers(pa.bool_(), n, [outside, pa.py_buffer(np.packbits(values[k] < 0, bitorder="little"))])).alias(unsafe_column(concept)),
+            masked(pa.float32(), len(ins), values[k], valid).alias(value_column(concept)),
+            masked(pa.bool_(), len(ins), unsafe_bits, valid).alias(unsafe_column(concept)),
             pl.Series(inside_column(concept), ins, dtype=pl.Boolean),
         ]
     return pairs.with_columns(new)
