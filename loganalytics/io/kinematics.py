@@ -192,7 +192,7 @@ def _fused_kernel():
     if _FUSED is None:
         import numba
 
-        @numba.njit(cache=True, nogil=True)
+        @numba.njit(cache=True, nogil=True, parallel=True)
         def fused(group, frame, x, y, c1, c2, window, dt, min_speed, wheelbase, max_steer):
             n = len(x)
             heading = np.zeros(n)
@@ -201,60 +201,67 @@ def _fused_kernel():
             steer = np.zeros(n)
             moving = np.zeros(n, dtype=np.bool_)
             half = window // 2
-            n_seg = 0
-            n_single = 0
-            n_clip = 0
-            s = 0
-            while s < n:  # one gap-free segment [s, e)
-                e = s + 1
-                while e < n and group[e] == group[s] and frame[e] - frame[e - 1] == 1:
-                    e += 1
-                length = e - s
-                n_seg += 1
-                if length == 1:
-                    n_single += 1
-                w = min(length, window)
-                for i in range(s, e):
-                    if length >= window:
-                        ws = min(max(i - half, s), e - window)
-                    else:
-                        ws = s
-                    o = i - ws
-                    vx = 0.0
-                    vy = 0.0
-                    ax = 0.0
-                    ay = 0.0
-                    for j in range(w):
-                        a1 = c1[w, o, j]
-                        a2 = c2[w, o, j]
-                        vx += a1 * x[ws + j]
-                        vy += a1 * y[ws + j]
-                        ax += a2 * x[ws + j]
-                        ay += a2 * y[ws + j]
-                    vx /= dt
-                    vy /= dt
-                    ax /= dt * dt
-                    ay /= dt * dt
-                    v = np.hypot(vx, vy)
-                    speed[i] = v
-                    if v >= min_speed:
-                        moving[i] = True
-                        heading[i] = np.arctan2(vy, vx)
-                        accel[i] = (vx * ax + vy * ay) / v
-                        st = wheelbase * (vx * ay - vy * ax) / (v * v * v)
-                        if st > max_steer or st < -max_steer:
-                            n_clip += 1
-                            st = max_steer if st > 0 else -max_steer
-                        steer[i] = st
-                s = e
-            # heading where not moving: from the nearest moving sample of the same vehicle
-            g0 = 0
+            # vehicles (runs of one group) are independent: one parallel task each
             n_groups = 0
-            while g0 < n:
-                g1 = g0 + 1
-                while g1 < n and group[g1] == group[g0]:
-                    g1 += 1
-                n_groups += 1
+            for i in range(n):
+                if i == 0 or group[i] != group[i - 1]:
+                    n_groups += 1
+            starts = np.empty(n_groups + 1, np.int64)
+            g = 0
+            for i in range(n):
+                if i == 0 or group[i] != group[i - 1]:
+                    starts[g] = i
+                    g += 1
+            starts[n_groups] = n
+            seg_count = np.zeros(n_groups, np.int64)
+            single_count = np.zeros(n_groups, np.int64)
+            clip_count = np.zeros(n_groups, np.int64)
+            for g in numba.prange(n_groups):
+                g0, g1 = starts[g], starts[g + 1]
+                s = g0
+                while s < g1:  # one gap-free segment [s, e)
+                    e = s + 1
+                    while e < g1 and frame[e] - frame[e - 1] == 1:
+                        e += 1
+                    length = e - s
+                    seg_count[g] += 1
+                    if length == 1:
+                        single_count[g] += 1
+                    w = min(length, window)
+                    for i in range(s, e):
+                        if length >= window:
+                            ws = min(max(i - half, s), e - window)
+                        else:
+                            ws = s
+                        o = i - ws
+                        vx = 0.0
+                        vy = 0.0
+                        ax = 0.0
+                        ay = 0.0
+                        for j in range(w):
+                            a1 = c1[w, o, j]
+                            a2 = c2[w, o, j]
+                            vx += a1 * x[ws + j]
+                            vy += a1 * y[ws + j]
+                            ax += a2 * x[ws + j]
+                            ay += a2 * y[ws + j]
+                        vx /= dt
+                        vy /= dt
+                        ax /= dt * dt
+                        ay /= dt * dt
+                        v = np.hypot(vx, vy)
+                        speed[i] = v
+                        if v >= min_speed:
+                            moving[i] = True
+                            heading[i] = np.arctan2(vy, vx)
+                            accel[i] = (vx * ax + vy * ay) / v
+                            st = wheelbase * (vx * ay - vy * ax) / (v * v * v)
+                            if st > max_steer or st < -max_steer:
+                                clip_count[g] += 1
+                                st = max_steer if st > 0 else -max_steer
+                            steer[i] = st
+                    s = e
+                # heading where not moving: from the nearest moving sample of the same vehicle
                 last = -1
                 for i in range(g0, g1):  # forward: the previous moving sample
                     if moving[i]:
@@ -264,8 +271,8 @@ def _fused_kernel():
                         last = i
                     elif last >= 0:
                         heading[i] = heading[last]
-                g0 = g1
-            return heading, speed, accel, steer, n_seg, n_groups, n_single, n_clip
+            return (heading, speed, accel, steer, seg_count.sum(), n_groups, single_count.sum(),
+                    clip_count.sum())
 
         _FUSED = fused
     return _FUSED
