@@ -131,3 +131,23 @@ def test_cli_score_on_a_running_scheduler_matches_local_cli(client, tables_dir, 
     assert main([*base, "--cluster", "nonsense", "--out", str(tmp_path / "x.parquet")]) == 2
     err = [ln for ln in capsys.readouterr().err.splitlines() if ln.strip()]
     assert err[-1].startswith("error: --cluster 'nonsense'") and not (tmp_path / "x.parquet").exists()
+
+
+def test_cluster_uses_the_logs_site_lane_layout_like_a_local_run(client, tables_dir, tmp_path):
+    """Regression: workers scored every log with the generic 'ids differ by one' rule. At I-80, lanes 7
+    (on-ramp) and 9 are adjacent; the cluster must say so, as a local run does."""
+    from loganalytics import io
+
+    n = 40
+    frame = pl.DataFrame({
+        "log_id": ["ramp"] * (2 * n), "agent_id": [1] * n + [2] * n, "frame": list(range(n)) * 2,
+        "t": [0.1 * k for k in range(n)] * 2, "x": [5.0 + k for k in range(n)] + [10.0 + k for k in range(n)],
+        "y": [0.0] * n + [-3.0] * n, "heading": [0.0] * (2 * n), "speed": [10.0] * (2 * n),
+        "accel": [0.0] * (2 * n), "steer": [0.0] * (2 * n), "lane": [7] * n + [9] * n,
+        "length": [4.5] * (2 * n), "width": [1.8] * (2 * n)})
+    log = io.write_frame(frame, {"source": "test", "logs": {"ramp": {"site": "i-80"}}}, tmp_path / "ramp.parquet")
+    local, dist = tmp_path / "local.parquet", tmp_path / "dist.parquet"
+    score.write_scored([log], local, tables_dir=tables_dir)
+    distributed.score_distributed([log], tables_dir, None, client, out=dist)
+    assert set(pl.read_parquet(dist)["lane_relation"]) == {"adjacent"}
+    assert _sha(dist) == _sha(local)
