@@ -67,6 +67,20 @@ def _locate(x, lo, lo_tol, hi_tol, inv_h, nm1):
 
 
 @numba.njit(inline="always")
+def _locate_cell(row, lo, lo_tol, hi_tol, inv_h, nm1, strides):
+    """(inside, flat offset of the cell's lowest corner, t0..t5) of one state ``row`` (6,)."""
+    ok0, i0, t0 = _locate(row[0], lo[0], lo_tol[0], hi_tol[0], inv_h[0], nm1[0])
+    ok1, i1, t1 = _locate(row[1], lo[1], lo_tol[1], hi_tol[1], inv_h[1], nm1[1])
+    ok2, i2, t2 = _locate(row[2], lo[2], lo_tol[2], hi_tol[2], inv_h[2], nm1[2])
+    ok3, i3, t3 = _locate(row[3], lo[3], lo_tol[3], hi_tol[3], inv_h[3], nm1[3])
+    ok4, i4, t4 = _locate(row[4], lo[4], lo_tol[4], hi_tol[4], inv_h[4], nm1[4])
+    ok5, i5, t5 = _locate(row[5], lo[5], lo_tol[5], hi_tol[5], inv_h[5], nm1[5])
+    o = (i0 * strides[0] + i1 * strides[1] + i2 * strides[2] + i3 * strides[3] + i4 * strides[4]
+         + i5 * strides[5])
+    return ok0 and ok1 and ok2 and ok3 and ok4 and ok5, o, t0, t1, t2, t3, t4, t5
+
+
+@numba.njit(inline="always")
 def _lerp(a, b, t):
     return a + t * (b - a)
 
@@ -147,7 +161,6 @@ def _lookup_kernel(states, order, values, lo, lo_tol, hi_tol, inv_h, nm1, stride
     -> 64 corner loads), which keeps many cache misses in flight.
     """
     n = states.shape[0]
-    s0, s1, s2, s3, s4, s5 = strides[0], strides[1], strides[2], strides[3], strides[4], strides[5]
     for c in numba.prange((n + _CHUNK - 1) // _CHUNK):
         first = c * _CHUNK
         m = min(n, first + _CHUNK) - first
@@ -159,15 +172,9 @@ def _lookup_kernel(states, order, values, lo, lo_tol, hi_tol, inv_h, nm1, stride
         vals = np.empty(m)
         ins = np.empty(m, np.bool_)
         for j in range(m):
-            ok0, i0, t0 = _locate(buf[j, 0], lo[0], lo_tol[0], hi_tol[0], inv_h[0], nm1[0])
-            ok1, i1, t1 = _locate(buf[j, 1], lo[1], lo_tol[1], hi_tol[1], inv_h[1], nm1[1])
-            ok2, i2, t2 = _locate(buf[j, 2], lo[2], lo_tol[2], hi_tol[2], inv_h[2], nm1[2])
-            ok3, i3, t3 = _locate(buf[j, 3], lo[3], lo_tol[3], hi_tol[3], inv_h[3], nm1[3])
-            ok4, i4, t4 = _locate(buf[j, 4], lo[4], lo_tol[4], hi_tol[4], inv_h[4], nm1[4])
-            ok5, i5, t5 = _locate(buf[j, 5], lo[5], lo_tol[5], hi_tol[5], inv_h[5], nm1[5])
-            ins[j] = ok0 and ok1 and ok2 and ok3 and ok4 and ok5
-            if ins[j]:
-                o = i0 * s0 + i1 * s1 + i2 * s2 + i3 * s3 + i4 * s4 + i5 * s5
+            ok, o, t0, t1, t2, t3, t4, t5 = _locate_cell(buf[j], lo, lo_tol, hi_tol, inv_h, nm1, strides)
+            ins[j] = ok
+            if ok:
                 vals[j] = _blend6(values, o, strides, t0, t1, t2, t3, t4, t5)
             else:
                 vals[j] = np.nan
@@ -191,19 +198,12 @@ def _inside_kernel(states, lo_tol, hi_tol, out_in):
 @numba.njit(parallel=True, cache=True, nogil=True)
 def _gradient_kernel(states, values, lo, lo_tol, hi_tol, inv_h, nm1, strides, out_g):
     """The interpolant is affine in each t_d, so dV/dt_d = V(t_d = 1) - V(t_d = 0): two facet blends."""
-    s0, s1, s2, s3, s4, s5 = strides[0], strides[1], strides[2], strides[3], strides[4], strides[5]
     for k in numba.prange(states.shape[0]):
-        ok0, i0, t0 = _locate(states[k, 0], lo[0], lo_tol[0], hi_tol[0], inv_h[0], nm1[0])
-        ok1, i1, t1 = _locate(states[k, 1], lo[1], lo_tol[1], hi_tol[1], inv_h[1], nm1[1])
-        ok2, i2, t2 = _locate(states[k, 2], lo[2], lo_tol[2], hi_tol[2], inv_h[2], nm1[2])
-        ok3, i3, t3 = _locate(states[k, 3], lo[3], lo_tol[3], hi_tol[3], inv_h[3], nm1[3])
-        ok4, i4, t4 = _locate(states[k, 4], lo[4], lo_tol[4], hi_tol[4], inv_h[4], nm1[4])
-        ok5, i5, t5 = _locate(states[k, 5], lo[5], lo_tol[5], hi_tol[5], inv_h[5], nm1[5])
-        if not (ok0 and ok1 and ok2 and ok3 and ok4 and ok5):
+        ok, o, t0, t1, t2, t3, t4, t5 = _locate_cell(states[k], lo, lo_tol, hi_tol, inv_h, nm1, strides)
+        if not ok:
             for d in range(6):
                 out_g[k, d] = np.nan
             continue
-        o = i0 * s0 + i1 * s1 + i2 * s2 + i3 * s3 + i4 * s4 + i5 * s5
         v, st = values, strides
         out_g[k, 0] = (_blend6(v, o, st, 1.0, t1, t2, t3, t4, t5) - _blend6(v, o, st, 0.0, t1, t2, t3, t4, t5)) * inv_h[0]
         out_g[k, 1] = (_blend6(v, o, st, t0, 1.0, t2, t3, t4, t5) - _blend6(v, o, st, t0, 0.0, t2, t3, t4, t5)) * inv_h[1]

@@ -132,7 +132,6 @@ def _stack_kernel(columns, values, n_concepts, lo, lo_tol, hi_tol, inv_h, nm1, s
     accesses, as there); the C values of a corner are adjacent in ``values``.
     """
     n = columns.shape[1]
-    s0, s1, s2, s3, s4, s5 = strides[0], strides[1], strides[2], strides[3], strides[4], strides[5]
     for ch in numba.prange((n + _lk._CHUNK - 1) // _lk._CHUNK):
         first = ch * _lk._CHUNK
         m = min(n, first + _lk._CHUNK) - first
@@ -144,16 +143,10 @@ def _stack_kernel(columns, values, n_concepts, lo, lo_tol, hi_tol, inv_h, nm1, s
         vals = np.empty((m, n_concepts))
         ins = np.empty(m, np.bool_)
         for j in range(m):
-            ok0, i0, t0 = _lk._locate(buf[j, 0], lo[0], lo_tol[0], hi_tol[0], inv_h[0], nm1[0])
-            ok1, i1, t1 = _lk._locate(buf[j, 1], lo[1], lo_tol[1], hi_tol[1], inv_h[1], nm1[1])
-            ok2, i2, t2 = _lk._locate(buf[j, 2], lo[2], lo_tol[2], hi_tol[2], inv_h[2], nm1[2])
-            ok3, i3, t3 = _lk._locate(buf[j, 3], lo[3], lo_tol[3], hi_tol[3], inv_h[3], nm1[3])
-            ok4, i4, t4 = _lk._locate(buf[j, 4], lo[4], lo_tol[4], hi_tol[4], inv_h[4], nm1[4])
-            ok5, i5, t5 = _lk._locate(buf[j, 5], lo[5], lo_tol[5], hi_tol[5], inv_h[5], nm1[5])
-            ins[j] = ok0 and ok1 and ok2 and ok3 and ok4 and ok5
-            o = i0 * s0 + i1 * s1 + i2 * s2 + i3 * s3 + i4 * s4 + i5 * s5
+            ok, o, t0, t1, t2, t3, t4, t5 = _lk._locate_cell(buf[j], lo, lo_tol, hi_tol, inv_h, nm1, strides)
+            ins[j] = ok
             for c in range(n_concepts):
-                vals[j, c] = _lk._blend6(values, o + c, strides, t0, t1, t2, t3, t4, t5) if ins[j] else np.nan
+                vals[j, c] = _lk._blend6(values, o + c, strides, t0, t1, t2, t3, t4, t5) if ok else np.nan
         for j in range(m):
             k = first + j
             out_in[k] = ins[j]
