@@ -148,13 +148,13 @@ def _worker_tables(tables_dir: str, concepts: tuple[str, ...], checksums: tuple[
 @_remote_errors
 def _import_task(path: str, fmt: str, chunk_frames: int) -> tuple["pl.DataFrame", dict[str, Any], list, Any]:
     """Import one log on a worker: (frame in chunk order, the log's record, its chunk plan, its lane adjacency)."""
-    from loganalytics import score
+    from loganalytics import pairs, score
 
     imported = score.import_log_file(Path(path), fmt)
     frame = imported.frame
     log_ids = sorted(str(x) for x in frame.get_column("log_id").unique().to_list()) if frame.height else []
     record = score.log_record(Path(path), imported, fmt, log_ids)
-    ordered = score.order_for_chunks(frame).select(score.SCORING_INPUT_COLUMNS)
+    ordered = score.order_for_chunks(frame).select(pairs.INPUT_COLUMNS)
     return ordered, record, score.plan_chunks(ordered, chunk_frames), score.lane_adjacency(imported.meta)
 
 

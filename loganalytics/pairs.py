@@ -32,6 +32,9 @@ CHUNK_PAIRS = 4_000_000
 PAIR_COLUMNS = ("log_id", "frame", "t", "ego_id", "other_id", "dx", "dy", "theta_a", "v_a", "theta_b", "v_b",
                 "ego_lane", "other_lane", "lane_relation", "x_a", "y_a")
 
+# The agent-frame columns the pair join reads.
+INPUT_COLUMNS = ("log_id", "agent_id", "frame", "t", "x", "y", "heading", "speed", "lane")
+
 Window = tuple[tuple[float, float], tuple[float, float]]
 
 
@@ -318,8 +321,7 @@ def pair_blocks(frame: pl.DataFrame, window: Any = None, *, adjacency: Mapping[s
     (dx_lo, dx_hi), (dy_lo, dy_hi) = as_window(window)
     if chunk_pairs < 1:
         raise ValueError(f"chunk_pairs must be >= 1, got {chunk_pairs}")
-    f = frame.select("log_id", "agent_id", "frame", "t", "x", "y", "heading", "speed", "lane")
-    f = f.sort("log_id", "frame", "agent_id")
+    f = frame.select(INPUT_COLUMNS).sort("log_id", "frame", "agent_id")
     n = f.height
     if n == 0:
         return

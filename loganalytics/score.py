@@ -44,8 +44,6 @@ METADATA_KEY = b"loganalytics"
 
 STATE_COLUMNS = ("dx", "dy", "theta_a", "v_a", "theta_b", "v_b")
 KEY_COLUMNS = ("log_id", "frame", "ego_id", "other_id")
-# The agent-frame columns pair extraction reads (loganalytics.pairs).
-SCORING_INPUT_COLUMNS = ("log_id", "agent_id", "frame", "t", "x", "y", "heading", "speed", "lane")
 DEFAULT_CHUNK_FRAMES = 600
 # Upper bound on candidate ordered pairs sum_f n_f (n_f - 1) per chunk before the pair window
 # is applied; a chunk also ends after ``chunk_frames`` frames. One frame is never split.
@@ -404,6 +402,8 @@ def iter_scored(paths: Sequence[str | os.PathLike], tables: Mapping[str, "ValueT
         window = pair_window(tables)
     seen: dict[str, Path] = {}
 
+    from loganalytics import pairs as pairs_mod
+
     def claim(path: Path, log_ids: Sequence[str]) -> None:
         for lid in log_ids:
             if lid in seen:
@@ -435,7 +435,7 @@ def iter_scored(paths: Sequence[str | os.PathLike], tables: Mapping[str, "ValueT
         claim(path, log_ids)
         record = log_record(path, imported, format, log_ids, sha)
         adjacency = lane_adjacency(imported.meta)
-        ordered = order_for_chunks(frame).select(SCORING_INPUT_COLUMNS)
+        ordered = order_for_chunks(frame).select(pairs_mod.INPUT_COLUMNS)
         del imported, frame  # only the sorted copy of the columns the pairs need stays in memory
         plan = plan_chunks(ordered, chunk_frames)
         if progress:
@@ -910,7 +910,7 @@ def check_tables_match(path: str | os.PathLike, meta: Mapping[str, Any],
 
 __all__ = [
     "Chunk", "EncodedChunk", "chunk_key", "encode_chunk", "DEFAULT_CHUNK_FRAMES", "KEY_COLUMNS", "METADATA_KEY", "PreviousScores", "SCORED_FORMAT", "SCORED_FORMAT_VERSION",
-    "SCORING_INPUT_COLUMNS", "STATE_COLUMNS", "check_tables_match", "chunk_rows", "content_sha256", "ego_safety", "inside_column",
+    "STATE_COLUMNS", "check_tables_match", "chunk_rows", "content_sha256", "ego_safety", "inside_column",
     "empty_scored", "import_log_file", "is_key_sorted", "iter_scored", "iter_scored_groups", "lane_adjacency", "joint_states", "order_for_chunks", "pair_window", "plan_chunks", "read_scored",
     "read_scored_metadata", "save_scored", "score_chunk", "score_frame", "score_logs", "score_pairs", "scored_metadata",
     "scored_suffixes", "select_tables", "suffix", "unsafe_column", "value_column", "write_scored",
