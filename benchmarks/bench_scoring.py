@@ -4,8 +4,8 @@
 (benchmarks/_data.py), scored with all four concepts by ``loganalytics score`` in a fresh
 subprocess (wall time from process start to the renamed parquet, and the child's peak RSS), then
 the same log with one concept, then the stages in-process to show where the time goes: import,
-chunk planning, the numba pair join, the pair columns, one fused lookup of all concepts, and
-parquet encoding of the chunks (on one thread; the CLI encodes on every core).
+chunk planning, the numba pair join, the pair columns, one fused lookup of all concepts (and, as
+its baseline, one ValueTable.lookup pass per concept on the same states), and parquet encoding of the chunks (on one thread; the CLI encodes on every core).
 
 ``--part dask``: 4 logs scored through :func:`loganalytics.distributed.score_distributed` on a
 local cluster of 1, then 2, single-threaded worker processes (cluster start-up is timed apart),
@@ -89,6 +89,14 @@ def throughput(args, tmp: Path, tables_dir: Path) -> tuple[list[dict], dict]:
         looked = [tables.lookup(b.states) for b in blocks]
     stages[f"fused lookup ({len(concepts)} concepts)"] = sw.record()
     lookup_s, lookup_cpu = sw.wall_s, sw.cpu_s
+    row_states = [np.ascontiguousarray(b.states.T) for b in blocks]  # (N, 6): ValueTable.lookup's layout
+    with _common.Stopwatch() as sw:
+        for table in tables.values():
+            for states in row_states:
+                table.lookup(states)
+    stages[f"baseline: {len(concepts)} separate ValueTable.lookup passes"] = sw.record()
+    separate_s = sw.wall_s
+    del row_states
     with _common.Stopwatch() as sw:
         scored = [score._with_scores(f, tables, b.states) for f, b in zip(frames, blocks)]
     stages["lookup + score columns"] = sw.record()
@@ -98,7 +106,7 @@ def throughput(args, tmp: Path, tables_dir: Path) -> tuple[list[dict], dict]:
     inside = np.concatenate([i[0] for _, i in looked])
     unsafe = {c: float(np.mean(np.concatenate([v[k] for v, _ in looked])[inside] < 0)) for k, c in enumerate(concepts)}
     print(f"  fused lookup, {len(concepts)} concepts: {lookup_s * 1e3:.0f} ms wall, {lookup_cpu * 1e3:.0f} ms CPU: "
-          f"{n_pairs / lookup_s / 1e6:.1f} M pair states/s")
+          f"{n_pairs / lookup_s / 1e6:.1f} M pair states/s; {len(concepts)} separate lookups {separate_s * 1e3:.0f} ms")
     print("  stages (wall / CPU s): " + ", ".join(f"{k} {v['wall_s']:.2f}/{v['cpu_s']:.2f}" for k, v in stages.items()))
 
     detail = dict(pair_states=n_pairs, agent_rows=n_rows, cpu_s=cli["cpu_s"], loadavg_1min=cli["loadavg_1min"],
@@ -111,7 +119,8 @@ def throughput(args, tmp: Path, tables_dir: Path) -> tuple[list[dict], dict]:
         _common.comparison(f"end-to-end CLI, one concept ({concepts[0]}): pair states/s", one_rate, TARGET_RATE, ">=",
                            ours_s=one["wall_s"], unit="/s", cpu_s=one["cpu_s"], peak_rss_mib=one["peak_rss_mib"]),
         _common.comparison(f"fused lookup only, {len(concepts)} concepts: pair states/s", n_pairs / lookup_s, TARGET_RATE,
-                           ">=", ours_s=lookup_s, unit="/s", cpu_s=lookup_cpu),
+                           ">=", ours_s=lookup_s, baseline_s=separate_s, unit="/s", cpu_s=lookup_cpu,
+                           speedup_vs_separate_lookups=separate_s / lookup_s),
     ]
     metrics = {"agent_rows": n_rows, "pair_states": n_pairs, "pairs_per_agent_row": n_pairs / max(1, n_rows),
                "concepts": concepts, "cli_wall_s": cli["wall_s"], "cli_cpu_s": cli["cpu_s"],
