@@ -49,6 +49,43 @@ def test_traffic_weaving_npz_corrupt_zip_member_is_input_error(tmp_path):
     assert "error" in outcomes
 
 
+def _set_encrypted_flag(data: bytes, *, central: bool, local: bool) -> bytes:
+    """``data`` (a zip) with the general-purpose "encrypted" bit set in its headers."""
+    buf = bytearray(data)
+    for signature, flag_offset, wanted in ((b"PK\x03\x04", 6, local), (b"PK\x01\x02", 8, central)):
+        start = 0
+        while wanted and (start := buf.find(signature, start)) >= 0:
+            buf[start + flag_offset] |= 0x1
+            start += 4
+    return bytes(buf)
+
+
+@pytest.mark.parametrize("central,local", [(True, True), (True, False), (False, True)])
+def test_traffic_weaving_npz_encrypted_member_is_input_error(tmp_path, central, local):
+    """A zip member flagged encrypted raised zipfile's RuntimeError ("password required") out of the reader.
+
+    Found by hypothesis 6.173's draw of a single flipped byte in the central directory.
+    """
+    data = _set_encrypted_flag(corpus.tw_npz(tmp_path).read_bytes(), central=central, local=local)
+    path = tmp_path / "encrypted.npz"
+    path.write_bytes(data)
+    if central:
+        with pytest.raises(InputError, match="encrypted"):
+            _import(path)
+    else:  # zipfile trusts the central directory: the local flag alone is not read; any outcome but a crash
+        assert _loads_or_input_error(_import, path, data) in ("ok", "error")
+
+
+def test_traffic_weaving_npz_oversized_member_is_refused_before_reading(tmp_path, monkeypatch):
+    """A member whose declared expanded size exceeds the limit is refused from the central directory."""
+    from loganalytics.io import traffic_weaving
+
+    path = corpus.tw_npz(tmp_path)
+    monkeypatch.setattr(traffic_weaving, "MAX_NPZ_MEMBER_BYTES", 64)
+    with pytest.raises(InputError, match="declares"):
+        _import(path)
+
+
 def test_traffic_weaving_jld_corrupt_hdf5_is_input_error(tmp_path):
     """A flipped byte in the HDF5 structure raised h5py's RuntimeError/KeyError out of the reader."""
     data = corpus.tw_jld(tmp_path).read_bytes()

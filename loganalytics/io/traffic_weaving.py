@@ -169,10 +169,30 @@ def read_jld_dir(path: str | Path) -> list[Trial]:
     return [trial for f in files for trial in read_jld(f)]
 
 
+# A zip member numpy may expand: the padded arrays of every recorded trial are ~10 MB in all.
+MAX_NPZ_MEMBER_BYTES = 1 << 30
+
+
+def _check_npz_members(path: Path) -> None:
+    """Refuse an NPZ whose members numpy cannot read safely: encrypted, or absurdly large when expanded.
+
+    ``zipfile`` raises ``RuntimeError`` for an encrypted member only when it is read, and trusts the
+    declared sizes; both are checked here from the central directory, before any member is opened.
+    """
+    with zipfile.ZipFile(path) as archive:
+        for info in archive.infolist():
+            if info.flag_bits & 0x1:
+                raise InputError(path, f"NPZ member {info.filename!r} is encrypted; an NPZ holds plain arrays")
+            if info.file_size > MAX_NPZ_MEMBER_BYTES:
+                raise InputError(path, f"NPZ member {info.filename!r} declares {info.file_size:,} bytes "
+                                       f"expanded (limit {MAX_NPZ_MEMBER_BYTES:,})")
+
+
 def read_npz(path: str | Path) -> list[Trial]:
     """Trials from the padded NPZ layout (car1, car2, traj_lengths, trial_names[, dt])."""
     path = Path(path)
     try:
+        _check_npz_members(path)
         with np.load(path, allow_pickle=False) as data:
             missing = sorted({"car1", "car2", "traj_lengths", "trial_names"} - set(data.files))
             if missing:
