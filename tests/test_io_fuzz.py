@@ -4,7 +4,8 @@ Each reader gets a valid small file made from the real excerpts; hypothesis appl
 mutations (byte flips, truncation, line drops/duplications, a field replaced by garbage, random
 bytes inserted) and the import must either succeed with a frame that passes the frame contract, or
 raise InputError. A few examples run through the CLI to check the one-line / exit-2 contract.
-Default run: 60 examples per layout (seeded, derandomized); ``pytest -m fuzz`` runs 2,000 each.
+Default run: 60 examples per layout from :func:`fuzz.mutations.seeded_cases` (the same whichever
+hypothesis version is installed); ``pytest -m fuzz`` runs 2,000 hypothesis examples each.
 """
 
 from __future__ import annotations
@@ -15,7 +16,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 
 from fuzz.mutations import apply as mutate
-from fuzz.mutations import mutations
+from fuzz.mutations import mutations, seeded_cases
 from io_fixtures import PEACH, raw_subset, tidy_subset
 from loganalytics import io
 from loganalytics.cli import main
@@ -67,10 +68,9 @@ def _fuzz(corpus, tmp_path_factory, layout, ops):
 
 
 @pytest.mark.parametrize("layout", LAYOUTS)
-@settings(max_examples=60, deadline=None, derandomize=True, suppress_health_check=[HealthCheck.function_scoped_fixture])
-@given(ops=mutations(TEXT_LOG_OPS))
-def test_corruption_never_crashes(corpus, tmp_path_factory, layout, ops):
-    _fuzz(corpus, tmp_path_factory, layout, ops)
+def test_corruption_never_crashes(corpus, tmp_path_factory, layout):
+    for ops in seeded_cases(f"io-fuzz:{layout}", 60, TEXT_LOG_OPS):
+        _fuzz(corpus, tmp_path_factory, layout, ops)
 
 
 @pytest.mark.fuzz
@@ -82,9 +82,9 @@ def test_corruption_never_crashes_long(corpus, tmp_path_factory, layout, ops):
 
 
 @pytest.mark.parametrize("layout", LAYOUTS)
-@settings(max_examples=5, deadline=None, derandomize=True, suppress_health_check=[HealthCheck.function_scoped_fixture])
-@given(ops=mutations(TEXT_LOG_OPS))
-def test_cli_contract_under_corruption(corpus, tmp_path_factory, capsys, layout, ops):
+@pytest.mark.parametrize("case", range(5))
+def test_cli_contract_under_corruption(corpus, tmp_path_factory, capsys, layout, case):
+    ops = list(seeded_cases(f"io-cli-fuzz:{layout}", 5, TEXT_LOG_OPS))[case]
     path, data = corpus[layout]
     base = tmp_path_factory.getbasetemp()
     src = base / f"cli-{layout}{path.suffix}"

@@ -10,8 +10,10 @@ Identical mutated inputs are run once (the property is deterministic). A second 
 files through the CLI and checks exit status 2, one stderr line (file descriptor level, so a Rust
 panic message counts), no traceback and no output file.
 
-Default run: seeded (``derandomize=True``), :data:`DEFAULT_CASES` per target; ``pytest -m fuzz``
-runs :data:`LONG_CASES` per target with fresh randomness. Set ``LOGANALYTICS_FUZZ_COUNTS`` to a
+Default run: :data:`DEFAULT_CASES` per target drawn by :func:`fuzz.mutations.seeded_cases` (a pure
+function of the target's name, so the cases are the same whichever hypothesis version is installed);
+``pytest -m fuzz`` runs :data:`LONG_CASES` per target through hypothesis, with fresh randomness and
+shrinking. Set ``LOGANALYTICS_FUZZ_COUNTS`` to a
 file to collect the per-target tallies (JSON lines).
 """
 
@@ -26,7 +28,7 @@ from pathlib import Path
 import pytest
 from hypothesis import HealthCheck, given, settings
 
-from fuzz.mutations import apply, mutations
+from fuzz.mutations import BINARY_OPS, Mutation, apply, edge_bit_flips, mutations, seeded_cases
 from fuzz.targets import TARGETS, Workspace
 
 # Per-target example counts of the default run, sized so the whole file stays near 3 minutes on the
@@ -35,7 +37,7 @@ from fuzz.targets import TARGETS, Workspace
 # flax module), so those get fewer.
 DEFAULT_CASES = {
     "ngsim-tidy": 600, "ngsim-raw": 600, "ngsim-raw-aligned": 400, "ngsim-dtg": 600,
-    "mcap": 1500, "frame": 1000, "tw-csv": 2000, "tw-npz": 2000, "tw-jld": 2000,
+    "mcap": 800, "frame": 600, "tw-csv": 2000, "tw-npz": 2000, "tw-jld": 1000,
     "value-table": 2000, "hocbf-params": 2000, "cvae-json": 25, "cvae-msgpack": 2000, "scored": 2000,
 }
 LONG_CASES = 5000
@@ -56,26 +58,48 @@ def workspaces(tmp_path_factory):
     return get
 
 
-def run_fuzz(ws: Workspace, n: int, derandomize: bool) -> dict[str, int]:
-    """Run ``n`` hypothesis examples against one workspace; returns the outcome tally."""
-    target = ws.target
-    seen: dict[str, str] = {}
-    tally = {"examples": 0, "distinct": 0, "ok": 0, "error": 0}
+class Tally:
+    """Runs mutated inputs through one workspace's reader, once per distinct input; counts outcomes."""
 
-    @settings(max_examples=n, deadline=None, derandomize=derandomize, database=None,
-              suppress_health_check=list(HealthCheck))
-    @given(muts=mutations(target.ops))
-    def case(muts):
-        data = apply(ws.original.data, muts)
+    def __init__(self, ws: Workspace):
+        self.ws = ws
+        self.seen: dict[str, str] = {}
+        self.counts = {"examples": 0, "distinct": 0, "ok": 0, "error": 0}
+
+    def __call__(self, muts: list[Mutation]) -> None:
+        self.run(apply(self.ws.original.data, muts), f"mutations {muts!r} (replay with fuzz.mutations.apply)")
+
+    def run(self, data: bytes, case: str) -> None:
         key = hashlib.sha256(data).hexdigest()
-        tally["examples"] += 1
-        if key not in seen:
-            seen[key] = target.run(ws.write(data), ws.original)
-            tally["distinct"] += 1
-            tally[seen[key]] += 1
+        self.counts["examples"] += 1
+        if key not in self.seen:
+            try:
+                self.seen[key] = self.ws.target.run(self.ws.write(data), self.ws.original)
+            except BaseException as exc:
+                exc.add_note(f"{self.ws.target.name}: {case}")
+                raise
+            self.counts["distinct"] += 1
+            self.counts[self.seen[key]] += 1
 
-    case()
-    return tally
+
+def run_seeded(ws: Workspace, n: int) -> dict[str, int]:
+    """``n`` seeded cases (the same on every machine and hypothesis version), and for binary formats
+    every low-bit flip in the file's first and last bytes; returns the outcome tally."""
+    tally = Tally(ws)
+    if ws.target.ops == BINARY_OPS:
+        for offset, data in edge_bit_flips(ws.original.data):
+            tally.run(data, f"low bit of byte {offset} flipped")
+    for muts in seeded_cases(f"reader-fuzz:{ws.target.name}", n, ws.target.ops):
+        tally(muts)
+    return tally.counts
+
+
+def run_hypothesis(ws: Workspace, n: int) -> dict[str, int]:
+    """``n`` hypothesis examples with fresh randomness (a failure shrinks); returns the outcome tally."""
+    tally = Tally(ws)
+    settings(max_examples=n, deadline=None, database=None, suppress_health_check=list(HealthCheck))(
+        given(muts=mutations(ws.target.ops))(tally))()
+    return tally.counts
 
 
 def _record(name: str, tally: dict[str, int]) -> None:
@@ -87,16 +111,16 @@ def _record(name: str, tally: dict[str, int]) -> None:
 
 @pytest.mark.parametrize("name", sorted(DEFAULT_CASES))
 def test_reader_fuzz(workspaces, name):
-    tally = run_fuzz(workspaces(name), DEFAULT_CASES[name], derandomize=True)
+    tally = run_seeded(workspaces(name), DEFAULT_CASES[name])
     _record(name, tally)
-    assert tally["examples"] >= DEFAULT_CASES[name] * 0.9  # hypothesis may stop early only on a tiny space
+    assert tally["examples"] >= DEFAULT_CASES[name]
     assert tally["error"] > 0  # the corruption reached the reader's checks
 
 
 @pytest.mark.fuzz
 @pytest.mark.parametrize("name", sorted(TARGETS))
 def test_reader_fuzz_long(workspaces, name):
-    tally = run_fuzz(workspaces(name), LONG_CASES if name != "cvae-json" else LONG_CASES // 20, derandomize=False)
+    tally = run_hypothesis(workspaces(name), LONG_CASES if name != "cvae-json" else LONG_CASES // 20)
     _record(name, tally)
     assert tally["error"] > 0
 
@@ -115,9 +139,6 @@ def test_cli_contract_under_corruption(workspaces, capfd, tmp_path, name):
     out = tmp_path / "out"
     codes = []
 
-    @settings(max_examples=CLI_CASES, deadline=None, derandomize=True, database=None,
-              suppress_health_check=list(HealthCheck))
-    @given(muts=mutations(target.ops))
     def case(muts):
         path = ws.write(apply(ws.original.data, muts))
         argv = [a.format(path=path, out=out) for a in target.cli]
@@ -138,5 +159,16 @@ def test_cli_contract_under_corruption(workspaces, capfd, tmp_path, name):
             elif p.exists():
                 p.unlink()
 
-    case()
+    for muts in seeded_cases(f"cli-fuzz:{name}", CLI_CASES, target.ops):
+        case(muts)
     assert 2 in codes
+
+
+def test_default_fuzz_finds_a_reintroduced_reader_bug(workspaces, monkeypatch):
+    """The default run must still find bugs: without the NPZ member check, zipfile's RuntimeError for an
+    encrypted member (the bug hypothesis 6.173 found) escapes the reader, and the seeded run reports it."""
+    from loganalytics import npz
+
+    monkeypatch.setattr(npz, "check_members", lambda *args: None)
+    with pytest.raises(RuntimeError, match="encrypted"):
+        run_seeded(workspaces("tw-npz"), DEFAULT_CASES["tw-npz"])

@@ -168,7 +168,8 @@ json_values = st.recursive(
 )
 
 
-@settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@settings(max_examples=25, deadline=None, derandomize=True, database=None,
+          suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(metadata=st.dictionaries(st.text(max_size=8), json_values, max_size=4))
 def test_any_json_metadata_round_trips_with_its_checksum(tmp_path, metadata):
     t = make_table(shape=(2, 2, 2, 2, 2, 3), metadata=metadata)

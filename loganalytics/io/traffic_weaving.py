@@ -39,6 +39,7 @@ from typing import Any
 import numpy as np
 
 from loganalytics.errors import InputError
+from loganalytics.npz import open_npz
 
 STATE_NAMES = ("x", "y", "xd", "yd", "xdd", "ydd")
 CSV_COLUMNS = ("trial", "step", "t") + tuple(f"{n}{car}" for car in (1, 2) for n in STATE_NAMES)
@@ -169,31 +170,15 @@ def read_jld_dir(path: str | Path) -> list[Trial]:
     return [trial for f in files for trial in read_jld(f)]
 
 
-# A zip member numpy may expand: the padded arrays of every recorded trial are ~10 MB in all.
+# A zip member numpy may expand: the padded arrays of all 72 recorded trials are ~10 MB in all.
 MAX_NPZ_MEMBER_BYTES = 1 << 30
-
-
-def _check_npz_members(path: Path) -> None:
-    """Refuse an NPZ whose members numpy cannot read safely: encrypted, or absurdly large when expanded.
-
-    ``zipfile`` raises ``RuntimeError`` for an encrypted member only when it is read, and trusts the
-    declared sizes; both are checked here from the central directory, before any member is opened.
-    """
-    with zipfile.ZipFile(path) as archive:
-        for info in archive.infolist():
-            if info.flag_bits & 0x1:
-                raise InputError(path, f"NPZ member {info.filename!r} is encrypted; an NPZ holds plain arrays")
-            if info.file_size > MAX_NPZ_MEMBER_BYTES:
-                raise InputError(path, f"NPZ member {info.filename!r} declares {info.file_size:,} bytes "
-                                       f"expanded (limit {MAX_NPZ_MEMBER_BYTES:,})")
 
 
 def read_npz(path: str | Path) -> list[Trial]:
     """Trials from the padded NPZ layout (car1, car2, traj_lengths, trial_names[, dt])."""
     path = Path(path)
     try:
-        _check_npz_members(path)
-        with np.load(path, allow_pickle=False) as data:
+        with open_npz(path, MAX_NPZ_MEMBER_BYTES, "not a traffic-weaving NPZ") as data:
             missing = sorted({"car1", "car2", "traj_lengths", "trial_names"} - set(data.files))
             if missing:
                 raise InputError(path, f"not a traffic-weaving NPZ: missing array(s) {missing} (found {sorted(data.files)})")

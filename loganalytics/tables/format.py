@@ -30,12 +30,14 @@ import numpy as np
 
 from loganalytics.atomic import atomic_path
 from loganalytics.errors import InputError, check_format_version
+from loganalytics.npz import open_npz
 from loganalytics.tables.table import AXIS_NAMES, NDIM, ValueTable
 
 FORMAT_NAME = "loganalytics.value_table"
 FORMAT_VERSION = 1
 SUFFIX = ".npz"
 ENV_VAR = "LOGANALYTICS_TABLES"
+MAX_TABLE_BYTES = 512 << 20  # expanded size of one member: 128M float32 nodes, 25x the largest shipped grid
 
 
 def default_dir() -> Path:
@@ -119,10 +121,7 @@ def _open_npz(path: Path):
         raise InputError(path, "no such file")
     if path.is_dir():
         raise InputError(path, "is a directory, expected a value table file")
-    try:
-        return np.load(path, allow_pickle=False)
-    except (zipfile.BadZipFile, zlib.error, NotImplementedError, EOFError, ValueError, OSError) as exc:
-        raise InputError(path, f"not a value table: not a readable .npz file ({_reason(exc)})") from None
+    return open_npz(path, MAX_TABLE_BYTES, "not a value table")
 
 
 def _reason(exc: BaseException) -> str:

@@ -10,11 +10,18 @@ A mutation is a tuple ``(op, where, byte, junk)``: ``where`` in [0, 1] picks the
 - ``empty``     the empty file;               ``header_only``  keep only the first line.
 
 :func:`apply` is deterministic, so a failing case shrinks and replays.
+
+Two sources draw mutation lists with the same distribution: :func:`mutations`, a hypothesis strategy
+(fresh randomness and shrinking, for the long ``-m fuzz`` runs), and :func:`seeded_cases`, a pure
+function of a seed string, for the default run, so that its cases do not change with the installed
+hypothesis version (whose derandomized draws change between releases).
 """
 
 from __future__ import annotations
 
+import random
 import re
+from collections.abc import Iterator
 
 from hypothesis import strategies as st
 
@@ -35,6 +42,38 @@ def mutation(ops: tuple[str, ...] = OPS) -> st.SearchStrategy[Mutation]:
 def mutations(ops: tuple[str, ...] = OPS, max_size: int = 3) -> st.SearchStrategy[list[Mutation]]:
     """1..max_size mutations, applied in order."""
     return st.lists(mutation(ops), min_size=1, max_size=max_size)
+
+
+#: Offsets that hypothesis's float strategy favours and a uniform draw almost never hits: the file's
+#: first and last bytes, where headers, magic numbers and footers live.
+EDGE_WHERE = (0.0, 1e-9, 0.001, 0.01, 0.5, 0.99, 0.999, 1.0 - 1e-9, 1.0)
+
+
+def draw(rng: random.Random, ops: tuple[str, ...] = OPS, max_size: int = 3) -> list[Mutation]:
+    """1..max_size mutations drawn from ``rng`` (the distribution of :func:`mutations`)."""
+    def where() -> float:
+        return rng.choice(EDGE_WHERE) if rng.random() < 0.2 else rng.random()
+
+    return [(rng.choice(ops), where(), rng.randrange(256), rng.choice(JUNK)) for _ in range(rng.randint(1, max_size))]
+
+
+def seeded_cases(seed: str, n: int, ops: tuple[str, ...] = OPS, max_size: int = 3) -> Iterator[list[Mutation]]:
+    """``n`` mutation lists, the same for the same ``seed`` on every machine and library version."""
+    rng = random.Random(seed)  # str seeds hash with SHA-512: stable across Python runs and versions
+    for _ in range(n):
+        yield draw(rng, ops, max_size)
+
+
+def edge_bit_flips(data: bytes, edge: int = 768, mask: int = 0x01) -> Iterator[tuple[int, bytes]]:
+    """``(offset, data with one bit flipped)`` for every byte in the first and last ``edge`` bytes.
+
+    Containers keep their structure at the ends (magic, superblock and header first; zip central
+    directory, parquet footer, MCAP summary last), and one flipped flag bit there is what a random
+    draw rarely hits: the encrypted-member bit of an NPZ's central directory escaped seeded draws.
+    """
+    n = len(data)
+    for i in sorted(set(range(min(edge, n))) | set(range(max(0, n - edge), n))):
+        yield i, data[:i] + bytes([data[i] ^ mask]) + data[i + 1:]
 
 
 #: For binary containers (npz, parquet, mcap, msgpack): line ops make little sense, bytes do.
