@@ -5,13 +5,17 @@ new complete one. Temporary files live beside the target (same filesystem, so
 :func:`os.replace` is atomic) and are removed when the write fails or is interrupted; the
 temporaries still open are listed (:func:`remove_open_temporaries`) so that
 :func:`loganalytics.interrupt.hard_exit`, which ends the process without unwinding, can remove
-them too.
+them too. A process killed with SIGKILL cannot clean up: its temporaries are named
+``.<target name>.loganalytics-<pid>-<random><suffix>.tmp`` (``.old`` for a directory being
+replaced), and the next atomic write into the same directory removes those whose process is gone
+(:func:`remove_stale_temporaries`).
 """
 
 from __future__ import annotations
 
 import contextlib
 import os
+import re
 import shutil
 import tempfile
 from collections.abc import Iterator
@@ -20,6 +24,38 @@ from pathlib import Path
 # The temporaries of the atomic writes in progress in this process. Process-wide on purpose: the
 # interrupt backstop that ends the process without unwinding has no other way to find them.
 _OPEN: set[Path] = set()
+
+
+_TAG = "loganalytics"
+_STALE = re.compile(rf"^\..+\.{_TAG}-(\d+)-[^/]*\.(tmp|old)$")
+
+
+def _prefix(target: Path) -> str:
+    return f".{target.name}.{_TAG}-{os.getpid()}-"
+
+
+def _process_alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # someone else's live process
+        return True
+    return True
+
+
+def remove_stale_temporaries(directory: str | Path) -> list[Path]:
+    """Remove the temporaries in ``directory`` left by atomic writes whose process no longer runs
+    (killed with SIGKILL, or a crashed machine); returns what was removed. Live writers' are kept."""
+    removed = []
+    with contextlib.suppress(OSError):
+        for entry in os.scandir(directory):
+            match = _STALE.match(entry.name)
+            if match and int(match.group(1)) != os.getpid() and not _process_alive(int(match.group(1))):
+                with contextlib.suppress(OSError):
+                    shutil.rmtree(entry.path) if entry.is_dir(follow_symlinks=False) else os.unlink(entry.path)
+                    removed.append(Path(entry.path))
+    return removed
 
 
 def remove_open_temporaries() -> None:
@@ -39,7 +75,9 @@ def atomic_path(target: str | Path, suffix: str | None = None) -> Iterator[Path]
     """
     target = Path(target)
     target.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=(target.suffix if suffix is None else suffix) + ".tmp", dir=target.parent)
+    remove_stale_temporaries(target.parent)
+    fd, tmp = tempfile.mkstemp(prefix=_prefix(target), suffix=(target.suffix if suffix is None else suffix) + ".tmp",
+                               dir=target.parent)
     os.close(fd)
     tmp_path = Path(tmp)
     _OPEN.add(tmp_path)
@@ -72,13 +110,14 @@ def atomic_dir(target: str | Path) -> Iterator[Path]:
     """Yield a fresh temporary directory beside ``target``; swap it in place of ``target`` on success."""
     target = Path(target)
     target.parent.mkdir(parents=True, exist_ok=True)
-    tmp_path = Path(tempfile.mkdtemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent))
+    remove_stale_temporaries(target.parent)
+    tmp_path = Path(tempfile.mkdtemp(prefix=_prefix(target), suffix=".tmp", dir=target.parent))
     _OPEN.add(tmp_path)
     try:
         yield tmp_path
         os.chmod(tmp_path, _ordinary_file_mode() | (0o111 & ~_umask()))
         if target.exists():
-            old = Path(tempfile.mkdtemp(prefix=f".{target.name}.", suffix=".old", dir=target.parent))
+            old = Path(tempfile.mkdtemp(prefix=_prefix(target), suffix=".old", dir=target.parent))
             os.replace(target, old / "previous")
             os.replace(tmp_path, target)
             shutil.rmtree(old, ignore_errors=True)

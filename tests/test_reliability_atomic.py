@@ -3,10 +3,10 @@
 A long ``score`` (a synthetic NGSIM log of ~40k rows) and a long ``tables build`` run in a
 subprocess and are killed with SIGINT or SIGKILL at a few points: early (start-up, import), and
 mid-write (once the temporary output beside the target holds data). Afterwards the output is
-byte-identical to the previous complete one (or absent when there was none). SIGINT prints one
-``error:`` line and exits 130 and leaves no temporary file; after SIGKILL a stale
-``.<name>.*.tmp`` may remain (nothing can clean up after SIGKILL): it is never read, and the next
-run succeeds beside it.
+byte-identical to the previous complete one (or absent when there was none). SIGINT and SIGTERM
+print one ``error:`` line, exit 130 / 143 and leave no temporary file; after SIGKILL a stale
+``.<name>.loganalytics-<pid>-*.tmp`` may remain (nothing can clean up after SIGKILL): it is never
+read, and the next write into that directory removes it.
 """
 
 from __future__ import annotations
@@ -68,12 +68,13 @@ def _kill_and_check(proc, sig, out: Path, before: str | None, when, temps_ok: bo
         pytest.skip("the run finished before the kill point (machine too fast for this test's input)")
     after = _digest(out)
     assert after == before, f"after {sig.name} the output is neither the previous one nor absent"
-    if sig == signal.SIGINT:
-        assert proc.returncode == 130, (proc.returncode, err)
+    if sig in (signal.SIGINT, signal.SIGTERM):
+        word = "interrupted" if sig == signal.SIGINT else "terminated"
+        assert proc.returncode == 128 + sig, (proc.returncode, err)
         lines = err.strip().splitlines()
-        assert len([ln for ln in lines if ln.startswith("error:")]) == 1 and "Traceback" not in err, err
-        assert lines[-1].startswith("error:") and "interrupted" in lines[-1], err
-        assert temps_ok or not _temps(out.parent, out.name), "SIGINT left a temporary file"
+        assert len(lines) == 1 and "Traceback" not in err, err
+        assert lines[0].startswith("error:") and word in lines[0], err
+        assert temps_ok or not _temps(out.parent, out.name), f"{sig.name} left a temporary file"
     else:
         assert proc.returncode == -signal.SIGKILL
 
@@ -125,12 +126,50 @@ def test_killed_score_leaves_previous_or_nothing(tmp_path, big_log, sig, previou
         score.read_scored(out)
 
 
-def test_sigint_mid_write_of_score(tmp_path, big_log):
-    """SIGINT inside the chunk loop (numba lookups, polars pair joins, rich progress) exits 130 cleanly."""
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
+def test_signal_mid_write_of_score(tmp_path, big_log, sig):
+    """SIGINT/SIGTERM inside the chunk loop (numba lookups, polars pair joins, rich progress) exit 130/143
+    with one line and no temporary (SIGTERM used to kill score with no message, leaving ``*.tmp``)."""
     log, tables = big_log
     out = tmp_path / "scored.parquet"
     proc = _cli("score", str(log), "--tables", str(tables), "--out", str(out), "--chunk-frames", "20")
-    _kill_and_check(proc, signal.SIGINT, out, None, _mid_write(out))
+    _kill_and_check(proc, sig, out, None, _mid_write(out))
+
+
+def test_sigterm_during_startup_is_one_line(tmp_path, big_log):
+    """SIGTERM while the command line is still importing: one line, status 143."""
+    log, tables = big_log
+    out = tmp_path / "scored.parquet"
+    start = time.monotonic()
+    proc = _cli("score", str(log), "--tables", str(tables), "--out", str(out))
+    _kill_and_check(proc, signal.SIGTERM, out, None, lambda: time.monotonic() - start > 0.3)
+
+
+def test_stale_temporaries_of_dead_processes_are_removed_by_the_next_write(tmp_path):
+    """After SIGKILL a temporary remains; the next atomic write into that directory removes it, and
+    never one whose process still runs (a concurrent writer)."""
+    from loganalytics.atomic import atomic_write_bytes
+
+    dead = subprocess.Popen([sys.executable, "-c", "pass"])
+    dead.wait()
+    alive = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(60)"])
+    try:
+        stale_file = tmp_path / f".out.parquet.loganalytics-{dead.pid}-abc.parquet.tmp"
+        stale_dir = tmp_path / f".report.loganalytics-{dead.pid}-def.tmp"
+        live_file = tmp_path / f".out.parquet.loganalytics-{alive.pid}-ghi.parquet.tmp"
+        unrelated = tmp_path / ".out.parquet.something.tmp"
+        stale_file.write_bytes(b"partial")
+        stale_dir.mkdir()
+        (stale_dir / "x.csv").write_text("partial")
+        live_file.write_bytes(b"in progress")
+        unrelated.write_bytes(b"not ours")
+        atomic_write_bytes(tmp_path / "other.txt", b"done")
+        assert not stale_file.exists() and not stale_dir.exists()
+        assert live_file.exists() and unrelated.exists()
+        assert (tmp_path / "other.txt").read_bytes() == b"done"
+    finally:
+        alive.kill()
+        alive.wait()
 
 
 @pytest.mark.parametrize("sig", [signal.SIGINT, pytest.param(signal.SIGKILL, marks=SLOW)], ids=["SIGINT", "SIGKILL"])
