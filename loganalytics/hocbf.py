@@ -266,18 +266,11 @@ def save_params(path: str | Path, params: Mapping[str, Any], **provenance: Any) 
 def load_params(path: str | Path) -> dict[str, Any]:
     """Read a learned-parameter JSON. A hand-written file may omit format/checksum; when present
     they must match (a flipped byte or a future version is refused)."""
+    from loganalytics import jsonfile
     from loganalytics.errors import InputError
 
     path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-        params = json.loads(text)
-    except FileNotFoundError:
-        raise InputError(path, "no such file") from None
-    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
-        line = getattr(exc, "lineno", None)
-        col = getattr(exc, "colno", None)
-        raise InputError(path, f"not valid JSON ({exc.__class__.__name__})", line=line, column=col) from None
+    params = jsonfile.load(path)
     if not isinstance(params, dict):
         raise InputError(path, "HOCBF parameters must be a JSON object")
     version = params.get("format_version", PARAMS_VERSION)

@@ -29,6 +29,7 @@ from typing import Any
 
 import numpy as np
 
+from loganalytics import jsonfile
 from loganalytics.errors import InputError
 
 CONTROL_NAMES = ("steer", "accel")
@@ -544,11 +545,7 @@ def load(model_dir: str | Path) -> CVAEModel:
     for p in (meta_path, params_path):
         if not p.is_file():
             raise InputError(p, "no such file (a CVAE model directory holds cvae.json and cvae.msgpack)")
-    try:
-        meta = json.loads(meta_path.read_text(encoding="utf-8"))
-    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise InputError(meta_path, f"not valid JSON ({exc.__class__.__name__})",
-                         line=getattr(exc, "lineno", None), column=getattr(exc, "colno", None)) from None
+    meta = jsonfile.load(meta_path)
     if not isinstance(meta, dict) or meta.get("format") != FORMAT:
         raise InputError(meta_path, f"not a CVAE checkpoint (format {meta.get('format') if isinstance(meta, dict) else None!r}, want {FORMAT!r})")
     if meta.get("format_version") != FORMAT_VERSION:
