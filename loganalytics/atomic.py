@@ -18,7 +18,7 @@ import os
 import re
 import shutil
 import tempfile
-from collections.abc import Iterator
+from collections.abc import Iterable, Iterator
 from pathlib import Path
 
 # The temporaries of the atomic writes in progress in this process. Process-wide on purpose: the
@@ -92,6 +92,35 @@ def atomic_path(target: str | Path, suffix: str | None = None) -> Iterator[Path]
         raise
     finally:
         _OPEN.discard(tmp_path)
+
+
+def _same_or_inside(a: Path, b: Path) -> bool:
+    """Whether path ``a`` is ``b`` or lies inside directory ``b`` (after resolving links; hard links too)."""
+    ra, rb = a.resolve(), b.resolve()
+    if ra == rb or ra.is_relative_to(rb):
+        return True
+    with contextlib.suppress(OSError):
+        return a.exists() and b.exists() and os.path.samefile(a, b)
+    return False
+
+
+def check_outputs(outputs: Iterable[str | Path | None], inputs: Iterable[str | Path | None] = ()) -> None:
+    """Refuse, before any work, an output that is an input or holds one (an output directory is
+    replaced whole), and two outputs that are the same path: :class:`InputError` naming both.
+
+    ``None`` entries (options not given) are skipped.
+    """
+    from loganalytics.errors import InputError
+
+    outs = [Path(p) for p in outputs if p is not None]
+    ins = [Path(p) for p in inputs if p is not None]
+    for i, out in enumerate(outs):
+        for src in ins:
+            if _same_or_inside(src, out):
+                raise InputError(out, f"the output would overwrite the input {src}; choose another output path")
+        for other in outs[i + 1:]:
+            if _same_or_inside(other, out) or _same_or_inside(out, other):
+                raise InputError(out, f"given twice as an output (also {other}); choose distinct output paths")
 
 
 def _umask() -> int:

@@ -88,3 +88,20 @@ def test_memory_error_is_exit_2(capfd, tmp_path, monkeypatch):
     monkeypatch.setattr(io, "import_log", exhausted)
     code, lines = _run(capfd, ["import", TIDY, "--out", tmp_path / "o.parquet"])
     assert code == 2 and len(lines) == 1 and "out of memory" in lines[0], lines
+
+
+def test_check_outputs_refuses_an_output_that_is_or_holds_an_input(tmp_path):
+    from loganalytics.atomic import check_outputs
+
+    log = tmp_path / "logs" / "a.csv"
+    log.parent.mkdir()
+    log.write_text("x")
+    (tmp_path / "hard.csv").hardlink_to(log)
+    (tmp_path / "sym.csv").symlink_to(log)
+    for out in (log, tmp_path / "logs", tmp_path, tmp_path / "hard.csv", tmp_path / "sym.csv",
+                tmp_path / "logs" / ".." / "logs" / "a.csv"):
+        with pytest.raises(InputError, match="overwrite the input"):
+            check_outputs([out], [log])
+    with pytest.raises(InputError, match="given twice"):
+        check_outputs([tmp_path / "p.parquet", tmp_path / "q" / ".." / "p.parquet"])
+    check_outputs([tmp_path / "scored.parquet", None, tmp_path / "report"], [log, None])  # distinct: fine
