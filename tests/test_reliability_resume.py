@@ -1,4 +1,4 @@
-"""``score --resume`` (SCORE's implementation in loganalytics/score.py) as a reliability property.
+"""``score --resume`` (loganalytics/score/resume.py) as a reliability property.
 
 A fleet of three logs is scored; one log changes; ``--resume`` re-imports only the changed one,
 copies the others, and its output equals a fresh run's rows. Other tables mean nothing is reused.
@@ -31,16 +31,16 @@ def fleet(tmp_path):
 
 
 def _imports(monkeypatch) -> list[str]:
-    from loganalytics import score
+    from loganalytics.score import run
 
     calls: list[str] = []
-    real = score.import_log_file
+    real = run.import_log_file
 
     def counting(path, fmt):
         calls.append(path.name)
         return real(path, fmt)
 
-    monkeypatch.setattr(score, "import_log_file", counting)
+    monkeypatch.setattr(run, "import_log_file", counting)
     return calls
 
 

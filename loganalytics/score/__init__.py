@@ -1,0 +1,46 @@
+"""Batch scoring of driving logs against value tables (DESIGN.md §8).
+
+The scored frame is *wide*: one row per ordered pair ``(ego, contender)`` per frame, the pair
+frame's columns (:func:`loganalytics.pairs.extract_pairs`) and, for every concept ``c``
+(column suffix ``c`` with ``-`` spelled ``_``, e.g. ``wc_hj``):
+
+- ``value_<c>``  float32, the table's ``V(s)`` (dimensionless level of the collision ellipse);
+  null where the state lies outside that table's grid (never clipped or extrapolated);
+- ``unsafe_<c>`` bool, ``value_<c> < 0``; null where outside;
+- ``inside_<c>`` bool, whether the state lay inside the table's closed grid box (NaN states are not).
+
+Rows are sorted by ``log_id, frame, ego_id, other_id``. Modules, one job each:
+
+- :mod:`~loganalytics.score.columns`  column names, row key, format name and metadata key;
+- :mod:`~loganalytics.score.kernel`   agent rows of whole frames -> pair states -> score columns;
+- :mod:`~loganalytics.score.chunks`   a log cut into windows of whole frames;
+- :mod:`~loganalytics.score.ego`      the per-ego minimum over contenders;
+- :mod:`~loganalytics.score.run`      the run loop: logs -> chunks -> scored rows or a parquet file;
+- :mod:`~loganalytics.score.writer`   the parallel parquet writer (one row group per chunk);
+- :mod:`~loganalytics.score.resume`   ``--resume``: rows reused from an existing scored file;
+- :mod:`~loganalytics.score.reader`   reading scored files, verified.
+"""
+
+from loganalytics.score.chunks import (DEFAULT_CHUNK_FRAMES, DEFAULT_MAX_CANDIDATES, Chunk, chunk_rows,
+                                       order_for_chunks, plan_chunks)
+from loganalytics.score.columns import (KEY_COLUMNS, METADATA_KEY, SCORED_FORMAT, SCORED_FORMAT_VERSION,
+                                        STATE_COLUMNS, inside_column, scored_suffixes, suffix, unsafe_column,
+                                        value_column)
+from loganalytics.score.ego import ego_safety
+from loganalytics.score.kernel import (_with_scores, as_table_set, empty_scored, is_key_sorted, joint_states,
+                                       lane_adjacency, pair_window, score_chunk, score_pairs)
+from loganalytics.score.reader import check_tables_match, iter_scored_groups, read_scored, read_scored_metadata
+from loganalytics.score.resume import PreviousScores
+from loganalytics.score.run import (Progress, content_sha256, import_log_file, iter_scored, log_record,
+                                    score_frame, score_logs, scored_metadata, select_tables, table_record,
+                                    write_scored, write_stream)
+from loganalytics.score.writer import (EncodedChunk, _ChunkWriter, _encoder_pool, chunk_key, encode_chunk,
+                                       parquet_options, save_scored)
+
+__all__ = [
+    "Chunk", "EncodedChunk", "chunk_key", "encode_chunk", "DEFAULT_CHUNK_FRAMES", "KEY_COLUMNS", "METADATA_KEY", "PreviousScores", "SCORED_FORMAT", "SCORED_FORMAT_VERSION",
+    "STATE_COLUMNS", "check_tables_match", "chunk_rows", "content_sha256", "ego_safety", "inside_column",
+    "empty_scored", "import_log_file", "is_key_sorted", "iter_scored", "iter_scored_groups", "lane_adjacency", "joint_states", "order_for_chunks", "pair_window", "plan_chunks", "read_scored",
+    "read_scored_metadata", "save_scored", "score_chunk", "score_frame", "score_logs", "score_pairs", "scored_metadata",
+    "scored_suffixes", "select_tables", "suffix", "unsafe_column", "value_column", "write_scored",
+]

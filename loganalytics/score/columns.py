@@ -1,0 +1,38 @@
+"""The scored file's layout: column names, the row key, the format name and metadata key.
+
+Per concept ``c`` (column suffix ``c`` with ``-`` spelled ``_``, e.g. ``wc_hj``) a scored frame
+has ``value_<c>``, ``unsafe_<c>`` and ``inside_<c>``; rows are sorted by :data:`KEY_COLUMNS`.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable
+
+SCORED_FORMAT = "loganalytics.scored"
+SCORED_FORMAT_VERSION = 1
+METADATA_KEY = b"loganalytics"
+
+STATE_COLUMNS = ("dx", "dy", "theta_a", "v_a", "theta_b", "v_b")
+KEY_COLUMNS = ("log_id", "frame", "ego_id", "other_id")
+
+
+def suffix(concept: str) -> str:
+    """Column suffix of a concept: ``"wc-hj" -> "wc_hj"``."""
+    return concept.replace("-", "_")
+
+
+def value_column(concept: str) -> str:
+    return f"value_{suffix(concept)}"
+
+
+def unsafe_column(concept: str) -> str:
+    return f"unsafe_{suffix(concept)}"
+
+
+def inside_column(concept: str) -> str:
+    return f"inside_{suffix(concept)}"
+
+
+def scored_suffixes(columns: Iterable[str]) -> list[str]:
+    """Concept suffixes present in a scored frame's columns, in column order."""
+    return [c[len("value_"):] for c in columns if c.startswith("value_")]

@@ -1,0 +1,172 @@
+"""The scored parquet writer: chunks encoded in parallel, appended as row groups, put in key order.
+
+Each scored chunk becomes one row group. Chunks are encoded on their own (:func:`encode_chunk`,
+on a thread or a dask worker) and concatenated as bytes (:mod:`loganalytics.parquet_concat`),
+so encoding overlaps scoring and runs on every core.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import io
+import json
+import os
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+import polars as pl
+
+from loganalytics.atomic import atomic_path
+from loganalytics.score.columns import KEY_COLUMNS, METADATA_KEY
+
+
+@dataclasses.dataclass(frozen=True)
+class EncodedChunk:
+    """A scored chunk already encoded as a one-row-group parquet file (:func:`encode_chunk`), as
+    dask workers return it: ``key`` is ``(log_id, first frame)``, ``ego_safety`` the encoded
+    :func:`ego_safety` of the chunk when it was asked for."""
+
+    key: tuple[str, int]
+    n_rows: int
+    scored: bytes
+    ego_safety: bytes | None = None
+
+    def frame(self) -> pl.DataFrame:
+        import pyarrow.parquet as pq
+
+        return pl.from_arrow(pq.read_table(io.BytesIO(self.scored)).replace_schema_metadata(None))
+
+
+def chunk_key(chunk: pl.DataFrame) -> tuple[str, int]:
+    """``(log_id, first frame)`` of a non-empty scored chunk: the order of row groups in a scored file."""
+    return str(chunk["log_id"][0]), int(chunk["frame"][0])
+
+
+def encode_chunk(chunk: pl.DataFrame) -> bytes:
+    """A scored (or ego-safety) chunk as a standalone parquet file of one row group, with the
+    scored files' writer options; :class:`_ChunkWriter` concatenates such parts."""
+    from loganalytics.parquet_concat import encode
+
+    table = chunk.to_arrow()
+    return encode(table, **parquet_options(table.schema))
+
+
+@contextlib.contextmanager
+def _encoder_pool():
+    """Threads that encode chunks (pyarrow releases the GIL): one per core, at most 4."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    with ThreadPoolExecutor(max_workers=max(1, min(4, os.cpu_count() or 1)),
+                            thread_name_prefix="loganalytics-encode") as pool:
+        yield pool
+
+
+def save_scored(scored: pl.DataFrame, meta: Mapping[str, Any], out: str | os.PathLike,
+                chunk_rows: int = 1 << 20) -> Path:
+    """Write an in-memory scored frame (sorted by key) and its metadata atomically, as :func:`write_scored` does."""
+    out = Path(out)
+    with _encoder_pool() as pool, atomic_path(out) as tmp:
+        writer = _ChunkWriter(tmp, pool)
+        try:
+            for start in range(0, scored.height, chunk_rows):
+                writer.write(scored.slice(start, chunk_rows))
+            writer.finish(meta, scored.head(0))
+        except BaseException:
+            writer.abort()
+            raise
+    return out
+
+
+def parquet_options(schema) -> dict[str, Any]:
+    """Writer options of scored files: zstd, page CRCs, dictionaries only for the string columns,
+    statistics only for the key and value columns.
+
+    Dictionary-encoding float columns is wasted work (every value differs): leaving it out
+    writes about 30% faster and slightly smaller. Statistics serve row-group skipping (by log,
+    frame, agent, or ``value_<c> < 0`` for the unsafe moments); computing them for the state and
+    lane columns too cost about 10% of the encoding time.
+    """
+    import pyarrow as pa
+
+    strings = [f.name for f in schema if pa.types.is_string(f.type) or pa.types.is_large_string(f.type)
+               or pa.types.is_string_view(f.type) or pa.types.is_dictionary(f.type)]
+    stats = [f.name for f in schema if f.name in KEY_COLUMNS or f.name == "t" or f.name.startswith(("value_", "min_value_"))]
+    return {"compression": "zstd", "write_page_checksum": True, "use_dictionary": strings,
+            "write_statistics": stats or False}
+
+
+class _ChunkWriter:
+    """One parquet file of sorted chunks, one row group each, written as concatenated parts.
+
+    Each chunk is encoded on its own (:func:`encode_chunk`, on a thread of ``pool``, or on a
+    dask worker) and the parts are appended in arrival order, so encoding overlaps scoring and
+    runs on every core. Parts that did not arrive in key order are moved into key order by
+    :meth:`finish` (byte copies, no re-encoding), so the file does not depend on the order of
+    the inputs or of the workers.
+    """
+
+    MAX_PENDING = 4  # chunks encoding at once (memory: their rows and parts)
+
+    def __init__(self, path: Path, pool=None):
+        from loganalytics.parquet_concat import Concatenator
+
+        self.path, self._pool = Path(path), pool
+        self._fh = open(self.path, "wb")
+        self._cat = Concatenator(self._fh)
+        self._pending: list[tuple[tuple[str, int], Any]] = []  # (key, future or bytes), arrival order
+        self._keys: list[tuple[str, int]] = []
+
+    def write(self, chunk: pl.DataFrame) -> None:
+        if chunk.height == 0:
+            return
+        job = self._pool.submit(encode_chunk, chunk) if self._pool is not None else encode_chunk(chunk)
+        self._pending.append((chunk_key(chunk), job))
+        self._drain(self.MAX_PENDING)
+
+    def write_encoded(self, key: tuple[str, int], part: bytes) -> None:
+        self._pending.append((key, part))
+        self._drain(self.MAX_PENDING)
+
+    def _drain(self, keep: int) -> None:
+        """Append finished parts in order; wait while more than ``keep`` are pending."""
+        while self._pending:
+            key, job = self._pending[0]
+            if not isinstance(job, bytes):
+                if len(self._pending) <= keep and not job.done():
+                    return
+                job = job.result()
+            self._cat.append(job)
+            self._keys.append(key)
+            self._pending.pop(0)
+
+    def finish(self, meta: Mapping[str, Any], empty: pl.DataFrame) -> None:
+        self._drain(0)
+        if not self._keys:
+            self._cat.append(encode_chunk(empty))
+        raw = {METADATA_KEY: json.dumps(meta, sort_keys=True).encode("utf-8")}
+        if self._keys == sorted(self._keys):
+            self._cat.finish(raw)
+            self._fh.close()
+            return
+        self._fh.close()
+        self._rewrite_in_key_order(raw)
+
+    def _rewrite_in_key_order(self, raw: Mapping[bytes, bytes]) -> None:
+        from loganalytics.parquet_concat import Concatenator
+
+        layout = self._cat.layout
+        order = sorted(range(len(self._keys)), key=self._keys.__getitem__)
+        with atomic_path(self.path) as tmp, open(self.path, "rb") as source, open(tmp, "wb") as fh:
+            cat = Concatenator(fh)
+            cat.copy_parts(source, [layout[i] for i in order])
+            cat.finish(raw)
+
+    def abort(self) -> None:
+        for _, job in self._pending:
+            if not isinstance(job, bytes):
+                job.cancel()
+        self._pending.clear()
+        with contextlib.suppress(Exception):
+            self._fh.close()
