@@ -7,7 +7,7 @@ the same log with one concept, then the stages in-process to show where the time
 chunk planning, the numba pair join, the pair columns, one fused lookup of all concepts (and, as
 its baseline, one ValueTable.lookup pass per concept on the same states), and parquet encoding of the chunks (on one thread; the CLI encodes on every core).
 
-``--part dask``: 4 logs scored through :func:`loganalytics.distributed.score_distributed` on a
+``--part dask``: 4 logs scored through :func:`loganalytics.score.distributed.score_distributed` on a
 local cluster of 1, then 2, single-threaded worker processes (cluster start-up is timed apart),
 and the outputs checked byte for byte against a local ``write_scored`` of the same logs.
 
@@ -47,6 +47,7 @@ def throughput(args, tmp: Path, tables_dir: Path) -> tuple[list[dict], dict]:
     import numpy as np
 
     from loganalytics import io, pairs, score
+    from loganalytics.score import kernel
 
     rows = args.rows or (60_000 if args.quick else 1_000_000)
     raw = _data.ngsim_raw(tmp / "ngsim_raw.txt", rows, seed=args.seed)
@@ -98,7 +99,7 @@ def throughput(args, tmp: Path, tables_dir: Path) -> tuple[list[dict], dict]:
     separate_s = sw.wall_s
     del row_states
     with _common.Stopwatch() as sw:
-        scored = [score._with_scores(f, tables, b.states) for f, b in zip(frames, blocks)]
+        scored = [f.with_columns(kernel.pair_columns(f, b.states, tables)) for f, b in zip(frames, blocks)]
     stages["lookup + score columns"] = sw.record()
     with _common.Stopwatch() as sw:
         encoded = sum(len(score.encode_chunk(c)) for c in scored)
@@ -140,7 +141,8 @@ def _cpu_seconds() -> float:
 
 
 def dask_comparison(args, tmp: Path, tables_dir: Path) -> tuple[list[dict], dict]:
-    from loganalytics import distributed, score
+    from loganalytics import score
+    from loganalytics.score import distributed
 
     n_logs = args.logs
     rows = args.rows_per_log or (15_000 if args.quick else 250_000)

@@ -38,7 +38,8 @@ def percentile_table(scored: pl.DataFrame | pl.LazyFrame, concepts: Sequence[str
     rows = []
     for c in concepts:
         v = pl.col(value_column(c)).cast(pl.Float64).drop_nulls()
-        stats = [v.mean().alias("mean"), *(v.quantile(q / 100, interpolation="linear").alias(f"p{q}") for q in PERCENTILES),
+        stats = [v.mean().alias("mean"),
+                 *(v.quantile(q / 100, interpolation="linear").alias(f"p{q}") for q in PERCENTILES),
                  v.len().cast(pl.Int64).alias("n")]
         rows.append(lazy.select(stats).collect().with_columns(pl.lit(c).alias("concept")))
     schema = {"concept": pl.String, **{k: pl.Float64 for k in PERCENTILE_COLUMNS[1:-1]}, "n": pl.Int64}
@@ -61,7 +62,8 @@ def percentiles_markdown(table: pl.DataFrame, labels: Mapping[str, str] | None =
     return "\n".join(lines) + "\n"
 
 
-def log_confusion(scored: pl.DataFrame | pl.LazyFrame, concepts: Sequence[str], reference: str = "wc-hj") -> pl.DataFrame:
+def log_confusion(scored: pl.DataFrame | pl.LazyFrame, concepts: Sequence[str],
+                  reference: str = "wc-hj") -> pl.DataFrame:
     """Table II's form over the log's pair states (percent), the reference concept first.
 
     Counted over the pair states inside both the reference's and the concept's grid
@@ -137,27 +139,24 @@ def write_report(scored_path: str | os.PathLike, out_dir: str | os.PathLike, tab
     made with (checksums are compared). ``png`` also exports each dashboard panel as a PNG when
     kaleido and a Chromium are available; otherwise ``notify`` gets a one-line reason.
     """
-    import pyarrow.parquet as pq
-
-    from loganalytics import score, tables as tables_mod
+    from loganalytics import tables as tables_mod
     from loganalytics.atomic import atomic_dir
+    from loganalytics.score import ScoredFile
     from loganalytics.viz import dashboard as dash
 
-    scored_path = Path(scored_path)
-    meta = score.read_scored_metadata(scored_path)
+    scored_file = ScoredFile(scored_path)
+    meta, concepts = scored_file.meta, scored_file.concepts
     definition = dash.load_definition(dashboard)
-    concepts = list(meta["concepts"])
     if reference not in concepts:
-        raise InputError(scored_path, f"was not scored with the reference concept {reference!r} (has "
-                                      f"{', '.join(concepts)}); re-score with it to compare against it")
+        raise InputError(scored_file.path, f"was not scored with the reference concept {reference!r} (has "
+                                           f"{', '.join(concepts)}); re-score with it to compare against it")
     directory = resolve_tables_dir(meta, tables_dir)
     tables = tables_mod.load_dir(directory)
-    score.check_tables_match(scored_path, meta, tables, directory)
+    scored_file.check_tables(tables, directory)
     tables = {c: tables[c] for c in concepts}
-    available = pq.read_schema(scored_path).names
-    columns = report_columns(meta, available)
-    groups = list(score.iter_scored_groups(scored_path, columns=columns))  # verified, one group converted at a time
-    frame = pl.concat(groups, how="vertical", rechunk=False) if groups else score.read_scored(scored_path, columns)[0]
+    columns = report_columns(meta, scored_file.columns)
+    groups = list(scored_file.row_groups(columns))  # one group converted at a time
+    frame = pl.concat(groups, how="vertical", rechunk=False) if groups else scored_file.read(columns)
     del groups
 
     percentiles = percentile_table(frame, concepts)

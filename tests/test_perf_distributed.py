@@ -11,8 +11,9 @@ import polars as pl
 import pytest
 from polars.testing import assert_frame_equal
 
-from loganalytics import distributed, score, tables
+from loganalytics import score, tables
 from loganalytics.errors import InputError
+from loganalytics.score import distributed
 from loganalytics.spec import ConceptSpec
 
 REPO = Path(__file__).resolve().parents[1]  # the repo's own copies of the real excerpts (see their PROVENANCE)

@@ -11,7 +11,8 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
 
-from loganalytics import parquet_concat, score
+from loganalytics import parquet_concat
+from loganalytics.score import writer as score_writer
 
 
 def _table(seed: int, n: int = 5_000) -> pa.Table:
@@ -28,7 +29,7 @@ def _table(seed: int, n: int = 5_000) -> pa.Table:
 
 
 def _options(table: pa.Table) -> dict:
-    return score.parquet_options(table.schema)
+    return score_writer.parquet_options(table.schema)
 
 
 def _footer(data: bytes) -> bytes:
@@ -98,11 +99,11 @@ def _scored_chunks() -> list[pl.DataFrame]:
 
 def test_chunk_writer_puts_out_of_order_parts_in_key_order_with_the_same_bytes(tmp_path):
     chunks = _scored_chunks()
-    ordered = sorted(chunks, key=score.chunk_key)
+    ordered = sorted(chunks, key=score_writer.chunk_key)
     files = {}
     for name, sequence in (("shuffled", chunks), ("ordered", ordered)):
-        with score._encoder_pool() as pool:
-            writer = score._ChunkWriter(tmp_path / f"{name}.parquet", pool)
+        with score_writer.encoder_pool() as pool:
+            writer = score_writer.ChunkWriter(tmp_path / f"{name}.parquet", pool)
             for chunk in sequence:
                 writer.write(chunk)
             writer.finish({"kind": "test"}, chunks[0].head(0))
@@ -114,7 +115,7 @@ def test_chunk_writer_puts_out_of_order_parts_in_key_order_with_the_same_bytes(t
 
 def test_chunk_writer_with_no_chunks_writes_the_empty_schema(tmp_path):
     empty = _scored_chunks()[0].head(0)
-    writer = score._ChunkWriter(tmp_path / "empty.parquet")
+    writer = score_writer.ChunkWriter(tmp_path / "empty.parquet")
     writer.finish({"kind": "test"}, empty)
     got = pl.read_parquet(tmp_path / "empty.parquet")
     assert got.height == 0 and got.schema == empty.schema

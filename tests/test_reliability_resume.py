@@ -34,13 +34,13 @@ def _imports(monkeypatch) -> list[str]:
     from loganalytics.score import run
 
     calls: list[str] = []
-    real = run.import_log_file
+    real = run.prepare_log
 
-    def counting(path, fmt):
+    def counting(path, *args):
         calls.append(path.name)
-        return real(path, fmt)
+        return real(path, *args)
 
-    monkeypatch.setattr(run, "import_log_file", counting)
+    monkeypatch.setattr(run, "prepare_log", counting)
     return calls
 
 

@@ -200,24 +200,17 @@ def test_flipped_byte_in_a_data_page_is_detected(scored_file, tmp_path):
 
 
 def test_tables_other_than_the_scored_ones_are_refused(scored_file, tmp_path):
-    meta = score.read_scored_metadata(scored_file)
+    scored = score.ScoredFile(scored_file)
     other = {c: l_table(c, 1.0) for c in CONCEPTS}
     with pytest.raises(InputError, match="not the one"):
-        score.check_tables_match(scored_file, meta, other, tmp_path)
+        scored.check_tables(other, tmp_path)
     with pytest.raises(InputError, match="has no table"):
-        score.check_tables_match(scored_file, meta, {"wc-hj": all_tables()["wc-hj"]}, tmp_path)
-    score.check_tables_match(scored_file, meta, all_tables(), tmp_path)  # the right ones pass
+        scored.check_tables({"wc-hj": all_tables()["wc-hj"]}, tmp_path)
+    scored.check_tables(all_tables(), tmp_path)  # the right ones pass
 
 
-def test_key_order_check_and_null_states():
-    frame = pl.DataFrame({"log_id": ["a", "a", "a", "b"], "frame": [1, 1, 2, 0], "ego_id": [1, 2, 1, 5],
-                          "other_id": [2, 1, 1, 1]})
-    assert score.is_key_sorted(frame)
-    assert not score.is_key_sorted(frame.reverse())
-    assert not score.is_key_sorted(pl.concat([frame, frame.tail(1)]))  # a repeated key is not strictly increasing
+def test_a_null_state_coordinate_is_outside_every_grid():
     pair_frame = _random_pairs(5, seed=3).with_columns(pl.Series("v_a", [1.0, None, 3.0, 4.0, 5.0]))
-    states = score.joint_states(pair_frame)
-    assert states.flags.c_contiguous and states.shape == (5, 6) and np.isnan(states[1, 3])
     scored = score.score_pairs(pair_frame, {"wc-hj": l_table()})
     assert scored["inside_wc_hj"][1] is False and scored["value_wc_hj"][1] is None
 

@@ -80,7 +80,7 @@ def register(app: typer.Typer) -> None:
         if cluster is not None:  # see docs/perf.md
             if resume:
                 raise InputError(None, "--resume is not available with --cluster yet; score locally to resume")
-            from loganalytics import distributed
+            from loganalytics.score import distributed
 
             write = partial(distributed.write_scored, cluster=cluster)
         with bar:

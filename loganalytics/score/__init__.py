@@ -11,36 +11,70 @@ frame's columns (:func:`loganalytics.pairs.extract_pairs`) and, for every concep
 
 Rows are sorted by ``log_id, frame, ego_id, other_id``. Modules, one job each:
 
-- :mod:`~loganalytics.score.columns`  column names, row key, format name and metadata key;
-- :mod:`~loganalytics.score.kernel`   agent rows of whole frames -> pair states -> score columns;
-- :mod:`~loganalytics.score.chunks`   a log cut into windows of whole frames;
-- :mod:`~loganalytics.score.ego`      the per-ego minimum over contenders;
-- :mod:`~loganalytics.score.run`      the run loop: logs -> chunks -> scored rows or a parquet file;
-- :mod:`~loganalytics.score.writer`   the parallel parquet writer (one row group per chunk);
-- :mod:`~loganalytics.score.resume`   ``--resume``: rows reused from an existing scored file;
-- :mod:`~loganalytics.score.reader`   reading scored files, verified.
+- :mod:`~loganalytics.score.columns`      column names, row key, format name and metadata key;
+- :mod:`~loganalytics.score.kernel`       agent rows of whole frames -> pair states -> per-pair columns;
+- :mod:`~loganalytics.score.chunks`       a log cut into windows of whole frames;
+- :mod:`~loganalytics.score.prepare`      one input file imported, recorded and planned;
+- :mod:`~loganalytics.score.ego`          the per-ego minimum over contenders;
+- :mod:`~loganalytics.score.run`          the run loop: logs -> chunks -> a scored frame or parquet file;
+- :mod:`~loganalytics.score.writer`       the parallel parquet writer (one row group per chunk);
+- :mod:`~loganalytics.score.resume`       ``--resume``: rows reused from an existing scored file;
+- :mod:`~loganalytics.score.reader`       :class:`ScoredFile`, reading scored files, verified;
+- :mod:`~loganalytics.score.distributed`  the run loop on a dask cluster (imported on use).
+
+The names below are the package's interface; the modules' other names are internal.
 """
 
-from loganalytics.score.chunks import (DEFAULT_CHUNK_FRAMES, DEFAULT_MAX_CANDIDATES, Chunk, chunk_rows,
-                                       order_for_chunks, plan_chunks)
-from loganalytics.score.columns import (KEY_COLUMNS, METADATA_KEY, SCORED_FORMAT, SCORED_FORMAT_VERSION,
-                                        STATE_COLUMNS, inside_column, scored_suffixes, suffix, unsafe_column,
-                                        value_column)
+from loganalytics.score.chunks import (
+                                        DEFAULT_CHUNK_FRAMES,
+                                        Chunk,
+                                        chunk_rows,
+                                        order_for_chunks,
+                                        plan_chunks,
+)
+from loganalytics.score.columns import (
+                                        KEY_COLUMNS,
+                                        METADATA_KEY,
+                                        SCORED_FORMAT,
+                                        SCORED_FORMAT_VERSION,
+                                        STATE_COLUMNS,
+                                        inside_column,
+                                        scored_suffixes,
+                                        suffix,
+                                        unsafe_column,
+                                        value_column,
+)
 from loganalytics.score.ego import ego_safety
-from loganalytics.score.kernel import (_with_scores, as_table_set, empty_scored, is_key_sorted, joint_states,
-                                       lane_adjacency, pair_window, score_chunk, score_pairs)
-from loganalytics.score.reader import check_tables_match, iter_scored_groups, read_scored, read_scored_metadata
-from loganalytics.score.resume import PreviousScores
-from loganalytics.score.run import (Progress, content_sha256, import_log_file, iter_scored, log_record,
-                                    score_frame, score_logs, scored_metadata, select_tables, table_record,
-                                    write_scored, write_stream)
-from loganalytics.score.writer import (EncodedChunk, _ChunkWriter, _encoder_pool, chunk_key, encode_chunk,
-                                       parquet_options, save_scored)
+from loganalytics.score.kernel import (
+                                        empty_scored,
+                                        lane_adjacency,
+                                        pair_window,
+                                        score_chunk,
+                                        score_pairs,
+)
+from loganalytics.score.prepare import PreparedLog, content_sha256, prepare_log
+from loganalytics.score.reader import (
+                                        ScoredFile,
+                                        iter_scored_groups,
+                                        read_scored,
+                                        read_scored_metadata,
+)
+from loganalytics.score.run import (
+                                        Progress,
+                                        iter_scored,
+                                        score_frame,
+                                        score_logs,
+                                        scored_metadata,
+                                        select_tables,
+                                        write_scored,
+)
+from loganalytics.score.writer import EncodedChunk, encode_chunk, save_scored
 
 __all__ = [
-    "Chunk", "EncodedChunk", "chunk_key", "encode_chunk", "DEFAULT_CHUNK_FRAMES", "KEY_COLUMNS", "METADATA_KEY", "PreviousScores", "SCORED_FORMAT", "SCORED_FORMAT_VERSION",
-    "STATE_COLUMNS", "check_tables_match", "chunk_rows", "content_sha256", "ego_safety", "inside_column",
-    "empty_scored", "import_log_file", "is_key_sorted", "iter_scored", "iter_scored_groups", "lane_adjacency", "joint_states", "order_for_chunks", "pair_window", "plan_chunks", "read_scored",
-    "read_scored_metadata", "save_scored", "score_chunk", "score_frame", "score_logs", "score_pairs", "scored_metadata",
-    "scored_suffixes", "select_tables", "suffix", "unsafe_column", "value_column", "write_scored",
+    "DEFAULT_CHUNK_FRAMES", "KEY_COLUMNS", "METADATA_KEY", "SCORED_FORMAT", "SCORED_FORMAT_VERSION", "STATE_COLUMNS",
+    "Chunk", "EncodedChunk", "PreparedLog", "Progress", "ScoredFile",
+    "chunk_rows", "content_sha256", "ego_safety", "empty_scored", "encode_chunk", "inside_column", "iter_scored",
+    "iter_scored_groups", "lane_adjacency", "order_for_chunks", "pair_window", "plan_chunks", "prepare_log",
+    "read_scored", "read_scored_metadata", "save_scored", "score_chunk", "score_frame", "score_logs", "score_pairs",
+    "scored_metadata", "scored_suffixes", "select_tables", "suffix", "unsafe_column", "value_column", "write_scored",
 ]

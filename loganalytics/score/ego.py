@@ -38,6 +38,7 @@ def ego_safety(scored: pl.DataFrame | pl.LazyFrame) -> pl.DataFrame | pl.LazyFra
         .agg(aggs)
         .with_columns(post)
         .select(["log_id", "frame", "t", "ego_id", "n_contenders",
-                 *[f"{k}_{s}" for s in suffixes for k in ("min_value", "worst_other", "unsafe", "n_unsafe", "n_inside")]])
+                 *[f"{k}_{s}" for s in suffixes
+                   for k in ("min_value", "worst_other", "unsafe", "n_unsafe", "n_inside")]])
     )
     return out.collect() if isinstance(scored, pl.DataFrame) else out

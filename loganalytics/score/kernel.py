@@ -1,8 +1,11 @@
 """The scoring kernel: agent rows of whole frames -> pair states -> per-pair score columns.
 
 :func:`score_chunk` is a pure function ``(agent rows of one chunk, tables, window) -> scored
-rows`` that any worker can run; the score columns of a pair block come from one fused
-:meth:`loganalytics.tables.TableSet.lookup` over all tables.
+rows`` that any worker can run: the band join of :func:`loganalytics.pairs.pair_blocks` makes
+the pairs, and :func:`pair_columns` adds the columns computed per pair. Everything else (the
+run loop, the writer, resume, the cluster) moves those rows without looking inside them, so a
+new per-pair measure is one function called from :func:`pair_columns` (and, if it needs more
+of an agent's state than :data:`AGENT_COLUMNS`, a column added there).
 """
 
 from __future__ import annotations
@@ -13,10 +16,14 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 import polars as pl
 
+from loganalytics import pairs as pairs_mod
 from loganalytics.score.columns import STATE_COLUMNS, inside_column, unsafe_column, value_column
 
 if TYPE_CHECKING:  # pragma: no cover
     from loganalytics.tables import TableSet, ValueTable
+
+#: The agent-frame columns the kernel reads (the run loop keeps only these of an imported log).
+AGENT_COLUMNS = pairs_mod.INPUT_COLUMNS
 
 
 def pair_window(tables: Mapping[str, "ValueTable"]) -> tuple[tuple[float, float], tuple[float, float]]:
@@ -26,11 +33,6 @@ def pair_window(tables: Mapping[str, "ValueTable"]) -> tuple[tuple[float, float]
     lo = np.min([t.lo[:2] for t in tables.values()], axis=0)
     hi = np.max([t.hi[:2] for t in tables.values()], axis=0)
     return (float(lo[0]), float(hi[0])), (float(lo[1]), float(hi[1]))
-
-
-def joint_states(pairs: pl.DataFrame) -> np.ndarray:
-    """(N, 6) C-contiguous float64 joint states ``(dx, dy, theta_a, v_a, theta_b, v_b)``; nulls -> NaN."""
-    return np.ascontiguousarray(_state_rows(pairs).T)
 
 
 def _state_rows(pairs: pl.DataFrame) -> np.ndarray:
@@ -49,19 +51,30 @@ def as_table_set(tables: Mapping[str, "ValueTable"]) -> "TableSet":
 
 
 def score_pairs(pairs: pl.DataFrame, tables: Mapping[str, "ValueTable"]) -> pl.DataFrame:
-    """Add ``value_/unsafe_/inside_<c>`` for every table to a pair frame (one fused lookup for all tables).
+    """``pairs`` (a pair frame, :data:`loganalytics.pairs.PAIR_COLUMNS`) with :func:`pair_columns` added.
 
-    The row order is kept. ``value`` is float32 and null where the state is outside the grid;
-    ``unsafe`` is ``value < 0`` and null there too; ``inside`` is never null.
+    The row order is kept.
     """
-    return _with_scores(pairs, as_table_set(tables), _state_rows(pairs))
+    return pairs.with_columns(pair_columns(pairs, _state_rows(pairs), as_table_set(tables)))
 
 
-def _with_scores(pairs: pl.DataFrame, tables: "TableSet", states: np.ndarray) -> pl.DataFrame:
-    """``pairs`` plus the score columns of ``states`` (6, N), the pairs' joint states.
+def pair_columns(pairs: pl.DataFrame, states: np.ndarray, tables: "TableSet") -> list[pl.Series]:
+    """Every column the scorer adds to a block of pairs, each of ``pairs.height`` rows.
 
-    ``value`` and ``unsafe`` are built as Arrow arrays over the lookup's own buffers with the
-    inside flags as their validity bitmap: nulls outside the grid without another pass.
+    ``pairs``: the block's pair frame; ``states``: its (6, N) float64 joint states
+    (:data:`~loganalytics.score.columns.STATE_COLUMNS` as rows, NaN where unknown). This is the
+    one place where per-pair columns are computed; today the concepts' scores.
+    """
+    return concept_columns(states, tables)
+
+
+def concept_columns(states: np.ndarray, tables: "TableSet") -> list[pl.Series]:
+    """``value_/unsafe_/inside_<c>`` for every table of ``tables``, from one fused lookup of ``states`` (6, N).
+
+    ``value`` is float32 and null where the state is outside the grid; ``unsafe`` is
+    ``value < 0`` and null there too; ``inside`` is never null. ``value`` and ``unsafe`` are
+    Arrow arrays over the lookup's own buffers with the inside flags as their validity bitmap:
+    nulls outside the grid without another pass.
     """
     import pyarrow as pa
 
@@ -79,7 +92,13 @@ def _with_scores(pairs: pl.DataFrame, tables: "TableSet", states: np.ndarray) ->
             masked(pa.bool_(), len(ins), unsafe_bits, valid).alias(unsafe_column(concept)),
             pl.Series(inside_column(concept), ins, dtype=pl.Boolean),
         ]
-    return pairs.with_columns(new)
+    return new
+
+
+def score_block(block: "pairs_mod.PairBlock", tables: "TableSet") -> pl.DataFrame:
+    """The scored rows of one pair block: its pair frame plus :func:`pair_columns`."""
+    pairs = block.frame()
+    return pairs.with_columns(pair_columns(pairs, block.states, tables))
 
 
 def lane_adjacency(import_meta: Mapping[str, Any] | None) -> dict[str, str] | None:
@@ -110,27 +129,14 @@ def score_chunk(frame_chunk: pl.DataFrame, tables: Mapping[str, "ValueTable"], w
     Pure: the result depends only on the arguments, so chunks can run on any worker and in any
     order; concatenating the chunks of a log in frame order gives the log's scored frame.
     """
-    from loganalytics import pairs as pairs_mod
-
     tables = as_table_set(tables)
     if window is None:
         window = pair_window(tables)
-    parts = [_with_scores(block.frame(), tables, block.states)
+    parts = [score_block(block, tables)
              for block in pairs_mod.pair_blocks(frame_chunk, window=window, adjacency=adjacency)]
     if not parts:
         return score_pairs(pairs_mod.empty_pairs(), tables)
     return parts[0] if len(parts) == 1 else pl.concat(parts, how="vertical")
-
-
-def is_key_sorted(frame: pl.DataFrame) -> bool:
-    """Whether rows are strictly increasing in ``(log_id, frame, ego_id, other_id)`` (one vectorized pass)."""
-    if frame.height < 2:
-        return True
-    d = [pl.col(c).diff() for c in ("frame", "ego_id", "other_id")]
-    same_log = pl.col("log_id") == pl.col("log_id").shift(1)
-    later_log = pl.col("log_id") > pl.col("log_id").shift(1)
-    step = later_log | (same_log & ((d[0] > 0) | ((d[0] == 0) & ((d[1] > 0) | ((d[1] == 0) & (d[2] > 0))))))
-    return bool(frame.select(step.slice(1).all()).item())
 
 
 def empty_scored(tables, window) -> pl.DataFrame:

@@ -1,21 +1,21 @@
 """The run loop: logs -> chunks -> scored rows, in memory or streamed into one parquet file.
 
-:func:`iter_scored` imports, chunks and scores each log in turn; :func:`write_scored` streams
-the chunks into one parquet file (one row group per chunk), so memory is bounded by one log's
-agent frame plus one chunk's pairs, not by the number of pair states.
+:func:`iter_scored` prepares, chunks and scores each log in turn (or reuses its rows from a
+previous file, :mod:`~loganalytics.score.resume`); :func:`write_scored` streams the chunks
+into one parquet file (one row group per chunk, :mod:`~loganalytics.score.writer`), so memory
+is bounded by one log's agent frame plus one chunk's pairs, not by the number of pair states.
+The same stream, produced on a dask cluster (:mod:`~loganalytics.score.distributed`), goes
+through :func:`write_stream` or :func:`collect_stream` to the same file or frame.
 """
 
 from __future__ import annotations
 
 import contextlib
-import hashlib
-import json
 import os
-from collections.abc import Callable, Iterator, Mapping, Sequence
+from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-import numpy as np
 import polars as pl
 
 from loganalytics.atomic import atomic_path
@@ -23,13 +23,16 @@ from loganalytics.errors import InputError
 from loganalytics.score.chunks import DEFAULT_CHUNK_FRAMES, chunk_rows, order_for_chunks, plan_chunks
 from loganalytics.score.columns import KEY_COLUMNS, SCORED_FORMAT, SCORED_FORMAT_VERSION, suffix
 from loganalytics.score.ego import ego_safety
-from loganalytics.score.kernel import empty_scored, lane_adjacency, pair_window, score_chunk
+from loganalytics.score.kernel import empty_scored, pair_window, score_chunk
+from loganalytics.score.prepare import LogIds, content_sha256, prepare_log
 from loganalytics.score.resume import PreviousScores
-from loganalytics.score.writer import EncodedChunk, _ChunkWriter, _encoder_pool, encode_chunk
+from loganalytics.score.writer import ChunkWriter, EncodedChunk, encode_chunk, encoder_pool
 
 if TYPE_CHECKING:  # pragma: no cover
     from loganalytics.tables import TableSet, ValueTable
 
+#: ``progress(event, info)``: events "log" (index, n_logs, path), "plan" (index, n_chunks, path),
+#: "reuse" (index, path, pairs) and "chunk" (index, chunk, pairs).
 Progress = Callable[[str, Mapping[str, Any]], None]
 
 
@@ -66,20 +69,6 @@ def select_tables(tables_dir: str | os.PathLike | None = None,
     return directory, tables_mod.TableSet({c: found[c] for c in dict.fromkeys(concepts)})
 
 
-def content_sha256(path: str | os.PathLike) -> str:
-    """``sha256:<hex>`` of a file's bytes, or of a directory's files (relative names and bytes, sorted)."""
-    path = Path(path)
-    digest = hashlib.sha256()
-    files = [path] if path.is_file() else sorted(p for p in path.rglob("*") if p.is_file())
-    for file in files:
-        if file is not path:
-            digest.update(str(file.relative_to(path)).encode("utf-8") + b"\0")
-        with open(file, "rb") as fh:
-            for block in iter(lambda: fh.read(1 << 20), b""):
-                digest.update(block)
-    return "sha256:" + digest.hexdigest()
-
-
 def table_record(table: "ValueTable") -> dict[str, Any]:
     """What the scored file records about a table: checksum and grid."""
     return {
@@ -90,36 +79,9 @@ def table_record(table: "ValueTable") -> dict[str, Any]:
     }
 
 
-def _jsonable(obj: Any) -> Any:
-    return json.loads(json.dumps(obj, default=lambda o: o.item() if isinstance(o, np.generic) else str(o)))
-
-
-def import_log_file(path: Path, fmt: str):
-    """:func:`loganalytics.io.import_log` of ``path``, with a missing file as an :class:`InputError`."""
-    from loganalytics import io
-
-    if not path.exists():
-        raise InputError(path, "no such file")
-    return io.import_log(path, format=fmt)
-
-
-def log_record(path: Path, imported, format: str, log_ids: Sequence[str], sha256: str | None = None) -> dict[str, Any]:
-    """What the scored file records about one input file (``pair_states`` is filled in while scoring)."""
-    meta = dict(imported.meta or {})
-    return {
-        "source": str(Path(path).resolve()),
-        "format": meta.get("format", meta.get("detected_format", format)),
-        "sha256": sha256 or content_sha256(path),
-        "log_ids": list(log_ids),
-        "agent_rows": int(imported.frame.height),
-        "pair_states": 0,
-        "import": _jsonable(meta),
-    }
-
-
 def iter_scored(paths: Sequence[str | os.PathLike], tables: Mapping[str, "ValueTable"], *, format: str = "auto",
                 chunk_frames: int = DEFAULT_CHUNK_FRAMES, window=None, progress: Progress | None = None,
-                previous: "PreviousScores | None" = None) -> Iterator[tuple[dict[str, Any], pl.DataFrame | None]]:
+                previous: PreviousScores | None = None) -> Iterator[tuple[dict[str, Any], pl.DataFrame | None]]:
     """Import, chunk and score each log in turn.
 
     Yields ``(log_record, scored_chunk)`` for every non-empty chunk and, once a log is done,
@@ -130,16 +92,7 @@ def iter_scored(paths: Sequence[str | os.PathLike], tables: Mapping[str, "ValueT
     """
     if window is None:
         window = pair_window(tables)
-    seen: dict[str, Path] = {}
-
-    from loganalytics import pairs as pairs_mod
-
-    def claim(path: Path, log_ids: Sequence[str]) -> None:
-        for lid in log_ids:
-            if lid in seen:
-                raise InputError(path, f"log_id {lid!r} is also in {seen[lid]}; score each log once")
-            seen[lid] = path
-
+    log_ids = LogIds()
     for index, raw in enumerate(paths):
         path = Path(raw)
         if progress:
@@ -152,26 +105,20 @@ def iter_scored(paths: Sequence[str | os.PathLike], tables: Mapping[str, "ValueT
             stored = previous.record(sha)
             if stored is not None:
                 record = {**stored, "source": str(path.resolve())}
-                claim(path, record["log_ids"])
+                log_ids.claim(path, record["log_ids"])
                 if progress:
                     progress("reuse", {"index": index, "path": str(path), "pairs": record["pair_states"]})
                 for chunk in previous.chunks(record["log_ids"]):
                     yield record, chunk
                 yield record, None
                 continue
-        imported = import_log_file(path, format)
-        frame = imported.frame
-        log_ids = sorted(str(x) for x in frame.get_column("log_id").unique().to_list()) if frame.height else []
-        claim(path, log_ids)
-        record = log_record(path, imported, format, log_ids, sha)
-        adjacency = lane_adjacency(imported.meta)
-        ordered = order_for_chunks(frame).select(pairs_mod.INPUT_COLUMNS)
-        del imported, frame  # only the sorted copy of the columns the pairs need stays in memory
-        plan = plan_chunks(ordered, chunk_frames)
+        log = prepare_log(path, format, chunk_frames, sha)
+        record = log.record
+        log_ids.claim(path, record["log_ids"])
         if progress:
-            progress("plan", {"index": index, "n_chunks": len(plan), "path": str(path)})
-        for chunk in plan:
-            scored = score_chunk(chunk_rows(ordered, chunk), tables, window, adjacency)
+            progress("plan", {"index": index, "n_chunks": len(log.plan), "path": str(path)})
+        for chunk in log.plan:
+            scored = score_chunk(log.rows(chunk), tables, window, log.adjacency)
             record["pair_states"] += scored.height
             if progress:
                 progress("chunk", {"index": index, "chunk": chunk, "pairs": scored.height})
@@ -209,13 +156,19 @@ def score_logs(paths: Sequence[str | os.PathLike], tables_dir: str | os.PathLike
     """Score logs in memory: ``(scored frame sorted by key, metadata)``. See :func:`write_scored` for files."""
     directory, tables = select_tables(tables_dir, concepts)
     window = pair_window(tables) if window is None else window
+    stream = iter_scored(paths, tables, format=format, chunk_frames=chunk_frames, window=window, progress=progress)
+    return collect_stream(stream, tables, window, directory)
+
+
+def collect_stream(stream: Iterable[tuple[dict[str, Any], "pl.DataFrame | EncodedChunk | None"]], tables, window,
+                   directory) -> tuple[pl.DataFrame, dict[str, Any]]:
+    """The scored frame (sorted by key) and metadata of a stream like :func:`iter_scored`'s."""
     parts, logs = [], []
-    for record, scored in iter_scored(paths, tables, format=format, chunk_frames=chunk_frames,
-                                      window=window, progress=progress):
+    for record, scored in stream:
         if scored is None:
             logs.append(record)
         else:
-            parts.append(scored)
+            parts.append(scored.frame() if isinstance(scored, EncodedChunk) else scored)
     if parts:
         frame = pl.concat(parts, how="vertical").sort(list(KEY_COLUMNS), maintain_order=True)
     else:
@@ -240,27 +193,24 @@ def write_scored(paths: Sequence[str | os.PathLike], out: str | os.PathLike, tab
     out = Path(out)
     directory, tables = select_tables(tables_dir, concepts)
     window = pair_window(tables) if window is None else window
-    with contextlib.ExitStack() as stack:
-        previous = None
-        if resume and out.exists():
-            previous = stack.enter_context(PreviousScores.open(out, tables, window, notify))
-        stream = iter_scored(paths, tables, format=format, chunk_frames=chunk_frames, window=window,
-                             progress=progress, previous=previous)
-        return write_stream(stream, out, tables, window, directory, per_ego=per_ego)
+    previous = PreviousScores.open(out, tables, window, notify) if resume and out.exists() else None
+    stream = iter_scored(paths, tables, format=format, chunk_frames=chunk_frames, window=window,
+                         progress=progress, previous=previous)
+    return write_stream(stream, out, tables, window, directory, per_ego=per_ego)
 
 
 def write_stream(stream, out: str | os.PathLike, tables, window, directory, *,
                  per_ego: str | os.PathLike | None = None) -> dict[str, Any]:
-    """Write a stream of ``(log record, None)`` / ``(None, scored chunk)`` items (as yielded by
-    :func:`iter_scored`, locally or from a cluster) into the scored parquet, atomically; returns
-    the metadata written. Chunks must arrive in key order per log (row groups are reordered by
-    key at the end)."""
+    """Write a stream of ``(log record, scored chunk)`` and, once per log, ``(log record, None)``
+    items (as yielded by :func:`iter_scored`, locally or from a cluster, where chunks may come
+    encoded) into the scored parquet, atomically; returns the metadata written. Chunks must
+    arrive in key order per log (row groups are reordered by key at the end)."""
     logs: list[dict[str, Any]] = []
     with contextlib.ExitStack() as stack:
-        pool = stack.enter_context(_encoder_pool())
-        writers = [_ChunkWriter(stack.enter_context(atomic_path(out)), pool)]
+        pool = stack.enter_context(encoder_pool())
+        writers = [ChunkWriter(stack.enter_context(atomic_path(out)), pool)]
         if per_ego is not None:
-            writers.append(_ChunkWriter(stack.enter_context(atomic_path(per_ego)), pool))
+            writers.append(ChunkWriter(stack.enter_context(atomic_path(per_ego)), pool))
         try:
             for record, scored in stream:
                 if scored is None:
@@ -268,7 +218,8 @@ def write_stream(stream, out: str | os.PathLike, tables, window, directory, *,
                 elif isinstance(scored, EncodedChunk):
                     writers[0].write_encoded(scored.key, scored.scored)
                     if per_ego is not None:
-                        writers[1].write_encoded(scored.key, scored.ego_safety or encode_chunk(ego_safety(scored.frame())))
+                        ego = scored.ego_safety or encode_chunk(ego_safety(scored.frame()))
+                        writers[1].write_encoded(scored.key, ego)
                 else:
                     writers[0].write(scored)
                     if per_ego is not None:

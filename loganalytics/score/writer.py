@@ -46,7 +46,7 @@ def chunk_key(chunk: pl.DataFrame) -> tuple[str, int]:
 
 def encode_chunk(chunk: pl.DataFrame) -> bytes:
     """A scored (or ego-safety) chunk as a standalone parquet file of one row group, with the
-    scored files' writer options; :class:`_ChunkWriter` concatenates such parts."""
+    scored files' writer options; :class:`ChunkWriter` concatenates such parts."""
     from loganalytics.parquet_concat import encode
 
     table = chunk.to_arrow()
@@ -54,7 +54,7 @@ def encode_chunk(chunk: pl.DataFrame) -> bytes:
 
 
 @contextlib.contextmanager
-def _encoder_pool():
+def encoder_pool():
     """Threads that encode chunks (pyarrow releases the GIL): one per core, at most 4."""
     from concurrent.futures import ThreadPoolExecutor
 
@@ -67,8 +67,8 @@ def save_scored(scored: pl.DataFrame, meta: Mapping[str, Any], out: str | os.Pat
                 chunk_rows: int = 1 << 20) -> Path:
     """Write an in-memory scored frame (sorted by key) and its metadata atomically, as :func:`write_scored` does."""
     out = Path(out)
-    with _encoder_pool() as pool, atomic_path(out) as tmp:
-        writer = _ChunkWriter(tmp, pool)
+    with encoder_pool() as pool, atomic_path(out) as tmp:
+        writer = ChunkWriter(tmp, pool)
         try:
             for start in range(0, scored.height, chunk_rows):
                 writer.write(scored.slice(start, chunk_rows))
@@ -92,12 +92,13 @@ def parquet_options(schema) -> dict[str, Any]:
 
     strings = [f.name for f in schema if pa.types.is_string(f.type) or pa.types.is_large_string(f.type)
                or pa.types.is_string_view(f.type) or pa.types.is_dictionary(f.type)]
-    stats = [f.name for f in schema if f.name in KEY_COLUMNS or f.name == "t" or f.name.startswith(("value_", "min_value_"))]
+    stats = [f.name for f in schema
+             if f.name in KEY_COLUMNS or f.name == "t" or f.name.startswith(("value_", "min_value_"))]
     return {"compression": "zstd", "write_page_checksum": True, "use_dictionary": strings,
             "write_statistics": stats or False}
 
 
-class _ChunkWriter:
+class ChunkWriter:
     """One parquet file of sorted chunks, one row group each, written as concatenated parts.
 
     Each chunk is encoded on its own (:func:`encode_chunk`, on a thread of ``pool``, or on a

@@ -5,9 +5,12 @@ any other address names the scheduler of an existing cluster (``tcp://host:port`
 receive only small task descriptions (a log path, a frame window, the tables directory and the
 tables' checksums): they read the log and load the tables themselves from the paths, check the
 checksums against the client's, score a chunk and encode it as the scored file's row group
-(:func:`loganalytics.score.encode_chunk`). The client only concatenates those parts, in plan
-order (:mod:`loganalytics.parquet_concat`), so the output is the same file, byte for byte, as a
-local run's, and the encoding, the most expensive step of writing, runs on the workers.
+(:func:`loganalytics.score.writer.encode_chunk`). The client only concatenates those parts, in
+plan order (:mod:`loganalytics.parquet_concat`), so the output is the same file, byte for byte,
+as a local run's, and the encoding, the most expensive step of writing, runs on the workers.
+Workers and the local loop share every step: :func:`~loganalytics.score.prepare.prepare_log`,
+:func:`~loganalytics.score.kernel.score_chunk`, and the stream consumers of
+:mod:`loganalytics.score.run`.
 """
 
 from __future__ import annotations
@@ -24,12 +27,16 @@ from typing import TYPE_CHECKING, Any
 
 from loganalytics import __version__
 from loganalytics.errors import InputError
+from loganalytics.score.chunks import DEFAULT_CHUNK_FRAMES, Chunk
+from loganalytics.score.ego import ego_safety
+from loganalytics.score.kernel import pair_window, score_chunk
+from loganalytics.score.prepare import LogIds, PreparedLog, prepare_log
+from loganalytics.score.run import collect_stream, select_tables, write_stream
+from loganalytics.score.writer import EncodedChunk, chunk_key, encode_chunk
 
 if TYPE_CHECKING:  # pragma: no cover
-    import polars as pl
     from distributed import Client
 
-    from loganalytics import score
     from loganalytics.tables import ValueTable
 
 _LOCAL = re.compile(r"^local(?::(\d+))?$")
@@ -133,29 +140,20 @@ def _remote_errors(fn):
 @functools.lru_cache(maxsize=4)
 def _worker_tables(tables_dir: str, concepts: tuple[str, ...], checksums: tuple[str, ...]) -> dict[str, "ValueTable"]:
     """Load (once per worker process) the tables the client chose, refusing any whose checksum differs."""
-    from loganalytics import score
-
-    _, tables = score.select_tables(tables_dir, list(concepts))
+    _, tables = select_tables(tables_dir, list(concepts))
     for concept, want in zip(concepts, checksums):
         got = tables[concept].checksum
         if got != want:
-            raise InputError(tables_dir, f"on worker {os.uname().nodename} (pid {os.getpid()}) the {concept!r} table has "
-                                         f"checksum {got[:19]}..., the client's has {want[:19]}...; every worker "
-                                         "needs the same tables directory")
+            raise InputError(tables_dir, f"on worker {os.uname().nodename} (pid {os.getpid()}) the {concept!r} "
+                                         f"table has checksum {got[:19]}..., the client's has {want[:19]}...; "
+                                         "every worker needs the same tables directory")
     return tables
 
 
 @_remote_errors
-def _import_task(path: str, fmt: str, chunk_frames: int) -> tuple["pl.DataFrame", dict[str, Any], list, Any]:
-    """Import one log on a worker: (frame in chunk order, the log's record, its chunk plan, its lane adjacency)."""
-    from loganalytics import pairs, score
-
-    imported = score.import_log_file(Path(path), fmt)
-    frame = imported.frame
-    log_ids = sorted(str(x) for x in frame.get_column("log_id").unique().to_list()) if frame.height else []
-    record = score.log_record(Path(path), imported, fmt, log_ids)
-    ordered = score.order_for_chunks(frame).select(pairs.INPUT_COLUMNS)
-    return ordered, record, score.plan_chunks(ordered, chunk_frames), score.lane_adjacency(imported.meta)
+def _import_task(path: str, fmt: str, chunk_frames: int) -> PreparedLog:
+    """Import one log on a worker (it stays in that worker's memory for the chunk tasks)."""
+    return prepare_log(path, fmt, chunk_frames)
 
 
 @_remote_errors
@@ -163,33 +161,29 @@ def _warm_task(tables_dir: str, concepts: tuple[str, ...], checksums: tuple[str,
     """Load the tables on this worker and score two agents once (numba kernels compiled or loaded from cache)."""
     import polars as pl
 
-    from loganalytics import score
-
     tables = _worker_tables(tables_dir, concepts, checksums)
     two = pl.DataFrame({"log_id": ["warm-up", "warm-up"], "agent_id": [1, 2], "frame": [0, 0], "t": [0.0, 0.0],
                         "x": [0.0, 5.0], "y": [0.0, 0.0], "heading": [0.0, 0.0], "speed": [10.0, 10.0],
                         "lane": [1, 1]})
-    score.encode_chunk(score.score_chunk(two, tables))
+    encode_chunk(score_chunk(two, tables))
     return {"pid": os.getpid(), "host": os.uname().nodename, "version": __version__}
 
 
-def _plan_of(prepared) -> tuple[dict[str, Any], list]:
+def _plan_of(log: PreparedLog) -> tuple[dict[str, Any], list[Chunk]]:
     """The small part of :func:`_import_task`'s result that travels to the client."""
-    return prepared[1], prepared[2]
+    return log.record, log.plan
 
 
 @_remote_errors
-def _score_task(prepared, chunk, tables_dir: str, concepts: tuple[str, ...], checksums: tuple[str, ...],
-                window, per_ego: bool) -> "score.EncodedChunk | int":
+def _score_task(log: PreparedLog, chunk: Chunk, tables_dir: str, concepts: tuple[str, ...],
+                checksums: tuple[str, ...], window, per_ego: bool) -> EncodedChunk | int:
     """Score and encode one chunk on a worker: its row group(s) as parquet bytes, or 0 when it has no pairs."""
-    from loganalytics import score
-
     tables = _worker_tables(tables_dir, concepts, checksums)
-    scored = score.score_chunk(score.chunk_rows(prepared[0], chunk), tables, window, prepared[3])
+    scored = score_chunk(log.rows(chunk), tables, window, log.adjacency)
     if scored.height == 0:
         return 0
-    ego = score.encode_chunk(score.ego_safety(scored)) if per_ego else None
-    return score.EncodedChunk(score.chunk_key(scored), scored.height, score.encode_chunk(scored), ego)
+    ego = encode_chunk(ego_safety(scored)) if per_ego else None
+    return EncodedChunk(chunk_key(scored), scored.height, encode_chunk(scored), ego)
 
 
 # -- client side -------------------------------------------------------------------------------
@@ -226,20 +220,18 @@ def iter_scored_distributed(paths: Sequence[str | os.PathLike], tables: Mapping[
                             tables_dir: str | os.PathLike, format: str = "auto", chunk_frames: int | None = None,
                             window=None, progress=None, in_flight: int | None = None,
                             logs_ahead: int | None = None,
-                            per_ego: bool = False) -> Iterator[tuple[dict[str, Any], "score.EncodedChunk | None"]]:
-    """:func:`loganalytics.score.iter_scored` over a dask cluster: the same ``(record, chunk)`` sequence,
-    with each chunk as an :class:`~loganalytics.score.EncodedChunk` (``per_ego``: with its
-    :func:`~loganalytics.score.ego_safety` encoded too).
+                            per_ego: bool = False) -> Iterator[tuple[dict[str, Any], EncodedChunk | None]]:
+    """:func:`loganalytics.score.run.iter_scored` over a dask cluster: the same ``(record, chunk)`` sequence,
+    with each chunk as an :class:`~loganalytics.score.writer.EncodedChunk` (``per_ego``: with its
+    :func:`~loganalytics.score.ego.ego_safety` encoded too).
 
     Workers import the logs (``logs_ahead`` at a time, default workers + 1) and keep each
     imported frame in their memory; the client receives only each log's chunk plan, then keeps
     ``in_flight`` chunk tasks running (default 2 per worker + 1) and yields their results strictly
     in plan order. Memory on the client is bounded by the in-flight chunks' encoded parts.
     """
-    from loganalytics import score
-
-    chunk_frames = score.DEFAULT_CHUNK_FRAMES if chunk_frames is None else chunk_frames
-    window = score.pair_window(tables) if window is None else window
+    chunk_frames = DEFAULT_CHUNK_FRAMES if chunk_frames is None else chunk_frames
+    window = pair_window(tables) if window is None else window
     workers = max(1, n_workers(client))
     in_flight = in_flight or 2 * workers + 1
     logs_ahead = logs_ahead or workers + 1
@@ -257,7 +249,7 @@ def iter_scored_distributed(paths: Sequence[str | os.PathLike], tables: Mapping[
 
     def tasks():
         """(log index, record, chunk future | None) in plan order; None closes a log."""
-        seen: dict[str, str] = {}
+        log_ids = LogIds()
         for i in range(len(paths)):
             for j in range(i, i + logs_ahead):
                 submit_import(j)
@@ -265,10 +257,7 @@ def iter_scored_distributed(paths: Sequence[str | os.PathLike], tables: Mapping[
                 progress("log", {"index": i, "n_logs": len(paths), "path": paths[i]})
             prepared, plan_future = imports.pop(i)
             record, plan = _result(plan_future)
-            for lid in record["log_ids"]:
-                if lid in seen:
-                    raise InputError(paths[i], f"log_id {lid!r} is also in {seen[lid]}; score each log once")
-                seen[lid] = paths[i]
+            log_ids.claim(paths[i], record["log_ids"])
             if progress:
                 progress("plan", {"index": i, "n_chunks": len(plan), "path": paths[i]})
             for chunk in plan:
@@ -321,34 +310,24 @@ def score_distributed(paths: Sequence[str | os.PathLike], tables_dir: str | os.P
     ``write_scored``; ``per_ego`` as there) and returns the metadata. ``tables_dir`` must name
     the same tables on every worker (checked by checksum). ``client``: from :func:`connect`.
     """
-    import polars as pl
-
-    from loganalytics import score
-
     if client is None:
-        raise ValueError("score_distributed needs a dask client (see loganalytics.distributed.connect)")
-    directory, tables = score.select_tables(tables_dir, concepts)
-    window = score.pair_window(tables) if window is None else window
+        raise ValueError("score_distributed needs a dask client (see loganalytics.score.distributed.connect)")
+    directory, tables = select_tables(tables_dir, concepts)
+    window = pair_window(tables) if window is None else window
     warm_up(client, tables, directory)
     stream = iter_scored_distributed(paths, tables, client, tables_dir=directory, format=format,
                                      chunk_frames=chunk_frames, window=window, progress=progress, in_flight=in_flight,
                                      per_ego=per_ego is not None and out is not None)
-    logs: list[dict[str, Any]] = []
     if out is None:
-        parts = []
-        for record, encoded in stream:
-            (logs.append(record) if encoded is None else parts.append(encoded.frame()))
-        frame = (pl.concat(parts, how="vertical").sort(list(score.KEY_COLUMNS), maintain_order=True) if parts
-                 else score.empty_scored(tables, window))
-        return frame, score.scored_metadata(tables, logs, window, directory)
-    return score.write_stream(stream, out, tables, window, directory, per_ego=per_ego)
+        return collect_stream(stream, tables, window, directory)
+    return write_stream(stream, out, tables, window, directory, per_ego=per_ego)
 
 
 def write_scored(paths: Sequence[str | os.PathLike], out: str | os.PathLike, tables_dir=None,
                  concepts: Sequence[str] | None = None, format: str = "auto", chunk_frames: int | None = None,
                  window=None, per_ego: str | os.PathLike | None = None, progress=None, *,
                  cluster: "str | Client") -> dict[str, Any]:
-    """:func:`loganalytics.score.write_scored` on a cluster: ``cluster`` is an address for :func:`connect` or a client.
+    """:func:`loganalytics.score.run.write_scored` on a cluster (an address for :func:`connect`, or a client).
 
     What ``loganalytics score --cluster ADDRESS`` calls; returns the metadata written.
     """

@@ -1,0 +1,113 @@
+"""One input file made ready to score: imported, recorded, ordered for chunking and planned.
+
+:func:`prepare_log` is the step shared by the local run loop (:mod:`loganalytics.score.run`)
+and the dask workers (:mod:`loganalytics.score.distributed`); :class:`LogIds` refuses a log id
+that two input files share.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import os
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import polars as pl
+
+from loganalytics.errors import InputError
+from loganalytics.score.chunks import DEFAULT_CHUNK_FRAMES, Chunk, chunk_rows, order_for_chunks, plan_chunks
+from loganalytics.score.kernel import AGENT_COLUMNS, lane_adjacency
+
+
+@dataclasses.dataclass(frozen=True)
+class PreparedLog:
+    """An input file ready to score.
+
+    ``agents``: its agent rows in chunk order (:func:`order_for_chunks`), only the columns the
+    kernel reads (:data:`~loganalytics.score.kernel.AGENT_COLUMNS`); ``record``: what the scored
+    file records about it (:func:`log_record`; ``pair_states`` is counted while scoring);
+    ``plan``: its chunks; ``adjacency``: the lane layout of its site(s), for ``lane_relation``.
+    """
+
+    agents: pl.DataFrame
+    record: dict[str, Any]
+    plan: list[Chunk]
+    adjacency: dict[str, str] | None
+
+    def rows(self, chunk: Chunk) -> pl.DataFrame:
+        """The agent rows of one chunk of the plan."""
+        return chunk_rows(self.agents, chunk)
+
+
+def prepare_log(path: str | os.PathLike, format: str = "auto", chunk_frames: int = DEFAULT_CHUNK_FRAMES,
+                sha256: str | None = None) -> PreparedLog:
+    """Import ``path`` and plan its chunks; ``sha256``: its content hash when already computed.
+
+    Only the sorted copy of the columns the kernel reads stays in memory, not the imported frame.
+    """
+    path = Path(path)
+    imported = import_log_file(path, format)
+    frame = imported.frame
+    log_ids = sorted(str(x) for x in frame.get_column("log_id").unique().to_list()) if frame.height else []
+    record = log_record(path, imported, format, log_ids, sha256)
+    agents = order_for_chunks(frame).select(AGENT_COLUMNS)
+    return PreparedLog(agents, record, plan_chunks(agents, chunk_frames), lane_adjacency(imported.meta))
+
+
+def import_log_file(path: Path, fmt: str):
+    """:func:`loganalytics.io.import_log` of ``path``, with a missing file as an :class:`InputError`."""
+    from loganalytics import io
+
+    if not path.exists():
+        raise InputError(path, "no such file")
+    return io.import_log(path, format=fmt)
+
+
+def log_record(path: Path, imported, format: str, log_ids: Sequence[str], sha256: str | None = None) -> dict[str, Any]:
+    """What the scored file records about one input file (``pair_states`` is filled in while scoring)."""
+    meta = dict(imported.meta or {})
+    return {
+        "source": str(Path(path).resolve()),
+        "format": meta.get("format", meta.get("detected_format", format)),
+        "sha256": sha256 or content_sha256(path),
+        "log_ids": list(log_ids),
+        "agent_rows": int(imported.frame.height),
+        "pair_states": 0,
+        "import": _jsonable(meta),
+    }
+
+
+def content_sha256(path: str | os.PathLike) -> str:
+    """``sha256:<hex>`` of a file's bytes, or of a directory's files (relative names and bytes, sorted)."""
+    path = Path(path)
+    digest = hashlib.sha256()
+    files = [path] if path.is_file() else sorted(p for p in path.rglob("*") if p.is_file())
+    for file in files:
+        if file is not path:
+            digest.update(str(file.relative_to(path)).encode("utf-8") + b"\0")
+        with open(file, "rb") as fh:
+            for block in iter(lambda: fh.read(1 << 20), b""):
+                digest.update(block)
+    return "sha256:" + digest.hexdigest()
+
+
+def _jsonable(obj: Any) -> Any:
+    return json.loads(json.dumps(obj, default=lambda o: o.item() if isinstance(o, np.generic) else str(o)))
+
+
+class LogIds:
+    """The log ids of one scoring run so far: each may come from one input file only."""
+
+    def __init__(self) -> None:
+        self._source: dict[str, str] = {}
+
+    def claim(self, path: str | os.PathLike, log_ids: Sequence[str]) -> None:
+        """Record that ``path`` holds ``log_ids``; :class:`InputError` if another file had one of them."""
+        for lid in log_ids:
+            if lid in self._source:
+                raise InputError(path, f"log_id {lid!r} is also in {self._source[lid]}; score each log once")
+            self._source[lid] = str(path)
