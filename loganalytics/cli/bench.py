@@ -34,8 +34,10 @@ _PACKAGES = ("numpy", "scipy", "polars", "numba", "jax", "jaxlib", "hj-reachabil
 
 
 def default_dir() -> Path:
-    """The repository's ``benchmarks/`` folder (beside the ``loganalytics`` package)."""
-    return Path(__file__).resolve().parents[2] / "benchmarks"
+    """The repository's ``benchmarks/`` folder (a source checkout's; not shipped in wheels)."""
+    from loganalytics import resources
+
+    return resources.path("benchmarks")
 
 
 def machine_info() -> dict:

@@ -31,11 +31,10 @@ MODES = ("interval", "gt", "box")
 
 
 def default_model_dir() -> Path:
-    """The shipped CVAE: ``$LOGANALYTICS_CVAE`` if set, else the repository's ``models/cvae/``."""
-    import os
+    """The shipped CVAE: ``$LOGANALYTICS_CVAE`` if set, else the package's (:mod:`loganalytics.resources`)."""
+    from loganalytics import resources
 
-    env = os.environ.get("LOGANALYTICS_CVAE")
-    return Path(env) if env else Path(__file__).resolve().parents[2] / "models" / "cvae"
+    return resources.path("cvae")
 
 
 def read_demos(paths: Sequence[str | Path], spec=None, min_steps: int = 1):

@@ -41,11 +41,10 @@ MAX_TABLE_BYTES = 512 << 20  # expanded size of one member: 128M float32 nodes, 
 
 
 def default_dir() -> Path:
-    """``$LOGANALYTICS_TABLES`` if set, else ``value_tables/`` at the repository root."""
-    env = os.environ.get(ENV_VAR)
-    if env:
-        return Path(env).expanduser()
-    return Path(__file__).resolve().parents[2] / "value_tables"
+    """The shipped value tables: ``$LOGANALYTICS_TABLES`` if set, else the package's (:mod:`loganalytics.resources`)."""
+    from loganalytics import resources
+
+    return resources.path("tables")
 
 
 def _header_bytes(table: ValueTable) -> bytes:

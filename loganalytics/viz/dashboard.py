@@ -66,9 +66,11 @@ _DEFAULT_PALETTE = ["#d62728", "#1f77b4", "#2ca02c", "#9467bd", "#ff7f0e", "#8c5
 
 
 def definitions_dir() -> Path:
-    """``$LOGANALYTICS_DASHBOARDS`` if set, else ``dashboards/`` at the repository root."""
-    env = os.environ.get(ENV_VAR)
-    return Path(env).expanduser() if env else Path(__file__).resolve().parents[2] / "dashboards"
+    """The shipped dashboard definitions: ``$LOGANALYTICS_DASHBOARDS`` if set, else the package's
+    (:mod:`loganalytics.resources`)."""
+    from loganalytics import resources
+
+    return resources.path("dashboards")
 
 
 def load_definition(path: str | os.PathLike | None = None) -> dict[str, Any]:
