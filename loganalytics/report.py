@@ -8,6 +8,8 @@
 - :func:`write_report`: ``percentiles.csv``, ``percentiles.md``, ``confusion.csv`` (the tables'
   volumetric matrix, :func:`loganalytics.tables.confusion`), ``log_confusion.csv`` and
   ``dashboard.html`` into one directory, atomically.
+
+The module is also callable: ``loganalytics.report(scored, out)`` is :func:`loganalytics.api.report`.
 """
 
 from __future__ import annotations
@@ -19,6 +21,7 @@ from typing import Any
 
 import polars as pl
 
+from loganalytics._callable import callable_as
 from loganalytics.errors import InputError
 from loganalytics.score import inside_column, unsafe_column, value_column
 
@@ -133,32 +136,46 @@ def _check_replaceable(out_dir: Path) -> None:
 def write_report(scored_path: str | os.PathLike, out_dir: str | os.PathLike, tables_dir=None,
                  dashboard: str | os.PathLike | None = None, png: bool = False, reference: str = "wc-hj",
                  notify=None) -> list[Path]:
-    """Write the report files into ``out_dir`` (replaced atomically); returns their paths.
+    """Write the report of a scored file into ``out_dir`` (replaced atomically); returns the files' paths.
 
     The tables (``tables_dir``, see :func:`resolve_tables_dir`) must be the ones the scores were
     made with (checksums are compared). ``png`` also exports each dashboard panel as a PNG when
     kaleido and a Chromium are available; otherwise ``notify`` gets a one-line reason.
     """
     from loganalytics import tables as tables_mod
-    from loganalytics.atomic import atomic_dir
     from loganalytics.score import ScoredFile
     from loganalytics.viz import dashboard as dash
 
     scored_file = ScoredFile(scored_path)
-    meta, concepts = scored_file.meta, scored_file.concepts
     definition = dash.load_definition(dashboard)
-    if reference not in concepts:
-        raise InputError(scored_file.path, f"was not scored with the reference concept {reference!r} (has "
-                                           f"{', '.join(concepts)}); re-score with it to compare against it")
-    directory = resolve_tables_dir(meta, tables_dir)
+    _check_reference(scored_file.concepts, reference, scored_file.path)
+    directory = resolve_tables_dir(scored_file.meta, tables_dir)
     tables = tables_mod.load_dir(directory)
     scored_file.check_tables(tables, directory)
-    tables = {c: tables[c] for c in concepts}
-    columns = report_columns(meta, scored_file.columns)
+    columns = report_columns(scored_file.meta, scored_file.columns)
     groups = list(scored_file.row_groups(columns))  # one group converted at a time
     frame = pl.concat(groups, how="vertical", rechunk=False) if groups else scored_file.read(columns)
     del groups
+    return write_frame_report(frame, scored_file.meta, tables, out_dir, definition=definition, png=png,
+                              reference=reference, notify=notify)
 
+
+def write_frame_report(frame: pl.DataFrame, meta: Mapping[str, Any], tables: Mapping[str, Any],
+                       out_dir: str | os.PathLike, *, definition: Mapping[str, Any] | None = None, png: bool = False,
+                       reference: str = "wc-hj", notify=None) -> list[Path]:
+    """Write the report of scored rows ``frame`` (metadata ``meta``, the scored file's, with its
+    ``concepts``, ``tables`` and ``window``) made with ``tables`` into ``out_dir``, atomically.
+
+    ``definition``: a loaded dashboard definition (default: the shipped one). See :func:`write_report`.
+    """
+    from loganalytics import tables as tables_mod
+    from loganalytics.atomic import atomic_dir
+    from loganalytics.viz import dashboard as dash
+
+    definition = dash.load_definition() if definition is None else definition
+    concepts = list(meta["concepts"])
+    _check_reference(concepts, reference, None)
+    tables = {c: tables[c] for c in concepts}
     percentiles = percentile_table(frame, concepts)
     labels = {c: dash.concept_style(definition, c, i)["label"] for i, c in enumerate(concepts)}
     table_confusion = tables_mod.confusion(tables, reference=reference)
@@ -187,6 +204,14 @@ def write_report(scored_path: str | os.PathLike, out_dir: str | os.PathLike, tab
     return sorted(p for p in out_dir.rglob("*") if p.is_file())
 
 
-__all__ = ["CONFUSION_COLUMNS", "PERCENTILES", "PERCENTILE_COLUMNS", "REPORT_FILES", "log_confusion",
-           "percentile_table", "percentiles_markdown", "report_columns", "resolve_tables_dir", "write_report"]
+def _check_reference(concepts: Sequence[str], reference: str, path: Path | None) -> None:
+    if reference not in concepts:
+        raise InputError(path, f"{'was not' if path else 'not'} scored with the reference concept {reference!r} (has "
+                               f"{', '.join(concepts)}); re-score with it to compare against it")
 
+
+__all__ = ["CONFUSION_COLUMNS", "PERCENTILES", "PERCENTILE_COLUMNS", "REPORT_FILES", "log_confusion",
+           "percentile_table", "percentiles_markdown", "report_columns", "resolve_tables_dir", "write_frame_report",
+           "write_report"]
+
+callable_as(__name__, "loganalytics.api:report")  # loganalytics.report(scored, out) is the API's report

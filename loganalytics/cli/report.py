@@ -24,11 +24,11 @@ def register(app: typer.Typer) -> None:
         """Write percentiles.csv/.md (paper Table III form), confusion.csv, log_confusion.csv and dashboard.html."""
         from rich.console import Console
 
-        from loganalytics import report
+        import loganalytics
 
         console = Console(stderr=True)
         with console.status("building the report"):
-            files = report.write_report(scored, out, tables_dir=tables, dashboard=dashboard, png=png,
-                                        reference=reference, notify=lambda msg: typer.echo(msg, err=True))
+            files = loganalytics.report(scored, out, tables, dashboard=dashboard, png=png, reference=reference,
+                                        notify=lambda msg: typer.echo(msg, err=True))
         typer.echo(f"report -> {out}/: " + ", ".join(str(p.relative_to(out)) for p in files))
         typer.echo((out / "percentiles.md").read_text(encoding="utf-8").rstrip())

@@ -61,31 +61,17 @@ def register(app: typer.Typer) -> None:
                                                            "tables, tool version) instead of re-scoring them."),
     ) -> None:
         """Score every ordered vehicle pair of every frame under each concept's value table."""
-        from functools import partial
-
         from rich.console import Console
 
         from loganalytics import score
-        from loganalytics.errors import InputError
 
-        for target in [out] + ([per_ego] if per_ego is not None else []):
-            if target.suffix != ".parquet":
-                raise InputError(target, "the output must be a .parquet file")
-            if target.is_dir():
-                raise InputError(target, "is a directory; give a .parquet file name")
         console = Console(stderr=True)
         bar, report = _progress_reporter(console)
         notify = lambda msg: console.print(msg, markup=False, highlight=False, soft_wrap=True)  # noqa: E731
-        write = partial(score.write_scored, resume=resume, notify=notify)
-        if cluster is not None:  # see docs/perf.md
-            if resume:
-                raise InputError(None, "--resume is not available with --cluster yet; score locally to resume")
-            from loganalytics.score import distributed
-
-            write = partial(distributed.write_scored, cluster=cluster)
         with bar:
-            meta = write(logs, out, tables_dir=tables, concepts=_concept_list(concepts), format=format,
-                         chunk_frames=chunk_frames, per_ego=per_ego, progress=report)
+            meta = score.write_scored(logs, out, tables_dir=tables, concepts=_concept_list(concepts), format=format,
+                                      chunk_frames=chunk_frames, per_ego=per_ego, progress=report, resume=resume,
+                                      notify=notify, cluster=cluster)
         n_logs = sum(len(r["log_ids"]) for r in meta["logs"])
         typer.echo(f"scored {meta['pair_states']:,} pair states from {n_logs} log(s) in {len(meta['logs'])} file(s) "
                    f"under {', '.join(meta['concepts'])} -> {out}" + (f" (per ego: {per_ego})" if per_ego else ""))

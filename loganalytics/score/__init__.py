@@ -22,52 +22,21 @@ Rows are sorted by ``log_id, frame, ego_id, other_id``. Modules, one job each:
 - :mod:`~loganalytics.score.reader`       :class:`ScoredFile`, reading scored files, verified;
 - :mod:`~loganalytics.score.distributed`  the run loop on a dask cluster (imported on use).
 
-The names below are the package's interface; the modules' other names are internal.
+The names below are the package's interface; the modules' other names are internal. The
+package is also callable: ``loganalytics.score(log, tables)`` is :func:`loganalytics.api.score`.
 """
 
-from loganalytics.score.chunks import (
-                                        DEFAULT_CHUNK_FRAMES,
-                                        Chunk,
-                                        chunk_rows,
-                                        order_for_chunks,
-                                        plan_chunks,
-)
-from loganalytics.score.columns import (
-                                        KEY_COLUMNS,
-                                        METADATA_KEY,
-                                        SCORED_FORMAT,
-                                        SCORED_FORMAT_VERSION,
-                                        STATE_COLUMNS,
-                                        inside_column,
-                                        scored_suffixes,
-                                        suffix,
-                                        unsafe_column,
-                                        value_column,
-)
+from loganalytics._callable import callable_as
+from loganalytics.score.chunks import DEFAULT_CHUNK_FRAMES, Chunk, chunk_rows, order_for_chunks, plan_chunks
+from loganalytics.score.columns import (KEY_COLUMNS, METADATA_KEY, SCORED_FORMAT, SCORED_FORMAT_VERSION,
+                                        STATE_COLUMNS, inside_column, scored_suffixes, suffix, unsafe_column,
+                                        value_column)
 from loganalytics.score.ego import ego_safety
-from loganalytics.score.kernel import (
-                                        empty_scored,
-                                        lane_adjacency,
-                                        pair_window,
-                                        score_chunk,
-                                        score_pairs,
-)
+from loganalytics.score.kernel import empty_scored, lane_adjacency, pair_window, score_chunk, score_pairs
 from loganalytics.score.prepare import PreparedLog, content_sha256, prepare_log
-from loganalytics.score.reader import (
-                                        ScoredFile,
-                                        iter_scored_groups,
-                                        read_scored,
-                                        read_scored_metadata,
-)
-from loganalytics.score.run import (
-                                        Progress,
-                                        iter_scored,
-                                        score_frame,
-                                        score_logs,
-                                        scored_metadata,
-                                        select_tables,
-                                        write_scored,
-)
+from loganalytics.score.reader import ScoredFile, iter_scored_groups, read_scored, read_scored_metadata
+from loganalytics.score.run import (Progress, iter_scored, score_frame, score_logs, scored_metadata, select_tables,
+                                    write_scored)
 from loganalytics.score.writer import EncodedChunk, encode_chunk, save_scored
 
 __all__ = [
@@ -78,3 +47,5 @@ __all__ = [
     "read_scored", "read_scored_metadata", "save_scored", "score_chunk", "score_frame", "score_logs", "score_pairs",
     "scored_metadata", "scored_suffixes", "select_tables", "suffix", "unsafe_column", "value_column", "write_scored",
 ]
+
+callable_as(__name__, "loganalytics.api:score")  # loganalytics.score(log, tables) is the API's score

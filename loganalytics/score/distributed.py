@@ -329,7 +329,8 @@ def write_scored(paths: Sequence[str | os.PathLike], out: str | os.PathLike, tab
                  cluster: "str | Client") -> dict[str, Any]:
     """:func:`loganalytics.score.run.write_scored` on a cluster (an address for :func:`connect`, or a client).
 
-    What ``loganalytics score --cluster ADDRESS`` calls; returns the metadata written.
+    What ``write_scored(..., cluster=ADDRESS)`` (``loganalytics score --cluster``) calls; returns the metadata
+    written.
     """
     kwargs = dict(out=out, format=format, chunk_frames=chunk_frames, window=window, per_ego=per_ego, progress=progress)
     if not isinstance(cluster, str):

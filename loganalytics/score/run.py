@@ -179,7 +179,8 @@ def collect_stream(stream: Iterable[tuple[dict[str, Any], "pl.DataFrame | Encode
 def write_scored(paths: Sequence[str | os.PathLike], out: str | os.PathLike, tables_dir=None,
                  concepts: Sequence[str] | None = None, format: str = "auto",
                  chunk_frames: int = DEFAULT_CHUNK_FRAMES, window=None, per_ego: str | os.PathLike | None = None,
-                 progress: Progress | None = None, resume: bool = False, notify=None) -> dict[str, Any]:
+                 progress: Progress | None = None, resume: bool = False, notify=None,
+                 cluster=None) -> dict[str, Any]:
     """Score logs into one parquet file, chunk by chunk; returns the metadata written.
 
     The file appears atomically (temporary file + rename) and only when every log scored;
@@ -189,14 +190,33 @@ def write_scored(paths: Sequence[str | os.PathLike], out: str | os.PathLike, tab
     With ``resume``, logs whose content was already scored in an existing ``out`` with the same
     tables, tool version, concepts and window are copied from it instead of re-scored; the result
     equals a fresh run. ``notify`` gets one line when the existing file cannot be reused.
+    ``cluster``: score on a dask cluster instead (an address for
+    :func:`loganalytics.score.distributed.connect`, or a client); the same file results.
     """
     out = Path(out)
+    check_outputs([out] + ([Path(per_ego)] if per_ego is not None else []))
+    if cluster is not None:
+        if resume:
+            raise InputError(None, "--resume is not available with --cluster yet; score locally to resume")
+        from loganalytics.score import distributed
+
+        return distributed.write_scored(paths, out, tables_dir, concepts, format=format, chunk_frames=chunk_frames,
+                                        window=window, per_ego=per_ego, progress=progress, cluster=cluster)
     directory, tables = select_tables(tables_dir, concepts)
     window = pair_window(tables) if window is None else window
     previous = PreviousScores.open(out, tables, window, notify) if resume and out.exists() else None
     stream = iter_scored(paths, tables, format=format, chunk_frames=chunk_frames, window=window,
                          progress=progress, previous=previous)
     return write_stream(stream, out, tables, window, directory, per_ego=per_ego)
+
+
+def check_outputs(outputs: Sequence[Path]) -> None:
+    """Refuse output paths that are not ``.parquet`` files (before any work is done)."""
+    for target in outputs:
+        if target.suffix != ".parquet":
+            raise InputError(target, "the output must be a .parquet file")
+        if target.is_dir():
+            raise InputError(target, "is a directory; give a .parquet file name")
 
 
 def write_stream(stream, out: str | os.PathLike, tables, window, directory, *,
