@@ -11,7 +11,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-CONCEPTS = ("wc-hj", "hocbf-hj", "brake", "constant")
+from loganalytics.tables import KNOWN_CONCEPTS as CONCEPTS
 
 
 def ngsim_raw(path: Path, n_rows: int, seed: int = 0) -> Path:

@@ -42,10 +42,12 @@ def read_demos(paths: Sequence[str | Path], spec=None, min_steps: int = 1):
 
     Traffic-weaving layouts (and directories of ``.jld`` files) are read by
     :mod:`loganalytics.io.traffic_weaving`; anything else goes through ``io.import_log``.
+    Each metadata dict carries the input's ``content_sha256`` (:func:`loganalytics.digest.content_sha256`).
     A log id that occurs in two inputs is an InputError.
     """
     import polars as pl
 
+    from loganalytics.digest import content_sha256
     from loganalytics.io import traffic_weaving as tw
 
     frames, metas, seen = [], [], {}
@@ -69,7 +71,7 @@ def read_demos(paths: Sequence[str | Path], spec=None, min_steps: int = 1):
                 raise InputError(path, f"log {log_id!r} was already read from {seen[log_id]}")
             seen[log_id] = str(path)
         frames.append(frame)
-        metas.append(meta)
+        metas.append({**meta, "content_sha256": content_sha256(path)})
     if not frames:
         raise InputError(None, "no input logs")
     return pl.concat(frames, how="vertical_relaxed").sort("log_id", "agent_id", "frame"), metas

@@ -33,7 +33,8 @@ from loganalytics.score.columns import (KEY_COLUMNS, METADATA_KEY, SCORED_FORMAT
                                         value_column)
 from loganalytics.score.ego import ego_safety
 from loganalytics.score.kernel import empty_scored, lane_adjacency, pair_window, score_chunk, score_pairs
-from loganalytics.score.prepare import PreparedLog, content_sha256, prepare_log
+from loganalytics.digest import content_sha256
+from loganalytics.score.prepare import PreparedLog, prepare_log
 from loganalytics.score.reader import ScoredFile, iter_scored_groups, read_scored, read_scored_metadata
 from loganalytics.score.run import (Progress, iter_scored, score_frame, score_logs, scored_metadata, select_tables,
                                     write_scored)

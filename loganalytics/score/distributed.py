@@ -161,10 +161,12 @@ def _warm_task(tables_dir: str, concepts: tuple[str, ...], checksums: tuple[str,
     """Load the tables on this worker and score two agents once (numba kernels compiled or loaded from cache)."""
     import polars as pl
 
+    from loganalytics.io.frame import FRAME_SCHEMA
+
     tables = _worker_tables(tables_dir, concepts, checksums)
-    two = pl.DataFrame({"log_id": ["warm-up", "warm-up"], "agent_id": [1, 2], "frame": [0, 0], "t": [0.0, 0.0],
-                        "x": [0.0, 5.0], "y": [0.0, 0.0], "heading": [0.0, 0.0], "speed": [10.0, 10.0],
-                        "lane": [1, 1]})
+    two = pl.DataFrame({"log_id": "warm-up", "agent_id": [1, 2], "frame": 0, "t": 0.0, "x": [0.0, 5.0], "y": 0.0,
+                        "heading": 0.0, "speed": 10.0, "accel": 0.0, "steer": 0.0, "lane": 1, "length": 4.5,
+                        "width": 1.8}, schema=FRAME_SCHEMA)
     encode_chunk(score_chunk(two, tables))
     return {"pid": os.getpid(), "host": os.uname().nodename, "version": __version__}
 

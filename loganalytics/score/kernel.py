@@ -141,8 +141,6 @@ def score_chunk(frame_chunk: pl.DataFrame, tables: Mapping[str, "ValueTable"], w
 
 def empty_scored(tables, window) -> pl.DataFrame:
     """A zero-row scored frame with the full schema (from an empty agent frame)."""
-    empty = pl.DataFrame(schema={"log_id": pl.String, "agent_id": pl.Int64, "frame": pl.Int64, "t": pl.Float64,
-                                 "x": pl.Float64, "y": pl.Float64, "heading": pl.Float64, "speed": pl.Float64,
-                                 "accel": pl.Float64, "steer": pl.Float64, "lane": pl.Int64,
-                                 "length": pl.Float64, "width": pl.Float64})
-    return score_chunk(empty, tables, window)
+    from loganalytics.io.frame import FRAME_SCHEMA
+
+    return score_chunk(pl.DataFrame(schema=FRAME_SCHEMA), tables, window)

@@ -8,7 +8,6 @@ that two input files share.
 from __future__ import annotations
 
 import dataclasses
-import hashlib
 import json
 import os
 from collections.abc import Sequence
@@ -18,6 +17,7 @@ from typing import Any
 import numpy as np
 import polars as pl
 
+from loganalytics.digest import content_sha256
 from loganalytics.errors import InputError
 from loganalytics.score.chunks import DEFAULT_CHUNK_FRAMES, Chunk, chunk_rows, order_for_chunks, plan_chunks
 from loganalytics.score.kernel import AGENT_COLUMNS, lane_adjacency
@@ -79,20 +79,6 @@ def log_record(path: Path, imported, format: str, log_ids: Sequence[str], sha256
         "pair_states": 0,
         "import": _jsonable(meta),
     }
-
-
-def content_sha256(path: str | os.PathLike) -> str:
-    """``sha256:<hex>`` of a file's bytes, or of a directory's files (relative names and bytes, sorted)."""
-    path = Path(path)
-    digest = hashlib.sha256()
-    files = [path] if path.is_file() else sorted(p for p in path.rglob("*") if p.is_file())
-    for file in files:
-        if file is not path:
-            digest.update(str(file.relative_to(path)).encode("utf-8") + b"\0")
-        with open(file, "rb") as fh:
-            for block in iter(lambda: fh.read(1 << 20), b""):
-                digest.update(block)
-    return "sha256:" + digest.hexdigest()
 
 
 def _jsonable(obj: Any) -> Any:

@@ -58,7 +58,7 @@ class ScoredFile:
 
     def scored_from(self, log: str | os.PathLike) -> bool:
         """Whether ``log`` (a file or directory) is byte-identical to an input this file was scored from."""
-        from loganalytics.score.prepare import content_sha256
+        from loganalytics.digest import content_sha256
 
         return content_sha256(log) in {r.get("sha256") for r in self.meta.get("logs", [])}
 

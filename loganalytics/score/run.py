@@ -24,7 +24,8 @@ from loganalytics.score.chunks import DEFAULT_CHUNK_FRAMES, chunk_rows, order_fo
 from loganalytics.score.columns import KEY_COLUMNS, SCORED_FORMAT, SCORED_FORMAT_VERSION, suffix
 from loganalytics.score.ego import ego_safety
 from loganalytics.score.kernel import empty_scored, pair_window, score_chunk
-from loganalytics.score.prepare import LogIds, content_sha256, prepare_log
+from loganalytics.digest import content_sha256
+from loganalytics.score.prepare import LogIds, prepare_log
 from loganalytics.score.resume import PreviousScores
 from loganalytics.score.writer import ChunkWriter, EncodedChunk, encode_chunk, encoder_pool
 
