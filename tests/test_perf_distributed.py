@@ -152,3 +152,13 @@ def test_cluster_uses_the_logs_site_lane_layout_like_a_local_run(client, tables_
     distributed.score_distributed([log], tables_dir, None, client, out=dist)
     assert set(pl.read_parquet(dist)["lane_relation"]) == {"adjacent"}
     assert _sha(dist) == _sha(local)
+
+
+def test_cli_cluster_input_error_is_one_line(tmp_path, capfd):
+    """The local workers logged "Compute Failed" and the task's traceback to stderr before the
+    client's one `error:` line; the task error reaches the client anyway, so they log nothing."""
+    from loganalytics.cli import main
+
+    code = main(["score", str(tmp_path / "missing.csv"), "--cluster", "local:1", "--out", str(tmp_path / "o.parquet")])
+    err = capfd.readouterr().err.strip().splitlines()
+    assert code == 2 and err == [f"error: {tmp_path / 'missing.csv'}: no such file"], err

@@ -97,7 +97,7 @@ def connect(address: str, *, timeout_s: float = 30.0) -> Iterator["Client"]:
         # No dashboard; the scheduler's small HTTP server (health routes) on a free loopback port.
         with LocalCluster(n_workers=arg, threads_per_worker=1, processes=True, host="127.0.0.1",
                           dashboard_address=None, scheduler_kwargs={"dashboard_address": "127.0.0.1:0"},
-                          silence_logs=logging.ERROR, memory_limit=0,
+                          silence_logs=logging.CRITICAL, memory_limit=0,  # task errors reach the client
                           env=WORKER_ENV) as cluster, Client(cluster, timeout=timeout_s) as client:
             client.wait_for_workers(arg, timeout=timeout_s)
             yield client
@@ -112,31 +112,6 @@ def n_workers(client) -> int:
 
 
 # -- worker side -------------------------------------------------------------------------------
-class RemoteInputError(Exception):
-    """An :class:`InputError` raised on a worker, in a form that survives the trip to the client.
-
-    (``InputError`` itself cannot be rebuilt from its ``args``; this carries the four fields.)
-    """
-
-    def __init__(self, path: str | None, message: str, line: int | None = None, column: int | None = None):
-        super().__init__(path, message, line, column)
-
-    def to_input_error(self) -> InputError:
-        return InputError(*self.args)
-
-
-def _remote_errors(fn):
-    @functools.wraps(fn)
-    def wrapper(*args, **kwargs):
-        try:
-            return fn(*args, **kwargs)
-        except InputError as exc:
-            raise RemoteInputError(None if exc.path is None else str(exc.path), exc.message, exc.line,
-                                   exc.column) from None
-
-    return wrapper
-
-
 @functools.lru_cache(maxsize=4)
 def _worker_tables(tables_dir: str, concepts: tuple[str, ...], checksums: tuple[str, ...]) -> dict[str, "ValueTable"]:
     """Load (once per worker process) the tables the client chose, refusing any whose checksum differs."""
@@ -150,13 +125,11 @@ def _worker_tables(tables_dir: str, concepts: tuple[str, ...], checksums: tuple[
     return tables
 
 
-@_remote_errors
 def _import_task(path: str, fmt: str, chunk_frames: int) -> PreparedLog:
     """Import one log on a worker (it stays in that worker's memory for the chunk tasks)."""
     return prepare_log(path, fmt, chunk_frames)
 
 
-@_remote_errors
 def _warm_task(tables_dir: str, concepts: tuple[str, ...], checksums: tuple[str, ...]) -> dict[str, Any]:
     """Load the tables on this worker and score two agents once (numba kernels compiled or loaded from cache)."""
     import polars as pl
@@ -176,7 +149,6 @@ def _plan_of(log: PreparedLog) -> tuple[dict[str, Any], list[Chunk]]:
     return log.record, log.plan
 
 
-@_remote_errors
 def _score_task(log: PreparedLog, chunk: Chunk, tables_dir: str, concepts: tuple[str, ...],
                 checksums: tuple[str, ...], window, per_ego: bool) -> EncodedChunk | int:
     """Score and encode one chunk on a worker: its row group(s) as parquet bytes, or 0 when it has no pairs."""
@@ -189,13 +161,6 @@ def _score_task(log: PreparedLog, chunk: Chunk, tables_dir: str, concepts: tuple
 
 
 # -- client side -------------------------------------------------------------------------------
-def _result(future):
-    try:
-        return future.result()
-    except RemoteInputError as exc:
-        raise exc.to_input_error() from None
-
-
 def warm_up(client: "Client", tables: Mapping[str, "ValueTable"], tables_dir: str | os.PathLike) -> dict[str, Any]:
     """Make every worker load ``tables`` from ``tables_dir`` now (checked by checksum) and compile the lookup.
 
@@ -209,7 +174,7 @@ def warm_up(client: "Client", tables: Mapping[str, "ValueTable"], tables_dir: st
     workers = list(client.scheduler_info(n_workers=-1)["workers"])
     futures = {w: client.submit(_warm_task, directory, names, checksums, workers=[w], allow_other_workers=False,
                                 pure=False) for w in workers}
-    found = {w: _result(f) for w, f in futures.items()}
+    found = {w: f.result() for w, f in futures.items()}
     other = {w: r["version"] for w, r in found.items() if r["version"] != __version__}
     if other:
         w, v = next(iter(other.items()))
@@ -258,7 +223,7 @@ def iter_scored_distributed(paths: Sequence[str | os.PathLike], tables: Mapping[
             if progress:
                 progress("log", {"index": i, "n_logs": len(paths), "path": paths[i]})
             prepared, plan_future = imports.pop(i)
-            record, plan = _result(plan_future)
+            record, plan = plan_future.result()
             log_ids.claim(paths[i], record["log_ids"])
             if progress:
                 progress("plan", {"index": i, "n_chunks": len(plan), "path": paths[i]})
@@ -283,7 +248,7 @@ def iter_scored_distributed(paths: Sequence[str | os.PathLike], tables: Mapping[
             if future is None:
                 yield record, None
                 continue
-            encoded = _result(future)
+            encoded = future.result()
             future.release()
             n_rows = encoded.n_rows if encoded else 0
             record["pair_states"] += n_rows
