@@ -92,6 +92,17 @@ def path(name: str) -> Path:
                            f"{', '.join(str(p) for p in places)}); set {resource.env} to its directory")
 
 
+def portable(path: str | os.PathLike) -> str:
+    """``path`` as outputs record it: relative to the source checkout, or to the installed package's
+    parent, when inside one (``models/cvae``, ``loganalytics/_data/cvae``), else as given; so a
+    recorded path never names the machine that made the file."""
+    resolved = Path(path).resolve()
+    for base in (source_root(), PACKAGE_DIR.parent):
+        if base is not None and resolved.is_relative_to(base):
+            return resolved.relative_to(base).as_posix()
+    return str(path)
+
+
 def shipped_files(root: str | os.PathLike) -> Iterator[tuple[Path, str]]:
     """``(source file, path inside the package)`` of every file a wheel carries, for a repository at ``root``."""
     root = Path(root)

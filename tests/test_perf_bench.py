@@ -6,7 +6,7 @@ import textwrap
 import pytest
 
 from loganalytics.cli import main
-from loganalytics.cli import bench
+from loganalytics import bench
 
 GOOD = textwrap.dedent('''
     import argparse, json

@@ -1,8 +1,8 @@
 """``loganalytics learn``: learning from demonstrations.
 
-The command group is the typer sub-app :data:`learn_app`, created at import time so that other
-modules can add commands to it (``loganalytics/cli/learn_highway.py`` adds ``cvae`` and
-``sweep``). This module adds ``hocbf``: learn HOCBF alpha parameters from pair logs.
+The command group is the typer sub-app :data:`learn_app`; this module adds ``hocbf`` (HOCBF
+alpha parameters from pair logs, :func:`loganalytics.learn.from_logs.hocbf_from_logs`) and
+``loganalytics/cli/learn_highway.py`` adds ``cvae`` and ``sweep``.
 """
 
 from __future__ import annotations
@@ -18,37 +18,42 @@ learn_app = typer.Typer(
 )
 
 
-def _floats(text: str, name: str, n: int | None = None) -> tuple[float, ...]:
+def floats(text: str, name: str, n: int | None = None) -> tuple[float, ...]:
+    """Comma-separated numbers of option ``name`` (exactly ``n`` of them when given)."""
     try:
         values = tuple(float(v) for v in text.split(",") if v.strip())
     except ValueError:
         raise typer.BadParameter(f"{name} must be comma-separated numbers, got {text!r}") from None
-    if n is not None and len(values) != n:
-        raise typer.BadParameter(f"{name} needs {n} numbers, got {len(values)}")
+    if not values or (n is not None and len(values) != n):
+        raise typer.BadParameter(f"{name} needs {n or 'some'} numbers, got {len(values)}")
     return values
 
 
-@learn_app.command("hocbf")
 def hocbf_command(
     demos: list[Path] = typer.Argument(..., help="Demonstration logs (any format `loganalytics import` reads, "
-                                                  "e.g. traffic-weaving trials or imported .parquet frames)."),
+                                                 "e.g. traffic-weaving trials or imported .parquet frames)."),
     family: str = typer.Option(..., "--family", help="alpha family: linear | power | cubic | lc."),
     out: Path = typer.Option(..., "--out", help="Learned-parameter JSON to write (atomically)."),
     ego: int = typer.Option(1, "--ego", help="agent_id of the ego (agent A) in every log."),
-    other: int = typer.Option(None, "--other", help="agent_id of the contender (default: the log's only other agent)."),
+    other: int = typer.Option(None, "--other", help="agent_id of the contender [default: the log's only other "
+                                                    "agent]."),
     contender: str = typer.Option("given", "--contender", help="given (its logged control) | box (worst case over "
                                   "the spec's bounds) | interval (worst case over --predictions mean +- k std)."),
     predictions: Path = typer.Option(None, "--predictions", help="Contender-control predictions parquet for "
-                                     "--contender interval (columns log_id, agent_id, frame, mean_/std_steer, mean_/std_accel)."),
+                                     "--contender interval (columns log_id, agent_id, frame, mean_/std_steer, "
+                                     "mean_/std_accel)."),
     sigmas: float = typer.Option(3.0, "--sigmas", help="k of the predicted interval mean +- k std."),
-    window: str = typer.Option("20,8", "--window", help="Keep samples with |dx| <= WX and |dy| <= WY (m); 'all' keeps every frame."),
+    window: str = typer.Option("20,8", "--window", help="Keep samples with |dx| <= WX and |dy| <= WY (m); 'all' "
+                                                        "keeps every frame."),
     steps: int = typer.Option(150_000, "--steps", min=1, help="Adam step budget (stops earlier on convergence)."),
     lr: float = typer.Option(1e-3, "--lr", help="Adam learning rate."),
     betas: str = typer.Option("1,0.001,1,0.001,0.001", "--betas", help="b1..b5 of the loss (paper defaults)."),
-    tol: float = typer.Option(1e-5, "--tol", help="Stop when the chunk-mean loss changes by less than this (relative)."),
-    batch_size: int = typer.Option(None, "--batch-size", min=1, help="Minibatch size (default: full batch)."),
+    tol: float = typer.Option(1e-5, "--tol", help="Stop when the chunk-mean loss changes by less than this "
+                                                  "(relative)."),
+    batch_size: int = typer.Option(None, "--batch-size", min=1, help="Minibatch size [default: full batch]."),
     seed: int = typer.Option(0, "--seed", help="Seed of the init jitter and minibatches (recorded)."),
-    spec_path: Path = typer.Option(None, "--spec", help="Concept-spec JSON (wheelbase, bounds, ellipse); default built-in."),
+    spec_path: Path = typer.Option(None, "--spec", help="Concept-spec JSON (wheelbase, bounds, ellipse) [default: "
+                                                        "the built-in spec]."),
     fmt: str = typer.Option("auto", "--format", help="Input format (see `loganalytics import --help`)."),
     progress: bool = typer.Option(True, "--progress/--no-progress", help="Show a progress bar."),
 ) -> None:
@@ -58,12 +63,11 @@ def hocbf_command(
     theta_B, v_B), ego control (steer, accel) from the frame columns, contender control by
     --contender. The barrier is the spec's collision ellipse. See docs/learn.md.
     """
+    from loganalytics import hocbf
     from loganalytics.cli import fail
-
-    from loganalytics import hocbf, io
     from loganalytics.learn import demos as demo_mod
-    from loganalytics.learn import hocbf as learn
-    from loganalytics.spec import ConceptSpec, load_spec
+    from loganalytics.learn.from_logs import hocbf_from_logs
+    from loganalytics.spec import load_spec
 
     if family not in hocbf.FAMILIES:
         raise fail(f"--family {family!r}: choose one of {', '.join(sorted(hocbf.FAMILIES))}")
@@ -73,33 +77,22 @@ def hocbf_command(
         raise fail("--contender interval needs --predictions FILE (e.g. the output of `loganalytics predict`)")
     if not (lr > 0 and tol >= 0 and sigmas > 0):
         raise fail("--lr and --sigmas must be positive and --tol non-negative")
-    beta_values = _floats(betas, "--betas", 5)
+    beta_values = floats(betas, "--betas", 5)
     if any(b < 0 for b in beta_values):
         raise fail("--betas must be non-negative")
-    win = None if window.strip().lower() == "all" else _floats(window, "--window", 2)
-    spec = ConceptSpec() if spec_path is None else load_spec(spec_path)
-
-    parts = []
-    for path in demos:
-        frame = io.read_log(path, format=fmt)
-        parts.append(demo_mod.pair_demonstrations(frame, ego=ego, other=other, contender=contender,
-                                                  predictions=predictions, sigmas=sigmas, spec=spec, window=win,
-                                                  source=path))
-    data = demo_mod.concat(parts)
-    system, barrier = hocbf.pairwise_system(spec), hocbf.pairwise_barrier(spec)
-    description = f"{len(demos)} file(s), ego {ego}, contender {other if other is not None else 'other'}, {data.counts}"
-    result = learn.fit(data.states, data.u_a, barrier=barrier, system=system, family=family, u_b=data.u_b,
-                       betas=beta_values, lr=lr, steps=steps, seed=seed, tol=tol, batch_size=batch_size,
-                       description=description, progress=progress)
-    metrics = learn.evaluate(result.params, data.states, data.u_a, barrier=barrier, system=system, u_b=data.u_b)
-    hocbf.save_params(out, result.params, spec=spec.to_dict(), demos=[str(p) for p in demos], demo_counts=data.counts,
-                      fit_metrics=metrics)
-    p = result.params
-    typer.echo(f"{family}: alpha1 {p['alpha1']} alpha2 {p['alpha2']} after {result.steps} steps "
-               f"({result.provenance['status']}), loss {result.final_loss:.5g}; {metrics['n']} samples, "
-               f"constraint satisfied {metrics['frac_constraint_satisfied']:.3f}, psi1 >= 0 {metrics['frac_psi_nonneg']:.3f}; "
+    learned = hocbf_from_logs(demos, out, family=family, ego=ego, other=other, contender=contender,
+                              predictions=predictions, sigmas=sigmas,
+                              window=None if window.strip().lower() == "all" else floats(window, "--window", 2),
+                              steps=steps, lr=lr, betas=beta_values, tol=tol, batch_size=batch_size, seed=seed,
+                              spec=None if spec_path is None else load_spec(spec_path), format=fmt,
+                              progress=progress)
+    p, m = learned.result.params, learned.metrics
+    typer.echo(f"{family}: alpha1 {p['alpha1']} alpha2 {p['alpha2']} after {learned.result.steps} steps "
+               f"({learned.result.provenance['status']}), loss {learned.result.final_loss:.5g}; {m['n']} samples, "
+               f"constraint satisfied {m['frac_constraint_satisfied']:.3f}, psi1 >= 0 {m['frac_psi_nonneg']:.3f}; "
                f"wrote {out}")
 
 
 def register(app: typer.Typer) -> None:
+    learn_app.command("hocbf")(hocbf_command)
     app.add_typer(learn_app, name="learn")

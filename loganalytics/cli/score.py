@@ -42,36 +42,38 @@ def _progress_reporter(console):
     return bar, report
 
 
+def score_command(
+    logs: list[Path] = typer.Argument(..., help="Driving logs (any importable format, or imported .parquet frames)."),
+    out: Path = typer.Option(..., "--out", "-o", help="Scored pair states, a .parquet file (written atomically)."),
+    format: str = typer.Option("auto", "--format", help="Log format, or 'auto' to detect it per file."),
+    tables: Path = typer.Option(None, "--tables", help="Directory of value tables [default: $LOGANALYTICS_TABLES or "
+                                                       "the shipped value_tables/]."),
+    concepts: str = typer.Option(None, "--concepts", help="Comma-separated concepts to score, e.g. wc-hj,brake "
+                                                          "[default: every table in --tables]."),
+    chunk_frames: int = typer.Option(600, "--chunk-frames", min=1, help="Frames per scoring chunk (bounds memory)."),
+    per_ego: Path = typer.Option(None, "--per-ego", help="Also write the per-ego-per-frame minimum over contenders "
+                                                         "to this .parquet."),
+    cluster: str = typer.Option(None, "--cluster", help="Score on a dask cluster: local:N (N worker processes here) "
+                                                        "or a scheduler address tcp://host:port; same output."),
+    resume: bool = typer.Option(False, "--resume", help="Copy logs already scored in --out (same content hash, "
+                                                        "tables, tool version) instead of re-scoring them."),
+) -> None:
+    """Score every ordered vehicle pair of every frame under each concept's value table."""
+    from rich.console import Console
+
+    from loganalytics import score
+
+    console = Console(stderr=True)
+    bar, report = _progress_reporter(console)
+    notify = lambda msg: console.print(msg, markup=False, highlight=False, soft_wrap=True)  # noqa: E731
+    with bar:
+        meta = score.write_scored(logs, out, tables_dir=tables, concepts=_concept_list(concepts), format=format,
+                                  chunk_frames=chunk_frames, per_ego=per_ego, progress=report, resume=resume,
+                                  notify=notify, cluster=cluster)
+    n_logs = sum(len(r["log_ids"]) for r in meta["logs"])
+    typer.echo(f"scored {meta['pair_states']:,} pair states from {n_logs} log(s) in {len(meta['logs'])} file(s) "
+               f"under {', '.join(meta['concepts'])} -> {out}" + (f" (per ego: {per_ego})" if per_ego else ""))
+
+
 def register(app: typer.Typer) -> None:
-    @app.command("score")
-    def score_command(
-        logs: list[Path] = typer.Argument(..., help="Driving logs (any importable format, or imported .parquet frames)."),
-        out: Path = typer.Option(..., "--out", "-o", help="Scored pair states, a .parquet file (written atomically)."),
-        format: str = typer.Option("auto", "--format", help="Log format, or 'auto' to detect it per file."),
-        tables: Path = typer.Option(None, "--tables", help="Directory of value tables [default: $LOGANALYTICS_TABLES "
-                                                          "or the shipped value_tables/]."),
-        concepts: str = typer.Option(None, "--concepts", help="Comma-separated concepts to score [default: every "
-                                                             "table in --tables], e.g. wc-hj,brake."),
-        chunk_frames: int = typer.Option(600, "--chunk-frames", min=1, help="Frames per scoring chunk (bounds memory)."),
-        per_ego: Path = typer.Option(None, "--per-ego", help="Also write the per-ego-per-frame minimum over "
-                                                            "contenders to this .parquet."),
-        cluster: str = typer.Option(None, "--cluster", help="Score on a dask cluster: local:N (N worker processes here) "
-                                                           "or a scheduler address tcp://host:port; same output."),
-        resume: bool = typer.Option(False, "--resume", help="Copy logs already scored in --out (same content hash, "
-                                                           "tables, tool version) instead of re-scoring them."),
-    ) -> None:
-        """Score every ordered vehicle pair of every frame under each concept's value table."""
-        from rich.console import Console
-
-        from loganalytics import score
-
-        console = Console(stderr=True)
-        bar, report = _progress_reporter(console)
-        notify = lambda msg: console.print(msg, markup=False, highlight=False, soft_wrap=True)  # noqa: E731
-        with bar:
-            meta = score.write_scored(logs, out, tables_dir=tables, concepts=_concept_list(concepts), format=format,
-                                      chunk_frames=chunk_frames, per_ego=per_ego, progress=report, resume=resume,
-                                      notify=notify, cluster=cluster)
-        n_logs = sum(len(r["log_ids"]) for r in meta["logs"])
-        typer.echo(f"scored {meta['pair_states']:,} pair states from {n_logs} log(s) in {len(meta['logs'])} file(s) "
-                   f"under {', '.join(meta['concepts'])} -> {out}" + (f" (per ego: {per_ego})" if per_ego else ""))
+    app.command("score")(score_command)

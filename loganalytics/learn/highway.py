@@ -142,6 +142,37 @@ def predict_frame(model, frame, *, samples: int = 64, seed: int = 0, spec=None, 
     return table, counts
 
 
+def predict_file(log: str | Path, out: str | Path, *, model: str | Path | None = None, samples: int = 64,
+                 seed: int = 0) -> dict[str, Any]:
+    """``loganalytics predict``: :func:`predict_frame` of every agent of ``log`` (a traffic-weaving log or
+    an imported frame) with the CVAE in ``model`` (default: the shipped one), written to ``out``
+    (:func:`write_predictions`); returns the metadata written (``counts``: predicted and omitted rows)."""
+    from loganalytics import __version__, resources
+    from loganalytics.learn import cvae
+
+    model_dir = Path(model) if model is not None else default_model_dir()
+    net = cvae.load(model_dir)
+    frame, metas = read_demos([log])
+    table, counts = predict_frame(net, frame, samples=samples, seed=seed, source=log)
+    meta = {
+        "tool_version": __version__,
+        "model": resources.portable(model_dir),
+        "model_params_sha256": net.meta["params_sha256"],
+        "history": net.config.history,
+        "samples": samples,
+        "seed": seed,
+        "n_std": 3.0,
+        "source": str(log),
+        "source_format": metas[0].get("format"),
+        "source_sha256": metas[0]["content_sha256"],
+        "n_logs": table["log_id"].n_unique(),
+        "counts": counts,
+        "omitted": "frames without a full history (the first `history` frames of each agent) are omitted",
+    }
+    write_predictions(table, meta, out)
+    return meta
+
+
 def write_predictions(table, meta: dict[str, Any], out_path: str | Path) -> Path:
     """Parquet (atomic) with ``meta`` as JSON under the key ``loganalytics``."""
     import json

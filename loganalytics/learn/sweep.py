@@ -27,7 +27,9 @@ import dataclasses
 import functools
 import itertools
 import math
+import os
 from collections.abc import Mapping, Sequence
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -204,3 +206,133 @@ def compare_modes(train, test, config: Mapping[str, Any], *, steps: int, spec=No
                          "alpha1": json.dumps([round(v, 6) for v in res.params["alpha1"]]),
                          "alpha2": json.dumps([round(v, 6) for v in res.params["alpha2"]])})
     return pl.DataFrame(rows)
+
+
+# -- the `learn sweep` pipeline: demos -> CVAE intervals -> split -> sweep -> files ------------
+@dataclasses.dataclass(frozen=True)
+class SweepData:
+    """The held-out split of the sweep's demonstrations (human ego, robot contender, with D_pred)."""
+
+    train: Any  # highway.PairData
+    test: Any
+    test_ids: list[str]
+    split_source: str  # how the held-out trials were chosen
+    dropped: int  # states without a prediction (no full history)
+    metas: list[dict[str, Any]]  # the inputs' import metadata
+
+
+@dataclasses.dataclass(frozen=True)
+class SweepRun:
+    """What :func:`learn_sweep` wrote: the sweep, the mode comparison (or None), the sweep.json summary."""
+
+    result: SweepResult
+    comparison: Any | None
+    summary: dict[str, Any]
+
+    @property
+    def winner(self) -> dict[str, Any]:
+        return self.result.table.row(self.result.selected, named=True)
+
+
+def held_out_trials(logs: Sequence[str], cvae_split: Mapping[str, Sequence[str]] | None, seed: int,
+                    model_label: str) -> tuple[list[str], str]:
+    """The held-out trials among ``logs`` and where the split came from.
+
+    The CVAE's own split when it covers every log and leaves both a training and a held-out
+    trial among them (so no trial the CVAE trained on is scored as held out); otherwise a seeded
+    80/20 split by trial.
+    """
+    from loganalytics.learn import cvae
+
+    split = cvae_split or {}
+    train, test, logs = set(split.get("train", [])), set(split.get("test", [])), set(logs)
+    if logs <= train | test and test & logs and train & logs:
+        return sorted(test & logs), f"the CVAE's split ({model_label})"
+    return cvae.split_logs(sorted(logs), 0.2, seed)[1], f"seeded 80/20 split by trial (seed {seed})"
+
+
+def sweep_data(demos: Sequence[str | os.PathLike], net, model_label: str, seed: int = 0) -> SweepData:
+    """Read the demonstrations, predict D_pred with ``net`` (a loaded CVAE), keep the states that
+    have a prediction and split them by trial (:func:`held_out_trials`)."""
+    from loganalytics.errors import InputError
+    from loganalytics.learn import highway
+
+    frame, metas = highway.read_demos(demos, min_steps=net.config.history + 1)
+    pred, _ = highway.predict_frame(net, frame, seed=seed)
+    data = highway.pair_dataset(frame, pred)
+    has_pred = np.isfinite(data.lo).all(1)
+    data = data.select(has_pred)
+    test_ids, source = held_out_trials(sorted(set(data.log_id)), net.meta.get("split"), seed, model_label)
+    is_test = np.isin(data.log_id, test_ids)
+    train, test = data.select(~is_test), data.select(is_test)
+    if len(train) == 0 or len(test) == 0:
+        raise InputError(None, "the sweep needs at least one training and one held-out trial")
+    return SweepData(train, test, test_ids, source, int((~has_pred).sum()), metas)
+
+
+def learn_sweep(demos: Sequence[str | os.PathLike], out: str | os.PathLike, grid: Sequence[Mapping[str, Any]], *,
+                model: str | os.PathLike | None = None, mode: str = "interval", steps: int = 10_000,
+                min_sat: float = 0.9, region_samples: int = 20_000, seed: int = 0, compare: bool = True,
+                progress: bool = True, command: str | None = None, notify=None) -> SweepRun:
+    """``loganalytics learn sweep``: Table I over ``grid`` (:func:`table1_grid`) on the traffic-weaving
+    demonstrations, selected by the module's rule, written atomically to the folder ``out``:
+    ``results.csv`` (one row per candidate), ``comparison.csv`` (the winner re-learned in each
+    contender mode, with ``compare``), ``selected_params.json`` (with its training record and
+    provenance) and ``sweep.json`` (everything recorded). ``model``: the CVAE folder for D_pred
+    (default: the shipped one); ``notify`` gets one line about the data before the long run;
+    ``command`` is recorded as the provenance's command line.
+    """
+    from loganalytics import __version__, resources
+    from loganalytics.learn import cvae, highway
+
+    if mode not in highway.MODES:
+        raise ValueError(f"mode must be one of {highway.MODES}, got {mode!r}")
+    model_dir = Path(model) if model is not None else highway.default_model_dir()
+    model_label = resources.portable(model_dir)
+    net = cvae.load(model_dir)
+    data = sweep_data(demos, net, model_label, seed)
+    if notify:
+        notify(f"{len(grid)} configurations x {steps} steps; {len(data.train)} train / {len(data.test)} held-out human "
+               f"states ({len(set(data.train.log_id))} / {len(data.test_ids)} trials, {data.split_source}); "
+               f"{data.dropped} states without a {net.config.history}-frame history left out")
+    desc = f"traffic-weaving human (agent {highway.HUMAN_ID}) vs robot (agent {highway.ROBOT_ID}), contender {mode}"
+    result = run_sweep(data.train, data.test, grid, mode=mode, steps=steps, seed=seed, region_n=region_samples,
+                       min_sat=min_sat, progress=progress, description=desc)
+    win = result.table.row(result.selected, named=True)
+    comparison = None
+    if compare and win["candidate"] != "steep-reference":
+        config = {"family": win["family"], "betas": tuple(win[k] for k in ("b1", "b2", "b3", "b4", "b5")),
+                  "lr": win["lr"]}
+        comparison = compare_modes(data.train, data.test, config, steps=steps, seed=seed, progress=progress)
+    summary = {
+        "tool_version": __version__, "rule": result.rule, "min_sat": min_sat, "eligible_found": result.eligible_found,
+        "selected": win, "mode": mode, "steps": steps, "seed": seed, "region": REGION,
+        "region_samples": region_samples, "split": {"source": data.split_source, "test": data.test_ids},
+        "n_train": len(data.train), "n_test": len(data.test), "dropped_without_history": data.dropped,
+        "cvae": {"model": model_label, "params_sha256": net.meta["params_sha256"]},
+        "data": [{"source": m.get("source"), "format": m.get("format"), "content_sha256": m.get("content_sha256")}
+                 for m in data.metas],
+        "command": command,
+    }
+    run = SweepRun(result, comparison, summary)
+    write_sweep(out, run)
+    return run
+
+
+def write_sweep(out: str | os.PathLike, run: SweepRun) -> Path:
+    """The sweep's folder (see :func:`learn_sweep`), replaced atomically."""
+    import json
+
+    from loganalytics.atomic import atomic_dir
+    from loganalytics.hocbf import save_params
+
+    params = dict(run.result.params[run.result.selected])
+    training = params.pop("training", None)
+    provenance = {k: run.summary[k] for k in ("rule", "selected", "split", "cvae", "data", "command", "tool_version")}
+    with atomic_dir(out) as tmp:
+        run.result.table.write_csv(tmp / "results.csv")
+        if run.comparison is not None:
+            run.comparison.write_csv(tmp / "comparison.csv")
+        save_params(tmp / "selected_params.json", params, training=training, provenance=provenance)
+        (tmp / "sweep.json").write_text(json.dumps(run.summary, indent=2, sort_keys=True, default=str) + "\n")
+    return Path(out)
