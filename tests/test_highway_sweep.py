@@ -84,7 +84,7 @@ def test_two_point_sweep_cli(tmp_path, capsys):
     out = tmp_path / "sweep"
     npz = JLD_DIR.parent / "hitl_samples.npz"  # all 72 trials: the shipped CVAE's split holds 14 of them out
     code = main(["learn", "sweep", str(npz), "--out", str(out), "--steps", "200", "--lr", "0.05", "--b2", "0,0.001", "--b3", "1",
-                 "--b5", "0.001", "--families", "linear", "--region-samples", "2000", "--no-compare", "--quiet"])
+                 "--b5", "0.001", "--families", "linear", "--region-samples", "2000", "--no-compare", "--no-progress"])
     assert code == 0
     assert "selected linear-" in capsys.readouterr().out
     t = pl.read_csv(out / "results.csv")

@@ -4,6 +4,10 @@ Each command group lives in its own module under ``loganalytics.cli`` and expose
 ``register(app)``; heavy imports (JAX, polars) happen inside the commands so that
 ``loganalytics --help`` stays fast. :func:`main` enforces the error contract: bad input
 prints one ``error:`` line and exits 2, Ctrl-C prints one line and exits 130.
+
+Help is plain text (click's layout), not rich markup, for every command: rich would read
+``[default: ...]`` in a help string as a markup tag and drop it, and would show flags as
+``<bool>``.
 """
 
 from __future__ import annotations
@@ -22,7 +26,8 @@ _ABORTS = (KeyboardInterrupt, click.exceptions.Abort, typer.Abort)
 _EXITS = (click.exceptions.Exit, typer.Exit)
 
 # Modules under loganalytics.cli that add commands; each defines register(app).
-COMMAND_MODULES = ("spec", "bench", "tables", "tables_build", "io", "score", "report", "timeline", "predict", "learn", "learn_highway")
+COMMAND_MODULES = ("spec", "bench", "tables", "tables_build", "io", "score", "report", "timeline", "predict", "learn",
+                   "learn_highway")
 
 app = typer.Typer(
     name="loganalytics",
@@ -30,6 +35,7 @@ app = typer.Typer(
     no_args_is_help=True,
     pretty_exceptions_enable=False,
     add_completion=False,
+    rich_markup_mode=None,  # plain help for every command and sub-app (see the module docstring)
 )
 
 

@@ -30,8 +30,9 @@ def floats(text: str, name: str, n: int | None = None) -> tuple[float, ...]:
 
 
 def hocbf_command(
-    demos: list[Path] = typer.Argument(..., help="Demonstration logs (any format `loganalytics import` reads, "
-                                                 "e.g. traffic-weaving trials or imported .parquet frames)."),
+    demos: list[Path] = typer.Argument(..., metavar="DEMO", help="Demonstration logs (any format `loganalytics "
+                                                                 "import` reads, e.g. traffic-weaving trials or "
+                                                                 "imported .parquet frames)."),
     family: str = typer.Option(..., "--family", help="alpha family: linear | power | cubic | lc."),
     out: Path = typer.Option(..., "--out", help="Learned-parameter JSON to write (atomically)."),
     ego: int = typer.Option(1, "--ego", help="agent_id of the ego (agent A) in every log."),

@@ -10,8 +10,8 @@ from loganalytics.cli.learn import floats, learn_app
 
 
 def cvae_command(
-    demos: list[Path] = typer.Argument(..., help="Traffic-weaving logs (.jld files or folders, .npz, .csv) or "
-                                                 "imported frames."),
+    demos: list[Path] = typer.Argument(..., metavar="DEMO", help="Traffic-weaving logs (.jld files or folders, .npz, "
+                                                                 ".csv) or imported frames."),
     out: Path = typer.Option(..., "--out", help="Model folder to write (cvae.json + cvae.msgpack)."),
     steps: int = typer.Option(3000, "--steps", min=1, help="Adam steps."),
     lr: float = typer.Option(3e-3, "--lr", help="Adam learning rate."),
@@ -22,7 +22,8 @@ def cvae_command(
                                                                                        "(split by trial)."),
     seed: int = typer.Option(0, "--seed", help="Seed of the split, the initialization and the minibatches."),
     samples: int = typer.Option(64, "--samples", min=2, help="Latent samples K for the held-out interval metrics."),
-    quiet: bool = typer.Option(False, "--quiet", help="No progress bar."),
+    progress: bool = typer.Option(True, "--progress/--no-progress", help="Show a progress bar."),
+    quiet: bool = typer.Option(False, "--quiet", hidden=True, help="Same as --no-progress (older scripts)."),
 ) -> None:
     """Train the contender-control CVAE (ELBO; LSTM encoder/decoder, hidden 8, latent 8, history 10, horizon 5).
 
@@ -32,7 +33,8 @@ def cvae_command(
     from loganalytics.learn import highway
 
     summary = highway.train_cvae_model(demos, out, steps=steps, lr=lr, batch_size=batch_size, kl_warmup=kl_warmup,
-                                       test_fraction=test_fraction, seed=seed, samples=samples, progress=not quiet)
+                                       test_fraction=test_fraction, seed=seed, samples=samples,
+                                       progress=progress and not quiet)
     t, h = summary["training"], summary["held_out"]
     typer.echo(f"trained on {t['windows']} windows of {len(summary['split']['train'])} trials (each car as "
                f"contender); -ELBO {t['loss_first_last'][0]:.3f} -> {t['loss_first_last'][1]:.3f}; wrote {out}")
@@ -43,8 +45,8 @@ def cvae_command(
 
 
 def sweep_command(
-    demos: list[Path] = typer.Argument(..., help="Traffic-weaving logs (ego = the human car, agent 2; contender = "
-                                                 "agent 1)."),
+    demos: list[Path] = typer.Argument(..., metavar="DEMO", help="Traffic-weaving logs (ego = the human car, agent 2; "
+                                                                 "contender = agent 1)."),
     out: Path = typer.Option(..., "--out", help="Output folder: results.csv, comparison.csv, selected_params.json, "
                                                 "sweep.json."),
     model: Path = typer.Option(None, "--model", help="CVAE model folder for D_pred [default: the shipped "
@@ -64,7 +66,8 @@ def sweep_command(
                                                "the model has none)."),
     compare: bool = typer.Option(True, "--compare/--no-compare", help="Re-learn the winner with gt and box "
                                                                       "contenders too."),
-    quiet: bool = typer.Option(False, "--quiet", help="No progress bars."),
+    progress: bool = typer.Option(True, "--progress/--no-progress", help="Show progress bars."),
+    quiet: bool = typer.Option(False, "--quiet", hidden=True, help="Same as --no-progress (older scripts)."),
 ) -> None:
     """Paper Table I sweep: learn every configuration, score on held-out trials, select by the documented rule.
 
@@ -85,7 +88,7 @@ def sweep_command(
                f"--b3 {b3} --b5 {b5} --families {families} --lr {lr} --mode {mode} --min-sat {min_sat} --seed {seed}")
     console = Console(stderr=False)
     run = sweep.learn_sweep(demos, out, grid, model=model, mode=mode, steps=steps, min_sat=min_sat,
-                            region_samples=region_samples, seed=seed, compare=compare, progress=not quiet,
+                            region_samples=region_samples, seed=seed, compare=compare, progress=progress and not quiet,
                             command=command, notify=lambda line: console.print(line, markup=False))
     console.print(_results_table(run.result.table, mode, min_sat))
     if run.comparison is not None:

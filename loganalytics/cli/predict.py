@@ -8,8 +8,8 @@ import typer
 
 
 def predict_command(
-    log: Path = typer.Argument(..., help="A traffic-weaving log (.jld, a folder of .jld, .npz, .csv) or an imported "
-                                         "frame."),
+    log: Path = typer.Argument(..., metavar="LOG", help="A traffic-weaving log (.jld, a folder of .jld, .npz, .csv) "
+                                                        "or an imported frame."),
     out: Path = typer.Option(..., "--out", help="Output .parquet (one row per log_id, agent_id, frame)."),
     model: Path = typer.Option(None, "--model", help="CVAE model folder (cvae.json + cvae.msgpack) [default: the "
                                                      "shipped models/cvae/]."),

@@ -8,7 +8,7 @@ import typer
 
 
 def report_command(
-    scored: Path = typer.Argument(..., help="A scored .parquet from `loganalytics score`."),
+    scored: Path = typer.Argument(..., metavar="SCORED", help="A scored .parquet from `loganalytics score`."),
     out: Path = typer.Option(..., "--out", "-o", help="Report directory (replaced atomically; must be new, empty, or "
                                                       "a previous report)."),
     tables: Path = typer.Option(None, "--tables", help="The value tables the file was scored with [default: the "

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 from pathlib import Path
 
 import typer
@@ -43,7 +44,8 @@ def _progress_reporter(console):
 
 
 def score_command(
-    logs: list[Path] = typer.Argument(..., help="Driving logs (any importable format, or imported .parquet frames)."),
+    logs: list[Path] = typer.Argument(..., metavar="LOG", help="Driving logs (any importable format, or imported "
+                                                                  ".parquet frames)."),
     out: Path = typer.Option(..., "--out", "-o", help="Scored pair states, a .parquet file (written atomically)."),
     format: str = typer.Option("auto", "--format", help="Log format, or 'auto' to detect it per file."),
     tables: Path = typer.Option(None, "--tables", help="Directory of value tables [default: $LOGANALYTICS_TABLES or "
@@ -57,6 +59,7 @@ def score_command(
                                                         "or a scheduler address tcp://host:port; same output."),
     resume: bool = typer.Option(False, "--resume", help="Copy logs already scored in --out (same content hash, "
                                                         "tables, tool version) instead of re-scoring them."),
+    progress: bool = typer.Option(True, "--progress/--no-progress", help="Show a progress bar on stderr."),
 ) -> None:
     """Score every ordered vehicle pair of every frame under each concept's value table."""
     from rich.console import Console
@@ -64,7 +67,7 @@ def score_command(
     from loganalytics import score
 
     console = Console(stderr=True)
-    bar, report = _progress_reporter(console)
+    bar, report = _progress_reporter(console) if progress else (contextlib.nullcontext(), None)
     notify = lambda msg: console.print(msg, markup=False, highlight=False, soft_wrap=True)  # noqa: E731
     with bar:
         meta = score.write_scored(logs, out, tables_dir=tables, concepts=_concept_list(concepts), format=format,

@@ -9,7 +9,8 @@ import typer
 
 
 def spec_command(
-    path: Path = typer.Argument(None, help="A concept-spec JSON to validate and print [default: the built-in spec]."),
+    path: Path = typer.Argument(None, metavar="SPEC", help="A concept-spec JSON to validate and print [default: the "
+                                                           "built-in spec]."),
 ) -> None:
     """Print the concept spec (physical bounds, SI units) as JSON."""
     from loganalytics.spec import ConceptSpec, load_spec
