@@ -31,11 +31,10 @@ MODES = ("interval", "gt", "box")
 
 
 def default_model_dir() -> Path:
-    """The shipped CVAE: ``$LOGANALYTICS_CVAE`` if set, else the repository's ``models/cvae/``."""
-    import os
+    """The shipped CVAE: ``$LOGANALYTICS_CVAE`` if set, else the package's (:mod:`loganalytics.resources`)."""
+    from loganalytics import resources
 
-    env = os.environ.get("LOGANALYTICS_CVAE")
-    return Path(env) if env else Path(__file__).resolve().parents[2] / "models" / "cvae"
+    return resources.path("cvae")
 
 
 def read_demos(paths: Sequence[str | Path], spec=None, min_steps: int = 1):
@@ -43,10 +42,12 @@ def read_demos(paths: Sequence[str | Path], spec=None, min_steps: int = 1):
 
     Traffic-weaving layouts (and directories of ``.jld`` files) are read by
     :mod:`loganalytics.io.traffic_weaving`; anything else goes through ``io.import_log``.
+    Each metadata dict carries the input's ``content_sha256`` (:func:`loganalytics.digest.content_sha256`).
     A log id that occurs in two inputs is an InputError.
     """
     import polars as pl
 
+    from loganalytics.digest import content_sha256
     from loganalytics.io import traffic_weaving as tw
 
     frames, metas, seen = [], [], {}
@@ -70,7 +71,7 @@ def read_demos(paths: Sequence[str | Path], spec=None, min_steps: int = 1):
                 raise InputError(path, f"log {log_id!r} was already read from {seen[log_id]}")
             seen[log_id] = str(path)
         frames.append(frame)
-        metas.append(meta)
+        metas.append({**meta, "content_sha256": content_sha256(path)})
     if not frames:
         raise InputError(None, "no input logs")
     return pl.concat(frames, how="vertical_relaxed").sort("log_id", "agent_id", "frame"), metas
@@ -139,6 +140,37 @@ def predict_frame(model, frame, *, samples: int = 64, seed: int = 0, spec=None, 
     counts = {"predicted": table.height, **windows.skipped}
     counts.pop("no_future", None)
     return table, counts
+
+
+def predict_file(log: str | Path, out: str | Path, *, model: str | Path | None = None, samples: int = 64,
+                 seed: int = 0) -> dict[str, Any]:
+    """``loganalytics predict``: :func:`predict_frame` of every agent of ``log`` (a traffic-weaving log or
+    an imported frame) with the CVAE in ``model`` (default: the shipped one), written to ``out``
+    (:func:`write_predictions`); returns the metadata written (``counts``: predicted and omitted rows)."""
+    from loganalytics import __version__, resources
+    from loganalytics.learn import cvae
+
+    model_dir = Path(model) if model is not None else default_model_dir()
+    net = cvae.load(model_dir)
+    frame, metas = read_demos([log])
+    table, counts = predict_frame(net, frame, samples=samples, seed=seed, source=log)
+    meta = {
+        "tool_version": __version__,
+        "model": resources.portable(model_dir),
+        "model_params_sha256": net.meta["params_sha256"],
+        "history": net.config.history,
+        "samples": samples,
+        "seed": seed,
+        "n_std": 3.0,
+        "source": str(log),
+        "source_format": metas[0].get("format"),
+        "source_sha256": metas[0]["content_sha256"],
+        "n_logs": table["log_id"].n_unique(),
+        "counts": counts,
+        "omitted": "frames without a full history (the first `history` frames of each agent) are omitted",
+    }
+    write_predictions(table, meta, out)
+    return meta
 
 
 def write_predictions(table, meta: dict[str, Any], out_path: str | Path) -> Path:
