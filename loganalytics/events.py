@@ -1,0 +1,157 @@
+"""Unsafe episodes of a scored frame: which moments, which pair, how bad (issue 16).
+
+An **episode** under concept ``c`` is a maximal run of consecutive frames of one log in which
+one ordered pair ``(ego_id, other_id)`` is unsafe (``unsafe_<c>`` true). "Consecutive" means
+successive entries of the log's own frame sequence (the frames present in the scored input
+for that log), so a log sampled every 5 frames still has runs; a frame at which the pair is
+absent from the pair window, outside the grid (``unsafe_<c>`` null) or safe ends the run.
+This is exactly the onset rule of :func:`loganalytics.viz.timeline.unsafe_onsets`: the
+episodes of a concept are its onsets, one row each.
+
+:func:`events` returns one row per episode per concept (columns :data:`EVENT_COLUMNS`):
+
+- ``episode_id``   ``"<log_id>/<concept>/<ego>><other>@<frame_start>"``: stable (a function
+                   of the episode alone, not of the rest of the input) and unique;
+- ``frame_start``, ``frame_end``, ``t_start``, ``t_end`` (s), ``duration = t_end - t_start``
+  (0 for a one-frame episode), ``frames`` (unsafe pair states in it);
+- ``min_value`` (the episode's lowest V, < 0), ``frame_min``, ``t_min`` (its first frame);
+- ``lane_relation``, ``ego_lane``, ``other_lane`` at ``frame_min`` (null when the input lacks them);
+- ``min_ttc`` (s): the lowest ``ttc`` over the episode's states (:mod:`loganalytics.ssm`), null
+  when the input has no ``ttc`` column or no state of the episode has one;
+- ``oversize``: any state of the episode involved a vehicle the collision ellipse does not
+  cover (:mod:`loganalytics.geometry`), null without an ``oversize`` column;
+- ``contender_left_learned_set`` / ``ego_left_safe_set``: whether, at any pair state of the same
+  ordered pair with ``t_start - lookback_s <= t < t_start``, the per-state flags
+  ``contender_outside_learned_set`` / ``ego_outside_safe_set`` (:mod:`loganalytics.responsibility`)
+  were true; null when the input lacks the column or no flagged state lies in that window;
+  ``lookback_states`` counts the pair states looked at.
+
+Everything is polars expressions over the (lazy) scored rows; no Python loop over rows.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import polars as pl
+
+KEY = ("log_id", "ego_id", "other_id")
+LOOKBACK_S = 1.0  # s: the responsibility window before an onset (issue 16)
+STATE_FLAGS = {"contender_left_learned_set": "contender_outside_learned_set",
+               "ego_left_safe_set": "ego_outside_safe_set"}  # episode column -> per-state column it aggregates
+EVENT_COLUMNS = ("concept", "log_id", "ego_id", "other_id", "episode_id", "frame_start", "frame_end", "t_start",
+                 "t_end", "duration", "frames", "min_value", "frame_min", "t_min", "lane_relation", "ego_lane",
+                 "other_lane", "min_ttc", "oversize", *STATE_FLAGS, "lookback_states")
+EVENT_SCHEMA = {"concept": pl.String, "log_id": pl.String, "ego_id": pl.Int64, "other_id": pl.Int64,
+                "episode_id": pl.String, "frame_start": pl.Int64, "frame_end": pl.Int64, "t_start": pl.Float64,
+                "t_end": pl.Float64, "duration": pl.Float64, "frames": pl.UInt32, "min_value": pl.Float64,
+                "frame_min": pl.Int64, "t_min": pl.Float64, "lane_relation": pl.String, "ego_lane": pl.Int64,
+                "other_lane": pl.Int64, "min_ttc": pl.Float64, "oversize": pl.Boolean,
+                "contender_left_learned_set": pl.Boolean, "ego_left_safe_set": pl.Boolean,
+                "lookback_states": pl.UInt32}
+
+
+def _suffix(concept: str) -> str:
+    return concept.replace("-", "_")
+
+
+def concepts_of(columns: Sequence[str]) -> list[str]:
+    """Concept names of a scored frame's ``value_<c>`` columns (``_`` read back as ``-``)."""
+    return [c[len("value_"):].replace("_", "-") for c in columns if c.startswith("value_")]
+
+
+def frame_index(scored: pl.LazyFrame) -> pl.LazyFrame:
+    """``log_id, frame, frame_index``: each log's frames present in ``scored``, numbered 0, 1, ... in order."""
+    return (scored.select("log_id", "frame").unique().sort("log_id", "frame")
+            .with_columns(pl.int_range(pl.len(), dtype=pl.Int64).over("log_id").alias("frame_index")))
+
+
+def _optional(names: Sequence[str], column: str, dtype) -> pl.Expr:
+    return pl.col(column).cast(dtype) if column in names else pl.lit(None, dtype=dtype).alias(column)
+
+
+def episodes_of(scored: pl.LazyFrame, concept: str, frames: pl.LazyFrame) -> pl.LazyFrame:
+    """The episodes of one concept (all :data:`EVENT_COLUMNS` but the responsibility ones).
+
+    ``frames`` is :func:`frame_index` of the same input (shared between concepts).
+    """
+    names = scored.collect_schema().names()
+    s = _suffix(concept)
+    value, unsafe = f"value_{s}", f"unsafe_{s}"
+    rows = (scored.filter(pl.col(unsafe).fill_null(False))
+            .select(*KEY, "frame", "t", pl.col(value).cast(pl.Float64).alias("value"),
+                    _optional(names, "lane_relation", pl.String), _optional(names, "ego_lane", pl.Int64),
+                    _optional(names, "other_lane", pl.Int64), _optional(names, "ttc", pl.Float64),
+                    _optional(names, "oversize", pl.Boolean))
+            .join(frames, on=["log_id", "frame"], how="left")
+            .sort(*KEY, "frame"))
+    same_pair = pl.all_horizontal(pl.col(k) == pl.col(k).shift(1) for k in KEY)
+    starts = (~(same_pair & (pl.col("frame_index") - pl.col("frame_index").shift(1) == 1))).fill_null(True)
+    at_min = pl.col("value").arg_min()
+    return (rows.with_columns(starts.cum_sum().alias("_run"))
+            .group_by("_run")
+            .agg(*(pl.col(k).first() for k in KEY),
+                 pl.col("frame").first().alias("frame_start"), pl.col("frame").last().alias("frame_end"),
+                 pl.col("t").first().alias("t_start"), pl.col("t").last().alias("t_end"),
+                 pl.len().alias("frames"), pl.col("value").min().alias("min_value"),
+                 pl.col("frame").get(at_min).alias("frame_min"), pl.col("t").get(at_min).alias("t_min"),
+                 *(pl.col(c).get(at_min).alias(c) for c in ("lane_relation", "ego_lane", "other_lane")),
+                 pl.col("ttc").min().alias("min_ttc"),
+                 pl.when(pl.col("oversize").is_null().all()).then(None).otherwise(pl.col("oversize").any())
+                   .alias("oversize"))
+            .drop("_run")
+            .with_columns(pl.lit(concept).alias("concept"),
+                          (pl.col("t_end") - pl.col("t_start")).alias("duration"),
+                          pl.format("{}/{}/{}>{}@{}", "log_id", pl.lit(concept), "ego_id", "other_id", "frame_start")
+                            .alias("episode_id")))
+
+
+def _responsibility(scored: pl.LazyFrame, episodes: pl.LazyFrame, lookback_s: float) -> pl.LazyFrame:
+    """Per ``episode_id``: the responsibility flags over the pair's states in ``[t_start - lookback_s, t_start)``."""
+    names = scored.collect_schema().names()
+    have = {out: col for out, col in STATE_FLAGS.items() if col in names}
+    window = episodes.select("episode_id", *KEY, "t_start")
+    states = (scored.select(*KEY, "t", *have.values())
+              .join(window.select(*KEY).unique(), on=list(KEY), how="semi")
+              .join(window, on=list(KEY), how="inner")
+              .filter((pl.col("t") < pl.col("t_start")) & (pl.col("t") >= pl.col("t_start") - lookback_s)))
+    flags = [pl.when(pl.col(col).is_null().all()).then(None).otherwise(pl.col(col).any()).alias(out)
+             for out, col in have.items()]
+    per_episode = states.group_by("episode_id").agg(*flags, pl.len().alias("lookback_states"))
+    missing = [pl.lit(None, dtype=pl.Boolean).alias(out) for out in STATE_FLAGS if out not in have]
+    return (episodes.join(per_episode, on="episode_id", how="left")
+            .with_columns(*missing, pl.col("lookback_states").fill_null(0)))
+
+
+def events(scored: pl.DataFrame | pl.LazyFrame, concepts: Sequence[str] | None = None, *,
+           lookback_s: float = LOOKBACK_S) -> pl.DataFrame:
+    """One row per unsafe episode per concept (see the module docstring), worst first within a concept.
+
+    ``scored``: a scored frame (eager, or lazy such as ``pl.scan_parquet`` of a scored file)
+    with at least ``log_id, frame, t, ego_id, other_id`` and ``value_<c>, unsafe_<c>`` per concept.
+    ``concepts``: which (default: every ``value_<c>`` column, in column order). Rows are ordered
+    by concept (as given), then ``min_value`` ascending, then ``log_id, t_start, ego_id, other_id``.
+    """
+    if not lookback_s >= 0:
+        raise ValueError(f"lookback_s must be >= 0, got {lookback_s}")
+    lazy = scored.lazy()
+    names = lazy.collect_schema().names()
+    concepts = list(concepts) if concepts is not None else concepts_of(names)
+    for c in concepts:
+        for col in (f"value_{_suffix(c)}", f"unsafe_{_suffix(c)}"):
+            if col not in names:
+                raise ValueError(f"events: the scored frame has no column {col!r} (concept {c!r})")
+    if not concepts:
+        return pl.DataFrame(schema=EVENT_SCHEMA)
+    frames = frame_index(lazy).cache()
+    order = pl.DataFrame({"concept": concepts, "_order": range(len(concepts))}).lazy()
+    episodes = pl.concat([episodes_of(lazy, c, frames) for c in concepts], how="diagonal_relaxed").cache()
+    out = (_responsibility(lazy, episodes, float(lookback_s))
+           .join(order, on="concept", how="left")
+           .sort("_order", "min_value", "log_id", "t_start", "ego_id", "other_id")
+           .select(EVENT_COLUMNS))
+    return out.collect().cast(EVENT_SCHEMA)
+
+
+__all__ = ["EVENT_COLUMNS", "EVENT_SCHEMA", "LOOKBACK_S", "STATE_FLAGS", "concepts_of", "episodes_of", "events",
+           "frame_index"]
