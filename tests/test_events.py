@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import itertools
+
 import numpy as np
 import polars as pl
 import pytest
@@ -60,10 +62,10 @@ def _brute_force(frame: pl.DataFrame, concept: str) -> set:
     for log in frame["log_id"].unique().to_list():
         rows = frame.filter(pl.col("log_id") == log)
         order = sorted(set(rows["frame"].to_list()))
-        nxt = {a: b for a, b in zip(order, order[1:])}
+        nxt = dict(itertools.pairwise(order))
         unsafe = {(r["ego_id"], r["other_id"], r["frame"]): r[f"value_{s}"] for r in rows.iter_rows(named=True)
                   if r[f"unsafe_{s}"]}
-        for (e, o, f), _ in unsafe.items():
+        for e, o, f in unsafe:
             prev = [p for p, q in nxt.items() if q == f]
             if prev and (e, o, prev[0]) in unsafe:
                 continue  # not an onset
@@ -86,7 +88,7 @@ def test_random_logs_match_the_brute_force_and_the_timeline_onsets(seed):
         "value_brake": pl.Series(rng.normal(0.0, 1.0, n), dtype=pl.Float32),
     }).filter(pl.col("ego_id") != pl.col("other_id")).unique(["log_id", "frame", "ego_id", "other_id"])
     frame = frame.with_columns(pl.col("value_wc_hj").fill_nan(None), (pl.col("frame") * 0.1).alias("t"))
-    frame = frame.with_columns(*(( pl.col(f"value_{s}") < 0).alias(f"unsafe_{s}") for s in ("wc_hj", "brake")))
+    frame = frame.with_columns(*((pl.col(f"value_{s}") < 0).alias(f"unsafe_{s}") for s in ("wc_hj", "brake")))
     ev = events(frame.sample(fraction=1.0, shuffle=True, seed=seed))  # row order must not matter
     for concept in ("wc-hj", "brake"):
         mine = ev.filter(pl.col("concept") == concept)
