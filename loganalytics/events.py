@@ -37,6 +37,7 @@ import polars as pl
 
 KEY = ("log_id", "ego_id", "other_id")
 LOOKBACK_S = 1.0  # s: the responsibility window before an onset (issue 16)
+TIME_SLACK_S = 1e-6  # s: times are sums of frame steps (0.1 * k is not exact); window edges allow this much
 STATE_FLAGS = {"contender_left_learned_set": "contender_outside_learned_set",
                "ego_left_safe_set": "ego_outside_safe_set"}  # episode column -> per-state column it aggregates
 EVENT_COLUMNS = ("concept", "log_id", "ego_id", "other_id", "episode_id", "frame_start", "frame_end", "t_start",
@@ -114,7 +115,8 @@ def _responsibility(scored: pl.LazyFrame, episodes: pl.LazyFrame, lookback_s: fl
     states = (scored.select(*KEY, "t", *have.values())
               .join(window.select(*KEY).unique(), on=list(KEY), how="semi")
               .join(window, on=list(KEY), how="inner")
-              .filter((pl.col("t") < pl.col("t_start")) & (pl.col("t") >= pl.col("t_start") - lookback_s)))
+              .filter((pl.col("t") < pl.col("t_start") - TIME_SLACK_S)
+                      & (pl.col("t") >= pl.col("t_start") - lookback_s - TIME_SLACK_S)))
     flags = [pl.when(pl.col(col).is_null().all()).then(None).otherwise(pl.col(col).any()).alias(out)
              for out, col in have.items()]
     per_episode = states.group_by("episode_id").agg(*flags, pl.len().alias("lookback_states"))
