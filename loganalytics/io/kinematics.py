@@ -1,26 +1,35 @@
-"""Heading, speed, acceleration and steering from noisy positions (Savitzky-Golay).
+"""Heading, speed, acceleration and steering from noisy positions.
 
-NGSIM carries positions (and a speed and acceleration) but no heading or steering. We fit a
-local polynomial of order ``polyorder`` to each ``window``-sample stretch of one vehicle's
-positions (Savitzky-Golay) and read the first and second derivatives off it:
+NGSIM carries positions (and a speed and acceleration) but no heading or steering. Positions
+are smoothed per vehicle with a Savitzky-Golay fit (a local polynomial of order ``polyorder`` over
+``window`` samples); speed and acceleration are its first and second derivatives. Heading and
+steer come from one of two estimators (``Smoothing.heading``):
 
-- heading  = atan2(y', x')
-- yaw rate = (x' y'' - y' x'') / (x'^2 + y'^2)
-- steer    = tan(delta) = L * yaw_rate / v    (L = the default ConceptSpec wheelbase)
+- ``"displacement"`` (the default): the heading at a sample is the direction of the chord of the
+  smoothed path between the nearest samples before and after it that lie at least
+  ``min_distance`` m apart (the span grows symmetrically, one sample per side at a time, up to
+  ``max_span_s``); where the vehicle has not moved that far within the span (a standstill, a crawl)
+  the heading is held from the nearest sample that has one. The curvature is the heading change
+  between the ends of a chord of at least ``steer_distance`` m divided by its length, and
+  ``steer = tan(delta) = L * curvature``. Position noise of standard deviation ``sigma`` gives a
+  heading error of about ``sqrt(2) sigma / min_distance`` whatever the speed, where a velocity
+  direction's error grows like ``sigma / (v T)``: at 1 m/s in a 1.5 s window the old estimate
+  turned 0.15 m of noise into 0.1 rad and, through ``1 / v^2``, into steer estimates four times
+  the spec's bound (docs/events.md has the measurement);
+- ``"savgol"`` (the previous estimator): ``heading = atan2(y', x')``, ``yaw rate = (x' y'' - y' x'') /
+  (x'^2 + y'^2)``, ``steer = L * yaw_rate / v`` from the Savitzky-Golay derivatives, below ``min_speed``
+  heading carried from the nearest moving sample and steer 0.
 
 Windows never straddle a gap in the frame sequence or another vehicle: each run of
 consecutive frames ("segment") is filtered on its own. Near a segment's ends the window is
 shifted inward and the polynomial evaluated off-centre (scipy's ``mode="interp"``); a segment
 shorter than the window uses one window as long as the segment (order reduced to fit); a
-one-sample segment gets zero derivatives. Below ``min_speed`` the heading is not observable:
-it is carried over from the nearest moving sample of the same vehicle (0 = along the road
-when the vehicle never moves) and the steer is 0. Steer estimates beyond ``max_steer`` (position
-noise amplified by 1/v^2 at low speed) are clipped and counted. Nothing here produces NaN from finite input.
+one-sample segment gets zero derivatives. Headings are held across gaps within a vehicle (0 =
+along the road when a vehicle never moves far enough). Steer estimates beyond ``max_steer`` are
+clipped and counted. Nothing here produces NaN from finite input.
 
-All functions are vectorized numpy over the rows of a frame sorted by (vehicle, frame): one
-``scipy.ndimage.correlate1d`` per derivative for the rows whose centred window fits their
-segment, a gather for the few rows near segment ends; the only Python loop is over the (at most
-``window``) distinct window lengths.
+The kernels are numba, parallel over vehicles (``prange``); ``engine="numpy"`` is a vectorized
+reference of the Savitzky-Golay estimator (one ``scipy.ndimage.correlate1d`` per derivative).
 """
 
 from __future__ import annotations
@@ -29,12 +38,18 @@ import dataclasses
 import math
 from functools import lru_cache
 
+import numba
 import numpy as np
 
 DEFAULT_WINDOW = 15  # samples (1.5 s at 10 Hz)
 DEFAULT_POLYORDER = 3
 DEFAULT_MIN_SPEED = 1.0  # m/s
 DEFAULT_MAX_STEER = 1.0  # |tan delta| (45 deg), beyond any road car's lock
+DEFAULT_HEADING = "displacement"
+DEFAULT_MIN_DISTANCE = 4.0  # m of travel a heading chord spans at least (about a car length)
+DEFAULT_STEER_DISTANCE = 10.0  # m of travel a curvature chord spans at least
+DEFAULT_MAX_SPAN_S = 10.0  # s: the longest chord; slower than min_distance / max_span_s (0.4 m/s) holds the heading
+HEADINGS = ("displacement", "savgol")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -46,8 +61,18 @@ class Smoothing:
     min_speed: float = DEFAULT_MIN_SPEED
     max_steer: float = DEFAULT_MAX_STEER
     wheelbase: float | None = None  # None: ConceptSpec().wheelbase
+    heading: str = DEFAULT_HEADING
+    min_distance: float = DEFAULT_MIN_DISTANCE
+    steer_distance: float = DEFAULT_STEER_DISTANCE
+    max_span_s: float = DEFAULT_MAX_SPAN_S
 
     def __post_init__(self) -> None:
+        if self.heading not in HEADINGS:
+            raise ValueError(f"heading estimator must be one of {', '.join(HEADINGS)}, got {self.heading!r}")
+        for name in ("min_distance", "steer_distance", "max_span_s"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0):
+                raise ValueError(f"{name} must be positive, got {value}")
         if int(self.window) != self.window or self.window < 3 or self.window % 2 == 0:
             raise ValueError(f"smoothing window must be an odd integer >= 3, got {self.window}")
         if not 1 <= self.polyorder < self.window:
@@ -72,6 +97,9 @@ class Smoothing:
             "max_abs_steer": self.max_steer,
             "wheelbase_m": self.resolved_wheelbase(),
             "edges": "window shifted inside each gap-free segment (scipy mode='interp')",
+            "heading": self.heading,
+            **({"heading_min_distance_m": self.min_distance, "steer_min_distance_m": self.steer_distance,
+                "max_span_s": self.max_span_s} if self.heading == "displacement" else {}),
         }
 
 
@@ -186,6 +214,77 @@ def _coefficient_tables(window: int, polyorder: int) -> tuple[np.ndarray, np.nda
     return c1, c2
 
 
+@numba.njit(inline="always")
+def _chord(xs, ys, i, s, e, min_distance, max_span):
+    """``(lo, hi)``: the shortest span around ``i`` inside ``[s, e)`` whose chord is >= ``min_distance``,
+    grown one sample per side at a time (one side once the other hits the segment's end); ``(-1, -1)``
+    when no span of at most ``max_span`` samples reaches it."""
+    lo = i
+    hi = i
+    while True:
+        grew = False
+        if lo > s:
+            lo -= 1
+            grew = True
+        if hi < e - 1:
+            hi += 1
+            grew = True
+        if np.hypot(xs[hi] - xs[lo], ys[hi] - ys[lo]) >= min_distance:
+            return lo, hi
+        if not grew or hi - lo >= max_span:
+            return -1, -1
+
+
+@numba.njit(cache=True, nogil=True, parallel=True)
+def _displacement_kernel(starts, frame, xs, ys, min_distance, steer_distance, max_span, wheelbase, max_steer):
+    """Heading (rad) and steer (tan delta) of rows sorted by (vehicle, frame) from smoothed positions.
+
+    ``starts`` (n_vehicles + 1,) are the first rows of each vehicle. Returns ``(heading, steer,
+    n_clipped)``; see the module docstring for the estimator.
+    """
+    n = xs.shape[0]
+    heading = np.zeros(n)
+    steer = np.zeros(n)
+    valid = np.zeros(n, dtype=np.bool_)
+    clipped = np.zeros(starts.shape[0] - 1, np.int64)
+    for g in numba.prange(starts.shape[0] - 1):
+        g0, g1 = starts[g], starts[g + 1]
+        s = g0
+        while s < g1:  # one gap-free segment [s, e)
+            e = s + 1
+            while e < g1 and frame[e] - frame[e - 1] == 1:
+                e += 1
+            for i in range(s, e):
+                lo, hi = _chord(xs, ys, i, s, e, min_distance, max_span)
+                if lo >= 0:
+                    heading[i] = np.arctan2(ys[hi] - ys[lo], xs[hi] - xs[lo])
+                    valid[i] = True
+            for i in range(s, e):
+                if not valid[i]:
+                    continue
+                lo, hi = _chord(xs, ys, i, s, e, steer_distance, max_span)
+                if lo < 0 or not (valid[lo] and valid[hi]):
+                    continue
+                turn = heading[hi] - heading[lo]
+                turn = np.arctan2(np.sin(turn), np.cos(turn))
+                st = wheelbase * turn / np.hypot(xs[hi] - xs[lo], ys[hi] - ys[lo])
+                if st > max_steer or st < -max_steer:
+                    clipped[g] += 1
+                    st = max_steer if st > 0 else -max_steer
+                steer[i] = st
+            s = e
+        last = -1  # hold: the previous valid heading of the vehicle (the first one before it)
+        for i in range(g0, g1):
+            if valid[i]:
+                if last < 0:
+                    for k in range(g0, i):
+                        heading[k] = heading[i]
+                last = i
+            elif last >= 0:
+                heading[i] = heading[last]
+    return heading, steer, clipped.sum()
+
+
 def _fused_kernel():
     """The numba kernel of :func:`estimate` (compiled on first use, cached on disk)."""
     global _FUSED
@@ -297,10 +396,14 @@ def estimate(group: np.ndarray, frame: np.ndarray, x: np.ndarray, y: np.ndarray,
         heading, speed, accel, steer, n_seg, n_groups, n_single, n_clip = _fused_kernel()(
             group, frame, x, y, c1, c2, smoothing.window, float(dt), float(smoothing.min_speed),
             smoothing.resolved_wheelbase(), float(smoothing.max_steer))
+        if smoothing.heading == "displacement":
+            heading, steer, n_clip = displacement_heading(group, frame, x, y, dt, smoothing)
         return Kinematics(heading=heading, speed=speed, accel=accel, steer=steer, n_segments=int(n_seg),
                           n_gaps=int(n_seg - n_groups), n_single=int(n_single), n_steer_clipped=int(n_clip))
     if engine != "numpy":
         raise ValueError(f"engine must be 'numba' or 'numpy', got {engine!r}")
+    if smoothing.heading != "savgol":
+        raise ValueError("the numpy reference engine implements heading='savgol' only")
     start, end = segments(group, frame)
     w, p = smoothing.window, smoothing.polyorder
     vx, ax = _apply(x, start, end, w, p, (1, 2))
@@ -329,3 +432,29 @@ def estimate(group: np.ndarray, frame: np.ndarray, x: np.ndarray, y: np.ndarray,
         n_single=int(np.count_nonzero(end[seg_starts] - seg_starts == 1)),
         n_steer_clipped=n_clipped,
     )
+
+
+def smoothed_positions(group: np.ndarray, frame: np.ndarray, x: np.ndarray, y: np.ndarray,
+                       smoothing: Smoothing = Smoothing()) -> tuple[np.ndarray, np.ndarray]:
+    """The Savitzky-Golay fit of ``x``, ``y`` at every row (rows sorted by (group, frame); per segment)."""
+    start, end = segments(np.asarray(group), np.asarray(frame))
+    (xs,) = _apply(np.asarray(x, dtype=float), start, end, smoothing.window, smoothing.polyorder, (0,))
+    (ys,) = _apply(np.asarray(y, dtype=float), start, end, smoothing.window, smoothing.polyorder, (0,))
+    return xs, ys
+
+
+def displacement_heading(group: np.ndarray, frame: np.ndarray, x: np.ndarray, y: np.ndarray, dt: float,
+                         smoothing: Smoothing = Smoothing()) -> tuple[np.ndarray, np.ndarray, int]:
+    """``(heading, steer, n_clipped)`` of the displacement estimator (module docstring) for rows sorted by
+    (group, frame); ``dt`` (s) converts ``max_span_s`` to samples."""
+    group = np.ascontiguousarray(group, dtype=np.int64)
+    frame = np.ascontiguousarray(frame, dtype=np.int64)
+    if group.size == 0:
+        return np.zeros(0), np.zeros(0), 0
+    xs, ys = smoothed_positions(group, frame, x, y, smoothing)
+    starts = np.append(np.flatnonzero(np.r_[True, group[1:] != group[:-1]]), group.size).astype(np.int64)
+    max_span = max(2, int(round(smoothing.max_span_s / dt)))
+    heading, steer, n_clip = _displacement_kernel(starts, frame, np.ascontiguousarray(xs), np.ascontiguousarray(ys),
+                                                  float(smoothing.min_distance), float(smoothing.steer_distance),
+                                                  max_span, smoothing.resolved_wheelbase(), float(smoothing.max_steer))
+    return heading, steer, int(n_clip)
