@@ -126,13 +126,15 @@ def _responsibility(scored: pl.LazyFrame, episodes: pl.LazyFrame, lookback_s: fl
 
 
 def events(scored: pl.DataFrame | pl.LazyFrame, concepts: Sequence[str] | None = None, *,
-           lookback_s: float = LOOKBACK_S) -> pl.DataFrame:
+           lookback_s: float = LOOKBACK_S, frames: pl.DataFrame | pl.LazyFrame | None = None) -> pl.DataFrame:
     """One row per unsafe episode per concept (see the module docstring), worst first within a concept.
 
     ``scored``: a scored frame (eager, or lazy such as ``pl.scan_parquet`` of a scored file)
     with at least ``log_id, frame, t, ego_id, other_id`` and ``value_<c>, unsafe_<c>`` per concept.
     ``concepts``: which (default: every ``value_<c>`` column, in column order). Rows are ordered
     by concept (as given), then ``min_value`` ascending, then ``log_id, t_start, ego_id, other_id``.
+    ``frames`` (``log_id, frame``): each log's frame sequence, when ``scored`` holds only some of its rows
+    (e.g. only the unsafe ones); default: the frames present in ``scored``.
     """
     if not lookback_s >= 0:
         raise ValueError(f"lookback_s must be >= 0, got {lookback_s}")
@@ -145,7 +147,7 @@ def events(scored: pl.DataFrame | pl.LazyFrame, concepts: Sequence[str] | None =
                 raise ValueError(f"events: the scored frame has no column {col!r} (concept {c!r})")
     if not concepts:
         return pl.DataFrame(schema=EVENT_SCHEMA)
-    frames = frame_index(lazy).cache()
+    frames = frame_index(lazy if frames is None else frames.lazy()).cache()
     order = pl.DataFrame({"concept": concepts, "_order": range(len(concepts))}).lazy()
     episodes = pl.concat([episodes_of(lazy, c, frames) for c in concepts], how="diagonal_relaxed").cache()
     out = (_responsibility(lazy, episodes, float(lookback_s))

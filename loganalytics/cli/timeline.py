@@ -29,6 +29,10 @@ def register(app: typer.Typer) -> None:
         serve: bool = typer.Option(False, "--serve", help="Serve the recording to a web viewer until Ctrl-C."),
         max_world_rows: int = typer.Option(3_000_000, "--max-world-rows", min=1,
                                            help="Decimate the road view (every k-th frame) above this many boxes."),
+        bind: str = typer.Option("127.0.0.1", "--bind", help="With --serve: the address to listen on [default: "
+                                                            "loopback only; 0.0.0.0 exposes it to the network]."),
+        grpc_port: int = typer.Option(9876, "--grpc-port", min=1, max=65535, help="With --serve: the gRPC port."),
+        web_port: int = typer.Option(9090, "--web-port", min=1, max=65535, help="With --serve: the web viewer's port."),
     ) -> None:
         """Write or show a rerun timeline: world/ vehicles, scores/<concept>/ series, events/unsafe onsets."""
         from loganalytics.errors import InputError
@@ -42,10 +46,16 @@ def register(app: typer.Typer) -> None:
             save = scored.with_suffix(".rrd")
         if save is not None and save.suffix != ".rrd":
             raise InputError(save, "the recording must be a .rrd file")
+        import ipaddress
+
+        try:
+            ipaddress.ip_address(bind)
+        except ValueError:
+            raise InputError(None, f"--bind needs an IP address (e.g. 127.0.0.1 or 0.0.0.0), got {bind!r}") from None
         result = timeline.write_timeline(scored, log=log, log_id=log_id, concept=concept, format=format, mode=mode,
-                                  out=save, max_world_rows=max_world_rows,
-                                  notify=lambda msg: typer.echo(msg, err=True))
+                                         out=save, max_world_rows=max_world_rows, bind=bind, grpc_port=grpc_port,
+                                         web_port=web_port, notify=lambda msg: typer.echo(msg, err=True))
         where = {"save": f"-> {save}", "spawn": "-> viewer", "serve": "served"}[mode]
         decim = "" if result["stride"] == 1 else f", road view every {result['stride']}th frame"
         typer.echo(f"timeline of log {result['log_id']}: {result['frames']:,} frames, {result['boxes']:,} boxes, "
-                   f"{result['onsets']:,} unsafe onsets under {concept}{decim} {where}")
+                   f"{result['episodes']:,} unsafe episodes under {concept}{decim} {where}")
