@@ -88,15 +88,19 @@ def episodes_of(scored: pl.LazyFrame, concept: str, frames: pl.LazyFrame) -> pl.
             .sort(*KEY, "frame"))
     same_pair = pl.all_horizontal(pl.col(k) == pl.col(k).shift(1) for k in KEY)
     starts = (~(same_pair & (pl.col("frame_index") - pl.col("frame_index").shift(1) == 1))).fill_null(True)
-    at_min = pl.col("value").arg_min()
+    is_min = pl.col("value") == pl.col("value").min()  # the first frame attaining it (arg_min's tie order is unspecified)
+
+    def at_min(column: str) -> pl.Expr:
+        return pl.col(column).filter(is_min).first()
+
     return (rows.with_columns(starts.cum_sum().alias("_run"))
             .group_by("_run")
             .agg(*(pl.col(k).first() for k in KEY),
                  pl.col("frame").first().alias("frame_start"), pl.col("frame").last().alias("frame_end"),
                  pl.col("t").first().alias("t_start"), pl.col("t").last().alias("t_end"),
                  pl.len().alias("frames"), pl.col("value").min().alias("min_value"),
-                 pl.col("frame").get(at_min).alias("frame_min"), pl.col("t").get(at_min).alias("t_min"),
-                 *(pl.col(c).get(at_min).alias(c) for c in ("lane_relation", "ego_lane", "other_lane")),
+                 at_min("frame").alias("frame_min"), at_min("t").alias("t_min"),
+                 *(at_min(c).alias(c) for c in ("lane_relation", "ego_lane", "other_lane")),
                  pl.col("ttc").min().alias("min_ttc"),
                  pl.when(pl.col("oversize").is_null().all()).then(None).otherwise(pl.col("oversize").any())
                    .alias("oversize"))

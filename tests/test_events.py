@@ -53,6 +53,8 @@ def test_lanes_at_the_minimum_and_ties_take_the_first_frame():
                   lane_relation=["same", "adjacent", "other"], ego_lane=[1, 1, 1], other_lane=[1, 2, 3])
     row = events(scored).row(0, named=True)
     assert (row["frame_min"], row["lane_relation"], row["other_lane"]) == (1, "adjacent", 2)
+    ties = events(_seq([(f, 1, 2, -0.5) for f in range(2, 7)])).row(0, named=True)  # arg_min alone picked frame 3
+    assert (ties["frame_min"], ties["t_min"]) == (2, pytest.approx(0.2))
 
 
 def _brute_force(frame: pl.DataFrame, concept: str) -> set:

@@ -36,7 +36,8 @@ SCHEMA: dict[str, Any] = {
         "title": {"type": "string"},
         "concepts": {"type": "object", "additionalProperties": {
             "type": "object", "additionalProperties": False,
-            "properties": {"label": {"type": "string"}, "color": {"type": "string"}}}},
+            "properties": {"label": {"type": "string"}, "color": {"type": "string"},
+                           "dash": {"enum": ["solid", "dash", "dot", "dashdot", "longdash", "longdashdot"]}}}},
         "palette": {"type": "array", "items": {"type": "string"}, "minItems": 1},
         "panels": {"type": "array", "minItems": 1, "items": {
             "type": "object", "required": ["kind"],
@@ -54,15 +55,22 @@ PANEL_OPTIONS: dict[str, dict[str, Any]] = {
     "value_histogram": {"bins": {"type": "integer", "minimum": 2, "maximum": 2000},
                         "range": {"type": "array", "items": _NUM, "minItems": 2, "maxItems": 2},
                         "log_y": {"type": "boolean"}, **_AXIS},
-    "unsafe_over_time": {"bin_s": {"type": "number", "exclusiveMinimum": 0}, **_AXIS},
+    "unsafe_over_time": {"bin_s": {"type": "number", "exclusiveMinimum": 0}, "layout": {"enum": ["rows", "overlay"]},
+                         **_AXIS},
     "min_value_over_time": {"bin_s": {"type": "number", "exclusiveMinimum": 0}, **_AXIS},
     "table_slice": {"v_a": _NUM, "v_b": _NUM, "theta_a": _NUM, "theta_b": _NUM,
                     "resolution": {"type": "array", "items": {"type": "integer", "minimum": 5, "maximum": 1001},
                                    "minItems": 2, "maxItems": 2}, **_AXIS},
     "top_egos": {"n": {"type": "integer", "minimum": 1, "maximum": 200}, "concept": {"type": "string"}, **_AXIS},
     "breakdown": {"by": {"enum": ["lane_relation", "ego_lane", "other_lane", "log_id"]}, **_AXIS},
+    "episodes": {"n": {"type": "integer", "minimum": 1, "maximum": 10000},
+                 "concepts": {"type": "array", "items": {"type": "string"}, "minItems": 1}},
+    "ssm_table": {"threshold_s": {"type": "number", "exclusiveMinimum": 0}},
 }
 _DEFAULT_PALETTE = ["#d62728", "#1f77b4", "#2ca02c", "#9467bd", "#ff7f0e", "#8c564b"]
+# a concept's line style follows its position, so that series that coincide (WC-HJ under HOCBF-HJ) stay apart
+DASHES = ("solid", "dash", "dot", "dashdot", "longdash", "longdashdot")
+WIDTHS = (3.4, 2.6, 2.0, 1.6, 1.4, 1.2)
 
 
 def definitions_dir() -> Path:
@@ -102,12 +110,15 @@ def load_definition(path: str | os.PathLike | None = None) -> dict[str, Any]:
     return definition
 
 
-def concept_style(definition: Mapping[str, Any], concept: str, index: int) -> dict[str, str]:
-    """``{"label", "color"}`` of a concept: from the definition, else its name and the palette."""
+def concept_style(definition: Mapping[str, Any], concept: str, index: int) -> dict[str, Any]:
+    """``{"label", "color", "dash", "width"}`` of a concept: from the definition, else its name, the palette
+    and the concept's position (dash pattern and line width, widest first)."""
     palette = definition.get("palette") or _DEFAULT_PALETTE
     style = dict(definition.get("concepts", {}).get(concept, {}))
     style.setdefault("label", concept)
     style.setdefault("color", palette[index % len(palette)])
+    style.setdefault("dash", DASHES[index % len(DASHES)])
+    style.setdefault("width", WIDTHS[min(index, len(WIDTHS) - 1)])
     return style
 
 
@@ -123,13 +134,23 @@ class Context:
     table_confusion: pl.DataFrame
     definition: Mapping[str, Any]
     reference: str = "wc-hj"
+    events: pl.DataFrame | None = None  # loganalytics.events.events(scored); computed from ``scored`` when None
+    ssm: pl.DataFrame | None = None  # loganalytics.ssm.ssm_percentiles(scored); from ``scored`` when None
 
     @property
     def concepts(self) -> list[str]:
         return list(self.meta["concepts"])
 
-    def style(self, concept: str) -> dict[str, str]:
+    def style(self, concept: str) -> dict[str, Any]:
         return concept_style(self.definition, concept, self.concepts.index(concept) if concept in self.concepts else 0)
+
+    def episodes(self) -> pl.DataFrame:
+        """The unsafe episodes (``events`` if given, else from the scored rows)."""
+        if self.events is not None:
+            return self.events
+        from loganalytics.events import events
+
+        return events(self.scored, self.concepts)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -162,7 +183,14 @@ _CSS = """body{font-family:system-ui,-apple-system,Segoe UI,Roboto,sans-serif;ma
 h1{font-size:1.6em}h2{font-size:1.15em;margin-top:2em;border-bottom:1px solid #ddd;padding-bottom:4px}
 table.la{border-collapse:collapse;font-size:.9em;margin:8px 0}table.la td,table.la th{border:1px solid #ccc;padding:3px 8px;text-align:right}
 table.la th{background:#f4f4f4}table.la td:first-child,table.la th:first-child{text-align:left}
-.note{color:#666;font-size:.85em}.swatch{display:inline-block;width:.8em;height:.8em;margin-right:.35em;border-radius:2px}"""
+.note{color:#666;font-size:.85em}.swatch{display:inline-block;width:.8em;height:.8em;margin-right:.35em;border-radius:2px}
+table.sortable{font-size:.82em}table.sortable th{cursor:pointer}table.sortable td{white-space:nowrap}table.sortable th:after{content:" \\2195";color:#aaa}.scroll{max-height:520px;overflow:auto}"""
+# click a header of a ``sortable`` table to sort by that column (numbers numerically; again to reverse)
+_SORT_JS = """document.querySelectorAll('table.sortable').forEach(function(t){t.querySelectorAll('th').forEach(function(h,i){
+h.addEventListener('click',function(){var rows=Array.from(t.querySelectorAll('tr')).slice(1);var asc=h.dataset.asc!=='1';
+h.dataset.asc=asc?'1':'0';function key(r){var c=r.children[i];var v=c.dataset.sort!==undefined?c.dataset.sort:c.textContent;
+var n=parseFloat(v.replace(/,/g,''));return isNaN(n)?v:n;}rows.sort(function(a,b){var x=key(a),y=key(b);
+return (x<y?-1:x>y?1:0)*(asc?1:-1);});rows.forEach(function(r){t.appendChild(r);});});});});"""
 
 
 def render_html(ctx: Context, rendered: list[Panel]) -> str:
@@ -184,7 +212,7 @@ def render_html(ctx: Context, rendered: list[Panel]) -> str:
     return ("<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\">"
             f"<title>{title}</title><style>{_CSS}</style>"
             f"<script type=\"text/javascript\">{plotly.offline.get_plotlyjs()}</script></head>\n<body>\n"
-            + "\n".join(body) + "\n</body></html>\n")
+            + "\n".join(body) + f"\n<script>{_SORT_JS}</script>\n</body></html>\n")
 
 
 def export_png(rendered: list[Panel], directory: Path) -> str | None:
