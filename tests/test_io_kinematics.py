@@ -212,3 +212,19 @@ def test_standstill_keeps_the_heading_of_the_approach():
         middle = (t > 30) & (t < 10 + stop_s)  # more than 5 s (half the span) from either end of the stop
         if not bridged:
             assert np.ptp(k.heading[middle]) == 0.0 and np.all(k.steer[middle] == 0.0)
+
+
+def test_the_kernels_smoothed_positions_equal_the_numpy_savitzky_golay():
+    from loganalytics.io.kinematics import _displacement_kernel, _value_coefficients, smoothed_positions
+
+    rng = np.random.default_rng(5)
+    sizes = rng.integers(1, 60, 30)
+    group = np.repeat(np.arange(30), sizes)
+    frame = np.concatenate([np.cumsum(rng.choice([1, 1, 1, 2], s)) for s in sizes])
+    x, y = rng.normal(size=group.size).cumsum(), rng.normal(size=group.size).cumsum()
+    starts = np.append(np.flatnonzero(np.r_[True, group[1:] != group[:-1]]), group.size).astype(np.int64)
+    *_, xs, ys = _displacement_kernel(starts, frame.astype(np.int64), x, y, _value_coefficients(15, 3), 15, 4.0, 10.0,
+                                      100, 2.7, 1.0)
+    ref_x, ref_y = smoothed_positions(group, frame, x, y, Smoothing())
+    np.testing.assert_allclose(xs, ref_x, atol=1e-9)
+    np.testing.assert_allclose(ys, ref_y, atol=1e-9)

@@ -236,13 +236,18 @@ def _chord(xs, ys, i, s, e, min_distance, max_span):
 
 
 @numba.njit(cache=True, nogil=True, parallel=True)
-def _displacement_kernel(starts, frame, xs, ys, min_distance, steer_distance, max_span, wheelbase, max_steer):
-    """Heading (rad) and steer (tan delta) of rows sorted by (vehicle, frame) from smoothed positions.
+def _displacement_kernel(starts, frame, x, y, c0, window, min_distance, steer_distance, max_span, wheelbase,
+                         max_steer):
+    """Heading (rad) and steer (tan delta) of rows sorted by (vehicle, frame), and the smoothed positions.
 
-    ``starts`` (n_vehicles + 1,) are the first rows of each vehicle. Returns ``(heading, steer,
-    n_clipped)``; see the module docstring for the estimator.
+    ``starts`` (n_vehicles + 1,) are the first rows of each vehicle; ``c0`` the Savitzky-Golay value
+    coefficients ``[w, o, j]`` of :func:`_coefficient_tables`. Returns ``(heading, steer, n_clipped, xs, ys)``;
+    see the module docstring for the estimator.
     """
-    n = xs.shape[0]
+    n = x.shape[0]
+    xs = np.empty(n)
+    ys = np.empty(n)
+    half = window // 2
     heading = np.zeros(n)
     steer = np.zeros(n)
     valid = np.zeros(n, dtype=np.bool_)
@@ -254,6 +259,22 @@ def _displacement_kernel(starts, frame, xs, ys, min_distance, steer_distance, ma
             e = s + 1
             while e < g1 and frame[e] - frame[e - 1] == 1:
                 e += 1
+            length = e - s
+            w = min(length, window)
+            for i in range(s, e):  # the smoothed positions of the segment (one sample: itself)
+                if w < 2:
+                    xs[i] = x[i]
+                    ys[i] = y[i]
+                    continue
+                ws = min(max(i - half, s), e - window) if length >= window else s
+                o = i - ws
+                ax = 0.0
+                ay = 0.0
+                for j in range(w):
+                    ax += c0[w, o, j] * x[ws + j]
+                    ay += c0[w, o, j] * y[ws + j]
+                xs[i] = ax
+                ys[i] = ay
             for i in range(s, e):
                 lo, hi = _chord(xs, ys, i, s, e, min_distance, max_span)
                 if lo >= 0:
@@ -282,7 +303,7 @@ def _displacement_kernel(starts, frame, xs, ys, min_distance, steer_distance, ma
                 last = i
             elif last >= 0:
                 heading[i] = heading[last]
-    return heading, steer, clipped.sum()
+    return heading, steer, clipped.sum(), xs, ys
 
 
 def _fused_kernel():
@@ -436,11 +457,19 @@ def estimate(group: np.ndarray, frame: np.ndarray, x: np.ndarray, y: np.ndarray,
 
 def smoothed_positions(group: np.ndarray, frame: np.ndarray, x: np.ndarray, y: np.ndarray,
                        smoothing: Smoothing = Smoothing()) -> tuple[np.ndarray, np.ndarray]:
-    """The Savitzky-Golay fit of ``x``, ``y`` at every row (rows sorted by (group, frame); per segment)."""
+    """The Savitzky-Golay fit of ``x``, ``y`` at every row (rows sorted by (group, frame); per segment; numpy)."""
     start, end = segments(np.asarray(group), np.asarray(frame))
     (xs,) = _apply(np.asarray(x, dtype=float), start, end, smoothing.window, smoothing.polyorder, (0,))
     (ys,) = _apply(np.asarray(y, dtype=float), start, end, smoothing.window, smoothing.polyorder, (0,))
     return xs, ys
+
+
+def _value_coefficients(window: int, polyorder: int) -> np.ndarray:
+    """(window+1, window, window): [w, o, j] = coefficient of sample j for the fitted value at position o."""
+    c0 = np.zeros((window + 1, window, window))
+    for w in range(2, window + 1):
+        c0[w, :w, :w] = savgol_matrix(w, polyorder, 0)
+    return c0
 
 
 def displacement_heading(group: np.ndarray, frame: np.ndarray, x: np.ndarray, y: np.ndarray, dt: float,
@@ -451,10 +480,10 @@ def displacement_heading(group: np.ndarray, frame: np.ndarray, x: np.ndarray, y:
     frame = np.ascontiguousarray(frame, dtype=np.int64)
     if group.size == 0:
         return np.zeros(0), np.zeros(0), 0
-    xs, ys = smoothed_positions(group, frame, x, y, smoothing)
     starts = np.append(np.flatnonzero(np.r_[True, group[1:] != group[:-1]]), group.size).astype(np.int64)
     max_span = max(2, int(round(smoothing.max_span_s / dt)))
-    heading, steer, n_clip = _displacement_kernel(starts, frame, np.ascontiguousarray(xs), np.ascontiguousarray(ys),
-                                                  float(smoothing.min_distance), float(smoothing.steer_distance),
-                                                  max_span, smoothing.resolved_wheelbase(), float(smoothing.max_steer))
+    heading, steer, n_clip, _, _ = _displacement_kernel(
+        starts, frame, np.ascontiguousarray(x, dtype=np.float64), np.ascontiguousarray(y, dtype=np.float64),
+        _value_coefficients(smoothing.window, smoothing.polyorder), smoothing.window, float(smoothing.min_distance),
+        float(smoothing.steer_distance), max_span, smoothing.resolved_wheelbase(), float(smoothing.max_steer))
     return heading, steer, int(n_clip)
