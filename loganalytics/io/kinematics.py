@@ -481,7 +481,7 @@ def displacement_heading(group: np.ndarray, frame: np.ndarray, x: np.ndarray, y:
     if group.size == 0:
         return np.zeros(0), np.zeros(0), 0
     starts = np.append(np.flatnonzero(np.r_[True, group[1:] != group[:-1]]), group.size).astype(np.int64)
-    max_span = max(2, int(round(smoothing.max_span_s / dt)))
+    max_span = max(2, round(smoothing.max_span_s / dt))
     heading, steer, n_clip, _, _ = _displacement_kernel(
         starts, frame, np.ascontiguousarray(x, dtype=np.float64), np.ascontiguousarray(y, dtype=np.float64),
         _value_coefficients(smoothing.window, smoothing.polyorder), smoothing.window, float(smoothing.min_distance),
