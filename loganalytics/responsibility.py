@@ -210,8 +210,18 @@ def learned_contender_set(states, params: Mapping[str, Any], spec=None) -> Learn
     return LearnedContenderSet(H=H, rhs=-c - best_reply, lo=lo_b, hi=hi_b)
 
 
-def hocbf_safe_controls(table: ValueTable, states, params: Mapping[str, Any]) -> SafeControls:
+def _params(table: ValueTable, params: Mapping[str, Any] | None) -> Mapping[str, Any]:
+    """``params``, else the learned parameters the HOCBF-HJ table was built with (its header's ``params``)."""
+    params = params if params is not None else table.params
+    if not params:
+        raise ValueError(f"the {table.concept!r} table records no learned HOCBF parameters; pass params")
+    return params
+
+
+def hocbf_safe_controls(table: ValueTable, states, params: Mapping[str, Any] | None = None) -> SafeControls:
     """HOCBF-HJ's ``U_A_safe(s)``: the ego box cut by ``p.f + p.g u_A + min_{u_B in U~_B(s)} p.h u_B >= 0``.
+
+    ``params``: the learned HOCBF parameters (default: those recorded in ``table``).
 
     Where ``U~_B(s)`` is empty the minimum runs over the contender's whole box, as the table's
     Hamiltonian falls back to WC-HJ there (DESIGN.md §6). States outside the grid: NaN (no control).
@@ -219,6 +229,7 @@ def hocbf_safe_controls(table: ValueTable, states, params: Mapping[str, Any]) ->
     from loganalytics.tables.controls import _spec, safe_controls
 
     s = _states(states)
+    params = _params(table, params)
     box_cut = safe_controls(table, s)  # the cut against the whole contender box
     spec = _spec(table)
     p = table.gradient(s)
@@ -265,7 +276,7 @@ def compliance(safe: SafeControls, u_a, value, margin: float = COMPLIANCE_MARGIN
         return _as_bool(np.where(np.abs(value) <= margin, out, np.nan), name)
 
 
-def state_flags(table: ValueTable, states, u_a, u_b, params: Mapping[str, Any], *,
+def state_flags(table: ValueTable, states, u_a, u_b, params: Mapping[str, Any] | None = None, *,
                 value=None, margin: float = COMPLIANCE_MARGIN,
                 tol: ControlTolerance = ControlTolerance()) -> pl.DataFrame:
     """The per-state responsibility inputs of :func:`loganalytics.events.events` for HOCBF-HJ ``table``.
@@ -273,9 +284,10 @@ def state_flags(table: ValueTable, states, u_a, u_b, params: Mapping[str, Any], 
     ``contender_outside_learned_set``: :func:`outside_learned_set`; ``ego_outside_safe_set``:
     :func:`outside_safe_set` of :func:`hocbf_safe_controls` where ``V <= margin``, False above it
     (every control is safe there), null outside the grid. ``value``: the table's V at ``states``
-    (the scored ``value_hocbf_hj``; looked up when None).
+    (the scored ``value_hocbf_hj``; looked up when None). ``params``: default, the table's own.
     """
     s = _states(states)
+    params = _params(table, params)
     value = table.value(s).astype(np.float64) if value is None else np.asarray(value, dtype=np.float64)
     contender = outside_learned_set(learned_contender_set(s, params, _table_spec(table)), u_b, tol)
     ego = outside_safe_set(hocbf_safe_controls(table, s, params), u_a, tol)
@@ -284,14 +296,15 @@ def state_flags(table: ValueTable, states, u_a, u_b, params: Mapping[str, Any], 
     return pl.DataFrame([_as_bool(contender, "contender_outside_learned_set"), _as_bool(ego, "ego_outside_safe_set")])
 
 
-def compliance_columns(tables: Mapping[str, ValueTable], states, u_a, params: Mapping[str, Any] | None,
+def compliance_columns(tables: Mapping[str, ValueTable], states, u_a, params: Mapping[str, Any] | None = None,
                        values: Mapping[str, Any] | None = None, *, margin: float = COMPLIANCE_MARGIN,
                        tol: ControlTolerance = ControlTolerance()) -> pl.DataFrame:
-    """``compliant_<c>`` for each concept of :data:`SAFE_SET_CONCEPTS` in ``tables`` (HOCBF-HJ needs ``params``)."""
+    """``compliant_<c>`` for each concept of :data:`SAFE_SET_CONCEPTS` in ``tables`` (HOCBF-HJ with ``params``,
+    default the table's own; skipped when neither has any)."""
     s = _states(states)
     cols = []
     for concept in SAFE_SET_CONCEPTS:
-        if concept not in tables or (concept == "hocbf-hj" and params is None):
+        if concept not in tables or (concept == "hocbf-hj" and params is None and not tables[concept].params):
             continue
         table = tables[concept]
         safe = hocbf_safe_controls(table, s, params) if concept == "hocbf-hj" else table.safe_controls(s)

@@ -187,6 +187,17 @@ def test_a_follower_that_accelerates_into_a_cruising_ego_left_the_learned_set():
     assert ev.row(0, named=True)["contender_left_learned_set"] is False
 
 
+def test_the_hocbf_table_supplies_its_own_parameters():
+    from loganalytics.tables import load_dir
+
+    table = load_dir(ROOT / "value_tables")["hocbf-hj"]
+    states = _random_states(50, 9)
+    assert hocbf.validate_params(table.params)["alpha1"] == PARAMS["alpha1"]
+    a = R.state_flags(table, states, np.zeros((50, 2)), np.zeros((50, 2)))
+    b = R.state_flags(table, states, np.zeros((50, 2)), np.zeros((50, 2)), PARAMS)
+    assert a.equals(b)
+
+
 def test_tolerances_are_validated_and_shapes_checked():
     with pytest.raises(ValueError):
         R.ControlTolerance(steer=-1.0)
