@@ -161,5 +161,38 @@ def events(scored: pl.DataFrame | pl.LazyFrame, concepts: Sequence[str] | None =
     return out.collect().cast(EVENT_SCHEMA)
 
 
-__all__ = ["EVENT_COLUMNS", "EVENT_SCHEMA", "LOOKBACK_S", "STATE_FLAGS", "concepts_of", "episodes_of", "events",
-           "frame_index"]
+COUNT_COLUMNS = ("concept", "pair_states", "unsafe", "unsafe_oversize", "episodes", "episodes_oversize",
+                 "contender_left_learned_set", "ego_left_safe_set", "responsibility_unknown")
+
+
+def counts(scored: pl.DataFrame | pl.LazyFrame, episodes: pl.DataFrame, concepts: Sequence[str]) -> pl.DataFrame:
+    """Per concept, the counts a report shows beside its shares (columns :data:`COUNT_COLUMNS`).
+
+    ``pair_states``: in the grid; ``unsafe`` / ``unsafe_oversize``: unsafe pair states, all and those with an
+    oversize vehicle (null without an ``oversize`` column); ``episodes`` / ``episodes_oversize``; the episodes
+    whose contender left the learned set, whose ego left the safe set, and whose responsibility is unknown
+    (either flag null).
+    """
+    lazy = scored.lazy()
+    names = lazy.collect_schema().names()
+    rows = []
+    for c in concepts:
+        s = _suffix(c)
+        unsafe = pl.col(f"unsafe_{s}").fill_null(False)
+        big = (unsafe & pl.col("oversize").fill_null(False)).sum() if "oversize" in names else pl.lit(None)
+        states = lazy.select(pl.col(f"value_{s}").is_not_null().sum().alias("pair_states"),
+                             unsafe.sum().alias("unsafe"), big.alias("unsafe_oversize")).collect()
+        mine = episodes.filter(pl.col("concept") == c)
+        rows.append({"concept": c, **states.row(0, named=True), "episodes": mine.height,
+                     "episodes_oversize": int(mine["oversize"].sum() or 0) if mine["oversize"].null_count() < mine.height
+                     else None,
+                     "contender_left_learned_set": int(mine["contender_left_learned_set"].sum() or 0),
+                     "ego_left_safe_set": int(mine["ego_left_safe_set"].sum() or 0),
+                     "responsibility_unknown": mine.filter(pl.col("contender_left_learned_set").is_null()
+                                                           | pl.col("ego_left_safe_set").is_null()).height})
+    schema = {"concept": pl.String, **{k: pl.Int64 for k in COUNT_COLUMNS[1:]}}
+    return pl.DataFrame(rows, schema=schema) if rows else pl.DataFrame(schema=schema)
+
+
+__all__ = ["COUNT_COLUMNS", "EVENT_COLUMNS", "EVENT_SCHEMA", "LOOKBACK_S", "STATE_FLAGS", "concepts_of", "counts",
+           "episodes_of", "events", "frame_index"]

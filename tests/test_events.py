@@ -137,3 +137,20 @@ def test_lazy_input_empty_input_and_a_missing_concept():
     assert events(scored, concepts=[]).columns == list(EVENT_COLUMNS)
     with pytest.raises(ValueError, match="no column 'value_brake'"):
         events(scored, concepts=["brake"])
+
+
+def test_counts_beside_the_shares():
+    from loganalytics.events import COUNT_COLUMNS, counts
+
+    scored = _seq([(0, 1, 2, -0.5), (1, 1, 2, -0.6), (2, 1, 2, 0.5), (3, 1, 2, -0.2), (0, 2, 1, None)],
+                  oversize=[True, True, False, False, False],
+                  contender_outside_learned_set=[False, False, True, False, False],
+                  ego_outside_safe_set=[False, False, False, False, False])
+    got = counts(scored, events(scored), ["wc-hj"]).row(0, named=True)
+    assert list(got) == list(COUNT_COLUMNS)
+    assert (got["pair_states"], got["unsafe"], got["unsafe_oversize"]) == (4, 3, 2)
+    # episodes at frames 0-1 (oversize; nothing before it: unknown) and 3 (frame 2's contender flag is in its window)
+    assert (got["episodes"], got["episodes_oversize"], got["contender_left_learned_set"], got["ego_left_safe_set"],
+            got["responsibility_unknown"]) == (2, 1, 1, 0, 1)
+    bare = counts(_seq([(0, 1, 2, -0.5)]), events(_seq([(0, 1, 2, -0.5)])), ["wc-hj"]).row(0, named=True)
+    assert bare["unsafe_oversize"] is None and bare["episodes_oversize"] is None
