@@ -218,27 +218,28 @@ def _params(table: ValueTable, params: Mapping[str, Any] | None) -> Mapping[str,
     return params
 
 
-def hocbf_safe_controls(table: ValueTable, states, params: Mapping[str, Any] | None = None) -> SafeControls:
+def hocbf_safe_controls(table: ValueTable, states, params: Mapping[str, Any] | None = None, *,
+                        learned: LearnedContenderSet | None = None) -> SafeControls:
     """HOCBF-HJ's ``U_A_safe(s)``: the ego box cut by ``p.f + p.g u_A + min_{u_B in U~_B(s)} p.h u_B >= 0``.
 
-    ``params``: the learned HOCBF parameters (default: those recorded in ``table``).
-
-    Where ``U~_B(s)`` is empty the minimum runs over the contender's whole box, as the table's
+    ``params``: the learned HOCBF parameters (default: those recorded in ``table``); ``learned``: their
+    :func:`learned_contender_set` at ``states`` when the caller has it already. Where ``U~_B(s)`` is empty the minimum runs over the contender's whole box, as the table's
     Hamiltonian falls back to WC-HJ there (DESIGN.md §6). States outside the grid: NaN (no control).
+    The terms are those of :func:`loganalytics.tables.controls.safe_controls` (one gradient lookup).
     """
-    from loganalytics.tables.controls import _spec, safe_controls
-
     s = _states(states)
     params = _params(table, params)
-    box_cut = safe_controls(table, s)  # the cut against the whole contender box
-    spec = _spec(table)
+    spec = _table_spec(table)
     p = table.gradient(s)
-    c_b = np.column_stack([p[:, 4] * s[:, 5] / spec.wheelbase, p[:, 5]])
+    _, _, th_a, v_a, th_b, v_b = s.T
+    drift = p[:, 0] * (v_b * np.cos(th_b) - v_a * np.cos(th_a)) + p[:, 1] * (v_b * np.sin(th_b) - v_a * np.sin(th_a))
+    normal = np.column_stack([p[:, 2] * v_a / spec.wheelbase, p[:, 3]])
+    c_b = np.column_stack([p[:, 4] * v_b / spec.wheelbase, p[:, 5]])
     lo_b, hi_b = _box(spec, "b")
     whole_box = np.minimum(c_b * lo_b, c_b * hi_b).sum(axis=1)
-    learned = learned_contender_set(s, params, spec).minimum(c_b)
-    offset = box_cut.offset - whole_box + np.where(np.isnan(learned), whole_box, learned)
-    return SafeControls(normal=box_cut.normal, offset=offset, lo=box_cut.lo, hi=box_cut.hi)
+    least = (learned if learned is not None else learned_contender_set(s, params, spec)).minimum(c_b)
+    lo_a, hi_a = _box(spec, "a")
+    return SafeControls(normal=normal, offset=drift + np.where(np.isnan(least), whole_box, least), lo=lo_a, hi=hi_a)
 
 
 # -- the per-state tests ------------------------------------------------------------------------
@@ -313,6 +314,36 @@ def compliance_columns(tables: Mapping[str, ValueTable], states, u_a, params: Ma
     return pl.DataFrame(cols)
 
 
+def state_columns(tables: Mapping[str, ValueTable], states, u_a, u_b, values: Mapping[str, Any] | None = None, *,
+                  params: Mapping[str, Any] | None = None, margin: float = COMPLIANCE_MARGIN,
+                  tol: ControlTolerance = ControlTolerance()) -> pl.DataFrame:
+    """Everything the scorer adds per pair state, each safe set computed once: ``contender_outside_learned_set``,
+    ``ego_outside_safe_set`` (when ``tables`` has HOCBF-HJ with learned parameters) and ``compliant_<c>`` for
+    :data:`SAFE_SET_CONCEPTS`. ``values``: concept -> the scored V at ``states`` (looked up when absent)."""
+    s = _states(states)
+    values = dict(values or {})
+    value = {c: np.asarray(values[c], dtype=np.float64) if c in values else tables[c].value(s).astype(np.float64)
+             for c in SAFE_SET_CONCEPTS if c in tables}
+    out: dict[str, pl.Series] = {}
+    hocbf = tables.get("hocbf-hj")
+    if hocbf is not None and (params is not None or hocbf.params):
+        params = _params(hocbf, params)
+        learned = learned_contender_set(s, params, _table_spec(hocbf))
+        safe = hocbf_safe_controls(hocbf, s, params, learned=learned)
+        contender = outside_learned_set(learned, u_b, tol)
+        ego = outside_safe_set(safe, u_a, tol)
+        with np.errstate(invalid="ignore"):
+            ego = np.where(np.isnan(value["hocbf-hj"]), np.nan, np.where(value["hocbf-hj"] > margin, 0.0, ego))
+        out["contender_outside_learned_set"] = _as_bool(contender, "contender_outside_learned_set")
+        out["ego_outside_safe_set"] = _as_bool(ego, "ego_outside_safe_set")
+        out["compliant_hocbf_hj"] = compliance(safe, u_a, value["hocbf-hj"], margin, tol, name="compliant_hocbf_hj")
+    if "wc-hj" in tables:
+        out["compliant_wc_hj"] = compliance(tables["wc-hj"].safe_controls(s), u_a, value["wc-hj"], margin, tol,
+                                            name="compliant_wc_hj")
+    order = ("contender_outside_learned_set", "ego_outside_safe_set", "compliant_wc_hj", "compliant_hocbf_hj")
+    return pl.DataFrame([out[k] for k in order if k in out])
+
+
 def _table_spec(table: ValueTable) -> ConceptSpec:
     from loganalytics.tables.controls import _spec
 
@@ -332,5 +363,6 @@ __all__ = [
     "learned_contender_set",
     "outside_learned_set",
     "outside_safe_set",
+    "state_columns",
     "state_flags",
 ]

@@ -198,6 +198,31 @@ def test_the_hocbf_table_supplies_its_own_parameters():
     assert a.equals(b)
 
 
+def test_state_columns_equal_the_building_blocks_and_the_box_cut_equals_the_tables():
+    from loganalytics.tables import load_dir
+
+    tabs = load_dir(ROOT / "value_tables")
+    states = _random_states(400, 11)
+    states[:, :2] *= 0.4
+    rng = np.random.default_rng(12)
+    u_a, u_b = rng.uniform([-0.06, -7], [0.06, 5], (400, 2)), rng.uniform([-0.06, -7], [0.06, 5], (400, 2))
+    got = R.state_columns(tabs, states, u_a, u_b)
+    flags = R.state_flags(tabs["hocbf-hj"], states, u_a, u_b)
+    comp = R.compliance_columns(tabs, states, u_a)
+    assert got.columns == ["contender_outside_learned_set", "ego_outside_safe_set", "compliant_wc_hj",
+                           "compliant_hocbf_hj"]
+    assert got.select(flags.columns).equals(flags) and got.select(comp.columns).equals(comp)
+    assert got["compliant_wc_hj"].is_not_null().sum() > 20  # some states lie within the margin
+    # where U~_B is the whole box, HOCBF-HJ's cut is computed as tables.controls computes WC's
+    table = tabs["hocbf-hj"]
+    learned = R.learned_contender_set(states, PARAMS)
+    whole = ~learned.empty & (learned.rhs <= np.minimum(learned.H * learned.lo, learned.H * learned.hi).sum(axis=1))
+    ours, theirs = R.hocbf_safe_controls(table, states), table.safe_controls(states)
+    assert whole.sum() > 50
+    np.testing.assert_allclose(ours.offset[whole], theirs.offset[whole], rtol=1e-12, atol=1e-12)
+    np.testing.assert_array_equal(ours.normal, theirs.normal)
+
+
 def test_tolerances_are_validated_and_shapes_checked():
     with pytest.raises(ValueError):
         R.ControlTolerance(steer=-1.0)

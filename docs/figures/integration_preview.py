@@ -49,9 +49,9 @@ def main(out: Path) -> None:
     u_a = scored.select("steer_a", "accel_a").to_numpy()
     u_b = scored.select("steer_b", "accel_b").to_numpy()
     values = {c: scored[score.value_column(c)].cast(pl.Float64).to_numpy() for c in tabs}
-    flags = responsibility.state_flags(tabs["hocbf-hj"], states, u_a, u_b, params, value=values["hocbf-hj"])
-    compliant = responsibility.compliance_columns(tabs, states, u_a, params, values)
-    scored = scored.hstack(flags).hstack(compliant)
+    added = responsibility.state_columns(tabs, states, u_a, u_b, values, params=params)
+    scored = scored.hstack(added)
+    compliant = added.select(pl.selectors.starts_with("compliant_"))
     t_extra = time.perf_counter() - t0
     t0 = time.perf_counter()
     ev = events.events(scored, list(tabs))
@@ -62,6 +62,8 @@ def main(out: Path) -> None:
     pct.write_csv(out / "percentiles.csv", float_precision=6)
     share = ssm.ttc_share(ev)
     share.write_csv(out / "ttc_share.csv", float_precision=6)
+    tally = events.counts(scored, ev, concepts)
+    tally.write_csv(out / "counts.csv")
 
     meta = {"concepts": concepts, "tables": {c: score.table_record(t) for c, t in tabs.items()},
             "window": {"dx": list(score.pair_window(tabs)[0]), "dy": list(score.pair_window(tabs)[1])},
@@ -80,6 +82,7 @@ def main(out: Path) -> None:
           f"events {t_events:.2f} s (shared 2-core machine)")
     print(pct)
     print(share)
+    print(tally)
     print(ev.group_by("concept", maintain_order=True).agg(
         pl.len().alias("episodes"), pl.col("oversize").sum().alias("oversize"),
         pl.col("contender_left_learned_set").sum().alias("contender_left"),
