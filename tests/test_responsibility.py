@@ -160,7 +160,8 @@ def _episode_flags(agents):
     for side, key in (("a", "ego_id"), ("b", "other_id")):
         p = p.join(controls.rename({"agent_id": key, "steer": f"steer_{side}", "accel": f"accel_{side}"}),
                    on=["frame", key], how="left")
-    flags = R.state_flags(tabs["hocbf-hj"], score.joint_states(p), p.select("steer_a", "accel_a").to_numpy(),
+    states = p.select("dx", "dy", "theta_a", "v_a", "theta_b", "v_b").to_numpy().astype(np.float64)
+    flags = R.state_flags(tabs["hocbf-hj"], states, p.select("steer_a", "accel_a").to_numpy(),
                           p.select("steer_b", "accel_b").to_numpy(), PARAMS,
                           value=p["value_hocbf_hj"].cast(pl.Float64).to_numpy())
     ev = events.events(p.hstack(flags))

@@ -35,7 +35,7 @@ from loganalytics.score.ego import ego_safety
 from loganalytics.score.kernel import empty_scored, lane_adjacency, pair_window, score_chunk, score_pairs
 from loganalytics.digest import content_sha256
 from loganalytics.score.prepare import PreparedLog, prepare_log
-from loganalytics.score.reader import ScoredFile, iter_scored_groups, read_scored, read_scored_metadata
+from loganalytics.score.reader import ScoredFile, read_scored, read_scored_metadata
 from loganalytics.score.run import (Progress, iter_scored, score_frame, score_logs, scored_metadata, select_tables,
                                     write_scored)
 from loganalytics.score.writer import EncodedChunk, encode_chunk, save_scored
@@ -44,7 +44,7 @@ __all__ = [
     "DEFAULT_CHUNK_FRAMES", "KEY_COLUMNS", "METADATA_KEY", "SCORED_FORMAT", "SCORED_FORMAT_VERSION", "STATE_COLUMNS",
     "Chunk", "EncodedChunk", "PreparedLog", "Progress", "ScoredFile",
     "chunk_rows", "content_sha256", "ego_safety", "empty_scored", "encode_chunk", "inside_column", "iter_scored",
-    "iter_scored_groups", "lane_adjacency", "order_for_chunks", "pair_window", "plan_chunks", "prepare_log",
+    "lane_adjacency", "order_for_chunks", "pair_window", "plan_chunks", "prepare_log",
     "read_scored", "read_scored_metadata", "save_scored", "score_chunk", "score_frame", "score_logs", "score_pairs",
     "scored_metadata", "scored_suffixes", "select_tables", "suffix", "unsafe_column", "value_column", "write_scored",
 ]

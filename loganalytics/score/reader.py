@@ -217,9 +217,3 @@ def read_scored(path: str | os.PathLike, columns: Sequence[str] | None = None,
     """``(rows, metadata)`` of a scored file, verified (``ScoredFile(path).read(columns, filters)``)."""
     scored = ScoredFile(path)
     return scored.read(columns, filters), scored.meta
-
-
-def iter_scored_groups(path: str | os.PathLike, columns: Sequence[str] | None = None,
-                       log_id: str | None = None) -> Iterator[pl.DataFrame]:
-    """``ScoredFile(path).row_groups(columns, log_id)`` (what ``viz.timeline`` reads)."""
-    return ScoredFile(path).row_groups(columns, log_id)

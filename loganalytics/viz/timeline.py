@@ -41,12 +41,15 @@ import dataclasses
 import math
 import uuid
 from collections.abc import Mapping, Sequence
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import polars as pl
 
 from loganalytics.score import suffix, unsafe_column, value_column
+
+if TYPE_CHECKING:  # pragma: no cover
+    from loganalytics.score import ScoredFile
 
 APPLICATION_ID = "loganalytics"
 DEFAULT_MAX_WORLD_ROWS = 3_000_000
@@ -549,15 +552,15 @@ def _pick_log_id(path, available: Sequence[str], wanted: str | None, from_log: S
     return candidates[0]
 
 
-def _concept_table(scored_path, meta: Mapping[str, Any], concept: str, notify):
+def _concept_table(scored: "ScoredFile", concept: str, notify):
     """The chosen concept's value table, if the scores' tables are at hand and match; else None (with a note)."""
-    from loganalytics import report, score, tables
+    from loganalytics import report, tables
     from loganalytics.errors import InputError
 
     try:
-        directory = report.resolve_tables_dir(meta, None)
+        directory = report.resolve_tables_dir(scored.meta, None)
         found = tables.load_dir(directory)
-        score.check_tables_match(scored_path, meta, found, directory)
+        scored.check_tables(found, directory)
         return found[concept]
     except (InputError, OSError, KeyError, ValueError) as exc:  # it only costs the drawing of the unsafe region
         if notify:
@@ -589,8 +592,6 @@ def write_timeline(scored_path, *, log=None, log_id: str | None = None, concept:
     """
     from pathlib import Path
 
-    import pyarrow.parquet as pq
-
     from loganalytics import score
     from loganalytics.atomic import atomic_path
     from loganalytics.errors import InputError
@@ -598,7 +599,8 @@ def write_timeline(scored_path, *, log=None, log_id: str | None = None, concept:
     from loganalytics.viz.road import road_layout
 
     scored_path = Path(scored_path)
-    meta = score.read_scored_metadata(scored_path)
+    scored = score.ScoredFile(scored_path)
+    meta = scored.meta
     if concept not in meta["concepts"]:
         raise InputError(scored_path, f"was not scored under {concept!r} (concepts: {', '.join(meta['concepts'])})")
     agents, from_log = None, None
@@ -611,22 +613,17 @@ def write_timeline(scored_path, *, log=None, log_id: str | None = None, concept:
         imported = io.import_log(log, format=format)
         agents = imported.frame
         from_log = sorted(agents["log_id"].unique().to_list())
-        known = {r.get("sha256") for r in meta.get("logs", [])}
-        if notify and score.content_sha256(log) not in known:
+        if notify and not scored.scored_from(log):
             notify(f"note: {log.name} is not byte-identical to a log this file was scored from; positions come from it")
-    log_ids = [lid for r in meta.get("logs", []) for lid in r.get("log_ids", [])]
-    if not log_ids:
-        log_ids = sorted(pq.read_table(scored_path, columns=["log_id"])["log_id"].unique().to_pylist())
-    chosen = _pick_log_id(scored_path, sorted(log_ids), log_id, from_log, notify)
-    available = set(pq.read_schema(scored_path).names)
+    chosen = _pick_log_id(scored_path, scored.log_ids(), log_id, from_log, notify)
+    available = set(scored.columns)
     cols = [c for c in ("log_id", "frame", "t", "ego_id", "other_id", "dx", "dy", "x_a", "y_a", "theta_a", "v_a",
                         "theta_b", "v_b", "ego_lane") if c in available]
     cols += [c for k in meta["concepts"] for c in (score.value_column(k), score.unsafe_column(k))]
     parts = [TimelineData.reduce(group, meta["concepts"], concept)  # one row group in memory at a time
-             for group in score.iter_scored_groups(scored_path, columns=cols, log_id=chosen)]
+             for group in scored.row_groups(cols, log_id=chosen)]
     data = (TimelineData.combine(parts, meta["concepts"]) if parts
-            else TimelineData.reduce(score.read_scored(scored_path, columns=cols, filters=[("log_id", "=", chosen)])[0],
-                                     meta["concepts"], concept))
+            else TimelineData.reduce(scored.read(cols, filters=[("log_id", "=", chosen)]), meta["concepts"], concept))
     if definition is None:
         definition = dashboard.load_definition()
     styles = {c: dashboard.concept_style(definition, c, i) for i, c in enumerate(meta["concepts"])}
@@ -634,7 +631,7 @@ def write_timeline(scored_path, *, log=None, log_id: str | None = None, concept:
     colors = {c: s["color"] for c, s in styles.items()}
     lane_rows = (agents.filter(pl.col("log_id") == chosen).select("x", "y", "lane") if agents is not None else None)
     road = road_layout(lane_rows, _site_adjacency(meta, chosen)) if lane_rows is not None else None
-    table = _concept_table(scored_path, meta, concept, notify) if {"theta_a", "v_a"} <= available else None
+    table = _concept_table(scored, concept, notify) if {"theta_a", "v_a"} <= available else None
     episodes = data.episodes(chosen, concept)
     bp = blueprint(meta["concepts"], concept, labels, episodes, data.unsafe, road)
     chunks, result = recording_chunks(data, meta, log_id=chosen, concept=concept, agents=agents,
