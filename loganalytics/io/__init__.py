@@ -21,6 +21,7 @@ from pathlib import Path
 from typing import Any
 
 from loganalytics.errors import InputError, InputWarning
+from loganalytics.inputs import check_input_file
 from loganalytics.io._ngsim import ImportedLog
 
 HEAD_BYTES = 65536
@@ -76,10 +77,9 @@ def register_reader(reader: Reader, *, replace: bool = False) -> Reader:
 
 
 def _head(path: Path) -> bytes:
-    """The first HEAD_BYTES of a file; ``b""`` for a directory (a reader may accept a directory layout)."""
-    if not path.exists():
-        raise InputError(path, "no such file")
-    if path.is_dir():
+    """The first HEAD_BYTES of a regular file; ``b""`` for a directory (a reader may accept a directory
+    layout). Anything else (a FIFO, a device, a socket) is refused before it is opened."""
+    if check_input_file(path, directory=True).is_dir():
         return b""
     try:
         with path.open("rb") as fh:
@@ -163,5 +163,5 @@ def write_frame(frame, meta: Mapping[str, Any], out_path: str | Path) -> Path:
 
 
 # ---- built-in readers, most specific first (registration order is the detection order) -------
-from loganalytics.io import builtin as _builtin  # noqa: E402,F401  (frame, mcap, ngsim-dtg, ngsim-tidy, ngsim-raw)
-from loganalytics.io import traffic_weaving as _traffic_weaving  # noqa: E402,F401  (traffic-weaving jld, npz, csv)
+from loganalytics.io import builtin as _builtin  # noqa: F401  (frame, mcap, ngsim-dtg, ngsim-tidy, ngsim-raw)
+from loganalytics.io import traffic_weaving as _traffic_weaving  # noqa: F401  (traffic-weaving jld, npz, csv)

@@ -27,6 +27,7 @@ from pathlib import Path
 import polars as pl
 
 from loganalytics.errors import InputError
+from loganalytics.inputs import check_input_file, check_text_lines
 from loganalytics.io import _ngsim
 from loganalytics.io import kinematics as kin
 
@@ -81,7 +82,8 @@ def read(path: str | Path, *, site: str | None = None, dt: float = _ngsim.NGSIM_
     """Read the export; one log per (Location, period). ``locations`` keeps only those sites."""
     from loganalytics.io.sites import canonical_site
 
-    path = Path(path)
+    path = check_input_file(path)
+    check_text_lines(path)
     smoothing = smoothing or kin.Smoothing()
     lf, cols = _ngsim.scan_csv_strings(path)
     missing = [c for c in _REQUIRED if c not in cols]

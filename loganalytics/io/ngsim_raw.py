@@ -34,6 +34,7 @@ from pathlib import Path
 import polars as pl
 
 from loganalytics.errors import InputError
+from loganalytics.inputs import check_input_file, check_text_lines
 from loganalytics.io import _ngsim
 from loganalytics.io import kinematics as kin
 
@@ -224,7 +225,8 @@ def read(path: str | Path, *, site: str | None = None, log_id: str | None = None
     the file stem), ``dt`` (s per frame, 0.1), ``smoothing``)."""
     from loganalytics.io.sites import canonical_site
 
-    path = Path(path)
+    path = check_input_file(path)
+    check_text_lines(path)
     smoothing = smoothing or kin.Smoothing()
     site = canonical_site(site)
     log_id = log_id or path.stem

@@ -39,6 +39,7 @@ from typing import Any
 import numpy as np
 
 from loganalytics.errors import InputError
+from loganalytics.inputs import check_input_file, check_text_lines
 from loganalytics.npz import open_npz
 
 STATE_NAMES = ("x", "y", "xd", "yd", "xdd", "ydd")
@@ -176,7 +177,7 @@ MAX_NPZ_MEMBER_BYTES = 1 << 30
 
 def read_npz(path: str | Path) -> list[Trial]:
     """Trials from the padded NPZ layout (car1, car2, traj_lengths, trial_names[, dt])."""
-    path = Path(path)
+    path = check_input_file(path)
     try:
         with open_npz(path, MAX_NPZ_MEMBER_BYTES, "not a traffic-weaving NPZ") as data:
             missing = sorted({"car1", "car2", "traj_lengths", "trial_names"} - set(data.files))
@@ -217,7 +218,8 @@ def read_csv(path: str | Path) -> list[Trial]:
     """Trials from the long CSV layout (one row per trial and step)."""
     import polars as pl
 
-    path = Path(path)
+    path = check_input_file(path)
+    check_text_lines(path)
     try:
         raw = pl.read_csv(path, infer_schema_length=0)  # all strings: typed below, so errors name the line
     except (pl.exceptions.ComputeError, pl.exceptions.NoDataError, OSError) as exc:
@@ -286,14 +288,14 @@ def _head(path: Path, n: int = 1024) -> bytes:
 
 def read_trials(path: str | Path, layout: str = "auto") -> tuple[list[Trial], str]:
     """All trials in ``path`` and the layout that was read."""
-    path = Path(path)
-    if not path.exists():
-        raise InputError(path, "no such file or directory")
+    path = check_input_file(path, directory=True)
     if layout == "auto":
         try:
             layout = sniff(path, _head(path))
         except OSError as exc:
             raise InputError(path, f"cannot read: {exc.strerror or exc}") from None
+        if layout is None and path.is_dir():
+            raise InputError(path, "is a directory with no .jld traffic-weaving trials")
         if layout is None:
             raise InputError(path, "not a traffic-weaving file (JLD/HDF5, NPZ with car1/car2, or CSV with columns "
                                    f"{', '.join(CSV_COLUMNS[:4])}, ...)")
