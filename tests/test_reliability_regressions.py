@@ -13,8 +13,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
 from fuzz import corpus
+
 from loganalytics.errors import InputError
 
 
@@ -308,6 +308,7 @@ def test_invalid_utf8_in_parquet_schema_metadata_is_input_error(tmp_path, capfd)
     """A corrupted byte in the footer's schema metadata made pl.from_arrow panic on invalid UTF-8
     (PanicException and a Rust backtrace on stderr) after every page CRC had verified."""
     from fuzz.mutations import apply
+
     from loganalytics import score
 
     data = corpus.scored_parquet(tmp_path).read_bytes()
@@ -319,3 +320,116 @@ def test_invalid_utf8_in_parquet_schema_metadata_is_input_error(tmp_path, capfd)
     except InputError:
         pass
     assert "panicked" not in capfd.readouterr().err
+
+
+# -- issue 14: what a hostile or unlucky input still got through ---------------------------------
+def _same_package(cwd: Path) -> dict:
+    """subprocess.run arguments that make a child Python import the loganalytics under test."""
+    import os
+
+    import loganalytics
+
+    root = str(Path(loganalytics.__file__).resolve().parents[1])
+    return {"cwd": cwd, "env": {**os.environ, "PYTHONPATH": os.pathsep.join([root, os.environ.get("PYTHONPATH", "")])}}
+
+
+def _tw_jld(tmp_path: Path, car1, name: str = "trial.jld") -> Path:
+    """A traffic-weaving JLD whose ``car1`` is made by ``car1(h5, states)``; car2 a plain dataset."""
+    import h5py
+
+    states = corpus._tw_states().T[:, :, None].astype(np.float32)  # (6, T, 1)
+    path = tmp_path / name
+    with h5py.File(path, "w", userblock_size=512) as h5:
+        car1(h5, states)
+        h5["car2"] = states - np.array([12.0, 4.3, 0, 0, 0, 0], np.float32)[:, None, None]
+    with open(path, "r+b") as fh:
+        fh.write(b"Julia data file (HDF5), version 0.1.1")
+    return path
+
+
+def _other_hdf5(tmp_path: Path, states) -> Path:
+    import h5py
+
+    with h5py.File(tmp_path / "elsewhere.h5", "w") as other:
+        other["data"] = states
+    return tmp_path / "elsewhere.h5"
+
+
+def _external_link(tmp_path):
+    import h5py
+
+    return lambda h5, s: h5.__setitem__("car1", h5py.ExternalLink(str(_other_hdf5(tmp_path, s)), "/data"))
+
+
+def _virtual(tmp_path):
+    import h5py
+
+    def make(h5, s):
+        layout = h5py.VirtualLayout(shape=s.shape, dtype=s.dtype)
+        layout[:] = h5py.VirtualSource(str(_other_hdf5(tmp_path, s)), "data", shape=s.shape)
+        h5.create_virtual_dataset("car1", layout)
+
+    return make
+
+
+def _external_storage(tmp_path):
+    def make(h5, s):
+        raw = tmp_path / "elsewhere.bin"
+        raw.write_bytes(s.astype("<f4").tobytes())
+        h5.create_dataset("car1", shape=s.shape, dtype="<f4", external=[(str(raw), 0, s.nbytes)])
+
+    return make
+
+
+def _soft_link(tmp_path):
+    import h5py
+
+    def make(h5, s):
+        h5["data"] = s
+        h5["car1"] = h5py.SoftLink("/data")
+
+    return make
+
+
+def _group(tmp_path):
+    return lambda h5, s: h5.create_group("car1")
+
+
+@pytest.mark.parametrize("make,match", [(_external_link, "ExternalLink"), (_virtual, "virtual"),
+                                        (_external_storage, "external file"), (_soft_link, "SoftLink"),
+                                        (_group, "Group")])
+def test_jld_reads_only_datasets_stored_in_the_file(tmp_path, make, match):
+    """Issue 14: a car1 that was an external link, a virtual dataset or raw storage in another file
+    imported with exit 0 and that other file's bytes as trajectories; soft links and groups where a
+    dataset belongs are refused too."""
+    path = _tw_jld(tmp_path, make(tmp_path))
+    with pytest.raises(InputError, match=match):
+        _import(path)
+
+
+def test_jld_refuses_declared_shapes_before_reading(tmp_path, monkeypatch):
+    """Issue 14: a 9 KB .jld declaring car1 of shape (7, 1e8, 1) was read (2.7 GB) before its shape
+    was checked. Now the declared shape is refused and the dataset is never read."""
+    import h5py
+
+    from loganalytics.io import traffic_weaving
+
+    def read_called(self, *args, **kwargs):
+        raise AssertionError(f"dataset {self.name} of shape {self.shape} was read")
+
+    for shape in ((7, 100_000_000, 1), (6, getattr(traffic_weaving, "MAX_JLD_STEPS", 10**6) + 1, 1)):
+        path = _tw_jld(tmp_path, lambda h5, s, shape=shape: h5.create_dataset("car1", shape=shape, dtype="f4",
+                                                                               chunks=(1, 4096, 1)),
+                       name=f"declared{shape[0]}.jld")
+        assert path.stat().st_size < 64 << 10
+        with monkeypatch.context() as patch:
+            patch.setattr(h5py.Dataset, "__getitem__", read_called)
+            with pytest.raises(InputError, match="has shape"):
+                _import(path)
+
+
+def test_jld_real_trials_still_load():
+    from loganalytics.io import traffic_weaving
+
+    trials = traffic_weaving.read_jld_dir(corpus.ROOT / "examples" / "data" / "traffic_weaving" / "HITL_samples")
+    assert len(trials) == 5 and all(len(t.car1) >= 50 for t in trials)

@@ -56,6 +56,8 @@ AGENT_IDS = (1, 2)  # car1 = robot (planner or scripted), car2 = human driver
 FORMAT_NAMES = {"jld": "traffic-weaving-jld", "npz": "traffic-weaving-npz", "csv": "traffic-weaving-csv"}
 
 _JLD_MAGIC = b"Julia data file"
+# HDF5's own filters (H5Zpublic.h): deflate, shuffle, fletcher32, szip, nbit, scaleoffset
+_BUILTIN_FILTERS = frozenset(range(1, 7))
 _HDF5_MAGIC = b"\x89HDF\r\n\x1a\n"
 
 
@@ -138,24 +140,60 @@ def _check_states(path: Path, name: str, car: str, states: np.ndarray, where: st
     return states
 
 
-def read_jld(path: str | Path) -> list[Trial]:
-    """One trial from a JLD/HDF5 file (log_id = file stem)."""
+#: Steps a JLD dataset may declare (10 Hz: 27.8 h; (6, T, 1) float64 is then 48 MB per car). The
+#: recorded trials have 50-53 steps; the declared shape is checked before anything is read.
+MAX_JLD_STEPS = 1_000_000
+
+
+def _jld_states(path: Path, h5, car: str) -> np.ndarray:
+    """The (6, T, 1) dataset ``car`` as stored in this file, checked before it is read: a hard link
+    to a plain dataset (not an external or soft link, a group or a named type), not virtual, no
+    external raw storage, only HDF5's built-in filters, a numeric type, a shape within limits."""
     import h5py
 
-    path = Path(path)
+    link = h5.get(car, getlink=True)  # the link itself: nothing is resolved or opened
+    if link is None:
+        raise InputError(path, f"not a traffic-weaving trial: no {car!r} dataset (found {sorted(map(str, h5.keys()))})")
+    if not isinstance(link, h5py.HardLink):
+        target = getattr(link, "path", "")
+        target = f"{getattr(link, 'filename', '')}:{target}" if isinstance(link, h5py.ExternalLink) else target
+        raise InputError(path, f"{car!r} is an HDF5 {type(link).__name__} (to {target!r}); only datasets stored in "
+                               "this file are read")
+    ds = h5.get(car)
+    if not isinstance(ds, h5py.Dataset):
+        raise InputError(path, f"{car!r} is an HDF5 {type(ds).__name__}, expected a dataset")
+    plist = ds.id.get_create_plist()
+    layout = plist.get_layout()
+    if layout == h5py.h5d.VIRTUAL:
+        raise InputError(path, f"dataset {car!r} is a virtual dataset (its data lives in other files); refused")
+    if plist.get_external_count():
+        raise InputError(path, f"dataset {car!r} keeps its data in external file(s) "
+                               f"{[plist.get_external(i)[0].decode(errors='replace') for i in range(plist.get_external_count())]}; refused")
+    if layout not in (h5py.h5d.COMPACT, h5py.h5d.CONTIGUOUS, h5py.h5d.CHUNKED):
+        raise InputError(path, f"dataset {car!r} has an unknown storage layout {layout}")
+    filters = [plist.get_filter(i)[0] for i in range(plist.get_nfilters())]
+    unknown = [f for f in filters if f not in _BUILTIN_FILTERS]
+    if unknown:  # HDF5 would look for a plugin library to decode these
+        raise InputError(path, f"dataset {car!r} uses HDF5 filter(s) {unknown} that are not built in; refused")
+    shape, dtype = ds.shape, ds.dtype
+    if len(shape) != 3 or shape[0] != len(STATE_NAMES) or shape[2] != 1 or not 1 <= shape[1] <= MAX_JLD_STEPS:
+        raise InputError(path, f"dataset {car!r} has shape {shape}, expected (6, T, 1) of x, y, xd, yd, xdd, ydd "
+                               f"with 1 <= T <= {MAX_JLD_STEPS:,}")
+    if dtype.kind not in "fiu" or dtype.itemsize > 8:
+        raise InputError(path, f"dataset {car!r} is not a plain numeric array ({dtype})")
+    return ds[()]
+
+
+def read_jld(path: str | Path) -> list[Trial]:
+    """One trial from a JLD/HDF5 file (log_id = file stem); only data stored in the file itself."""
+    import h5py
+
+    path = check_input_file(path)
     try:
         with h5py.File(path, "r") as h5:
-            cars = {}
-            for car in ("car1", "car2"):
-                if car not in h5 or not isinstance(h5[car], h5py.Dataset):
-                    raise InputError(path, f"not a traffic-weaving trial: no {car!r} dataset (found {sorted(map(str, h5.keys()))})")
-                raw = h5[car][()]
-                if raw.ndim != 3 or raw.shape[0] != len(STATE_NAMES) or raw.shape[2] != 1:
-                    raise InputError(path, f"dataset {car!r} has shape {raw.shape}, expected (6, T, 1) of x, y, xd, yd, xdd, ydd")
-                if not np.issubdtype(raw.dtype, np.number):
-                    raise InputError(path, f"dataset {car!r} is not numeric ({raw.dtype})")
-                cars[car] = _check_states(path, path.stem, car, raw[:, :, 0].T)
-    except (OSError, RuntimeError, KeyError, ValueError) as exc:  # h5py's reactions to a corrupt HDF5 structure
+            cars = {car: _check_states(path, path.stem, car, _jld_states(path, h5, car)[:, :, 0].T)
+                    for car in ("car1", "car2")}
+    except (OSError, RuntimeError, KeyError, ValueError, TypeError) as exc:  # h5py's reactions to a corrupt HDF5 structure
         raise InputError(path, f"cannot read as HDF5/JLD: {' '.join(str(exc).split())}") from None
     if len(cars["car1"]) != len(cars["car2"]):
         raise InputError(path, f"car1 has {len(cars['car1'])} steps but car2 has {len(cars['car2'])}")
@@ -163,8 +201,8 @@ def read_jld(path: str | Path) -> list[Trial]:
 
 
 def read_jld_dir(path: str | Path) -> list[Trial]:
-    """Every ``*.jld`` trial in a directory (sorted by name)."""
-    path = Path(path)
+    """Every ``*.jld`` trial in a directory (sorted by name); each must be a regular file."""
+    path = check_input_file(path, directory=True)
     files = sorted(path.glob("*.jld"))
     if not files:
         raise InputError(path, "directory holds no .jld traffic-weaving trials")
