@@ -433,3 +433,103 @@ def test_jld_real_trials_still_load():
 
     trials = traffic_weaving.read_jld_dir(corpus.ROOT / "examples" / "data" / "traffic_weaving" / "HITL_samples")
     assert len(trials) == 5 and all(len(t.car1) >= 50 for t in trials)
+
+
+def _rewrite_mcap(src: Path, dst: Path, *, schema: dict | None = None, crcs: bool = True, edit=None) -> Path:
+    """``src``'s /agents messages and metadata written again to ``dst`` with another stored schema,
+    without CRCs, or with each message's JSON passed through ``edit(doc) -> doc``."""
+    import json
+
+    from mcap.reader import make_reader
+    from mcap.writer import CompressionType, Writer
+
+    with open(src, "rb") as fh:
+        reader = make_reader(fh)
+        messages = [(s, m) for s, _, m in reader.iter_messages(topics=["/agents"])]
+        metadata = [(r.name, r.metadata) for r in reader.iter_metadata()]
+    stored = messages[0][0]
+    with open(dst, "wb") as fh:
+        writer = Writer(fh, compression=CompressionType.ZSTD, enable_crcs=crcs, enable_data_crcs=crcs)
+        writer.start(profile="", library="test")
+        sid = writer.register_schema(stored.name, stored.encoding, json.dumps(schema).encode() if schema else stored.data)
+        cid = writer.register_channel("/agents", "json", sid)
+        for _, m in messages:
+            data = m.data if edit is None else json.dumps(edit(json.loads(m.data))).encode()
+            writer.add_message(cid, log_time=m.log_time, publish_time=m.publish_time, data=data, sequence=m.sequence)
+        for name, values in metadata:
+            writer.add_metadata(name, values)
+        writer.finish()
+    return dst
+
+
+def test_mcap_stored_schema_is_never_fetched_from(tmp_path):
+    """Issue 14: the jsonschema stored in the MCAP was trusted; a remote ``$ref`` made the import send
+    an HTTP request. Messages are checked against the project's own layout: nothing is fetched."""
+    import http.server
+    import threading
+
+    requests = []
+
+    class Handler(http.server.BaseHTTPRequestHandler):
+        def do_GET(self):
+            requests.append(self.path)
+            self.send_response(200)
+            self.send_header("Content-Type", "application/json")
+            self.end_headers()
+            self.wfile.write(b"{}")
+
+        def log_message(self, *args):
+            pass
+
+    server = http.server.HTTPServer(("127.0.0.1", 0), Handler)
+    threading.Thread(target=server.serve_forever, daemon=True).start()
+    try:
+        url = f"http://127.0.0.1:{server.server_address[1]}/schema.json"
+        path = _rewrite_mcap(corpus.mcap(tmp_path), tmp_path / "ref.mcap",
+                             schema={"title": "loganalytics.AgentFrame", "$ref": url})
+        log = _import(path)
+    finally:
+        server.shutdown()
+    assert requests == [] and log.frame.height > 0
+
+
+def test_mcap_stored_schema_pattern_cannot_hang_the_import(tmp_path):
+    """Issue 14: a stored schema with ``pattern: ^(a+)+$`` hung the import for over 120 s
+    (catastrophic backtracking on a log_id of a's and one other character)."""
+    evil = "a" * 34 + "!"
+    src = corpus.mcap(tmp_path)
+    path = _rewrite_mcap(src, tmp_path / "redos.mcap", edit=lambda doc: {**doc, "log_id": evil},
+                         schema={"title": "loganalytics.AgentFrame", "type": "object",
+                                 "properties": {"log_id": {"type": "string", "pattern": "^(a+)+$"}}})
+    code = ("import sys, warnings; warnings.simplefilter('ignore')\n"
+            "from loganalytics import io\n"
+            f"log = io.import_log({str(path)!r}); print(log.frame['log_id'][0])\n")
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60, check=False,
+                          **_same_package(tmp_path))
+    assert proc.returncode == 0 and proc.stdout.strip() == evil, proc.stderr[-2000:]
+
+
+def test_mcap_byte_flips_never_change_what_loads(tmp_path):
+    """Issue 14: MCAP was read without CRC checks: 57 of 300 single-byte flips imported with exit 0
+    and changed values. Chunk and data-section CRCs are verified: a flip is refused, or (in the
+    summary section, which is not used) loads exactly the original."""
+    from loganalytics import io
+
+    path = corpus.mcap(tmp_path)
+    original = io.import_log(path).frame
+    outcomes = []
+    for _, data in _flips(path.read_bytes(), 300):
+        case = tmp_path / "case.mcap"
+        outcomes.append(_loads_or_input_error(_import, case, data))
+        if outcomes[-1] == "ok":
+            assert _import(case).frame.equals(original), "a corrupted MCAP loaded with different values"
+    assert outcomes.count("error") > 100
+
+
+def test_mcap_without_crcs_loads_with_a_warning(tmp_path, capfd):
+    from loganalytics.cli import main
+
+    path = _rewrite_mcap(corpus.mcap(tmp_path), tmp_path / "nocrc.mcap", crcs=False)
+    assert main(["import", str(path), "--out", str(tmp_path / "out.parquet")]) == 0
+    err = capfd.readouterr().err.splitlines()
+    assert any(line.startswith("warning: ") and "CRC" in line for line in err), err
