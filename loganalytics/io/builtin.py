@@ -11,8 +11,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from loganalytics.io import Reader, register_reader
-from loganalytics.io import ngsim_dtg, ngsim_raw, ngsim_tidy
+from loganalytics.io import Reader, ngsim_dtg, ngsim_raw, ngsim_tidy, register_reader
 from loganalytics.io._ngsim import ImportedLog
 
 
@@ -29,10 +28,10 @@ def _sniff_frame(path: Path, head: bytes) -> bool:
 def _read_frame(path: Path, **_options) -> ImportedLog:
     from loganalytics.io.frame import frame_summary, read_parquet_frame
 
-    frame, meta = read_parquet_frame(path)
+    frame, meta, warnings = read_parquet_frame(path)
     meta = {**meta, "imported_from": meta.get("source"), "source": str(path), **frame_summary(frame)}
     meta.pop("format_version", None)
-    return ImportedLog(frame=frame, meta=meta)
+    return ImportedLog(frame=frame, meta=meta, warnings=warnings)
 
 
 def _sniff_mcap(path: Path, head: bytes) -> bool:

@@ -7,11 +7,15 @@ this and raises :class:`~loganalytics.errors.InputError` naming the first offend
 
 A frame written with :func:`write_parquet` carries its import metadata as JSON under the
 parquet key ``b"loganalytics"``; such a file is itself an importable format, ``"frame"``, so a
-log is parsed once and scored many times.
+log is parsed once and scored many times. Integrity: parquet page CRCs (verified on read) and, under
+key ``b"loganalytics_sha256"``, :func:`content_digest` of the metadata bytes and the frame columns
+as stored. A file that loads is the file that was written (format version 2; a version-1 file or a
+frame parquet from another tool has no digest and loads with a warning).
 """
 
 from __future__ import annotations
 
+import hashlib
 import json
 from collections.abc import Mapping
 from pathlib import Path
@@ -20,7 +24,7 @@ from typing import Any
 import polars as pl
 
 from loganalytics.atomic import atomic_path
-from loganalytics.errors import InputError
+from loganalytics.errors import InputError, check_format_version
 
 FRAME_SCHEMA: dict[str, pl.DataType] = {
     "log_id": pl.String(),
@@ -48,7 +52,9 @@ MAX_ACCEL = 30.0
 MAX_DIMENSION = 40.0
 
 PARQUET_META_KEY = "loganalytics"
-FRAME_FORMAT_VERSION = 1
+PARQUET_DIGEST_KEY = "loganalytics_sha256"
+#: 2: the content digest (required from this version on); 1: metadata only.
+FRAME_FORMAT_VERSION = 2
 
 
 def _first_row(frame: pl.DataFrame, mask: pl.Expr) -> int | None:
@@ -133,43 +139,102 @@ def meta_json(meta: Mapping[str, Any]) -> str:
     return json.dumps(dict(meta), sort_keys=True, default=_json_default)
 
 
+def _column_bytes(series: pl.Series) -> tuple[str, list[bytes]]:
+    """A column as (type tag, canonical little-endian parts): the null mask, then the values with
+    nulls as 0; strings as their UTF-8 byte lengths, then their concatenation."""
+    nulls = series.is_null().to_numpy().astype("u1").tobytes()
+    if series.dtype == pl.String():
+        return "utf8", [nulls, series.str.len_bytes().fill_null(0).to_numpy().astype("<u4").tobytes(),
+                        series.fill_null("").str.join("").item().encode("utf-8")]
+    values = series.fill_null(0).to_numpy()
+    values = values.astype(values.dtype.newbyteorder("<"))
+    return values.dtype.str, [nulls, values.tobytes()]
+
+
+def content_digest(frame: pl.DataFrame, meta_bytes: bytes) -> str:
+    """``sha256:<hex>`` over the stored metadata JSON and the :data:`FRAME_COLUMNS` present in
+    ``frame``, in row order as stored (name, type tag, null mask, values of each column)."""
+    digest = hashlib.sha256(meta_bytes)
+    for name in (c for c in FRAME_COLUMNS if c in frame.columns):
+        tag, parts = _column_bytes(frame[name])
+        digest.update(f"\0{name}\0{tag}\0".encode())
+        for part in parts:
+            digest.update(len(part).to_bytes(8, "little"))
+            digest.update(part)
+    return "sha256:" + digest.hexdigest()
+
+
 def write_parquet(frame: pl.DataFrame, meta: Mapping[str, Any], out_path: str | Path) -> Path:
-    """Write the frame to ``out_path`` (atomic) with ``meta`` as JSON under key ``loganalytics``."""
+    """Write the frame to ``out_path`` (atomic) with ``meta`` as JSON under key ``loganalytics``,
+    page CRCs and the :func:`content_digest` under key ``loganalytics_sha256``."""
     import pyarrow.parquet as pq
 
     table = frame.to_arrow()
-    payload = {"format": "frame", "format_version": FRAME_FORMAT_VERSION, **dict(meta)}
-    table = table.replace_schema_metadata({**(table.schema.metadata or {}), PARQUET_META_KEY.encode(): meta_json(payload).encode()})
+    payload = {"format": "frame", **dict(meta), "format_version": FRAME_FORMAT_VERSION}
+    meta_bytes = meta_json(payload).encode()
+    stored = {PARQUET_META_KEY.encode(): meta_bytes, PARQUET_DIGEST_KEY.encode(): content_digest(frame, meta_bytes).encode()}
+    table = table.replace_schema_metadata({**(table.schema.metadata or {}), **stored})
     with atomic_path(out_path) as tmp:
-        pq.write_table(table, tmp, compression="zstd")
+        pq.write_table(table, tmp, compression="zstd", write_page_checksum=True)
     return Path(out_path)
+
+
+def _stored_metadata(path: Path) -> tuple[bytes | None, bytes | None]:
+    """The raw ``loganalytics`` metadata bytes and digest of a parquet file (None where absent)."""
+    import pyarrow.parquet as pq
+
+    stored = pq.read_schema(path).metadata or {}
+    return stored.get(PARQUET_META_KEY.encode()), stored.get(PARQUET_DIGEST_KEY.encode())
+
+
+def _decode_meta(path: Path, raw: bytes | None) -> dict[str, Any]:
+    if raw is None:
+        return {}
+    try:
+        meta = json.loads(raw)
+    except (ValueError, RecursionError) as exc:
+        raise InputError(path, f"frame metadata is not valid JSON ({type(exc).__name__})") from None
+    if not isinstance(meta, dict):
+        raise InputError(path, f"frame metadata is a JSON {type(meta).__name__}, expected an object")
+    return meta
 
 
 def parquet_meta(path: str | Path) -> dict[str, Any] | None:
     """The ``loganalytics`` JSON metadata of a parquet file, or None when it has none."""
-    import pyarrow.parquet as pq
-
-    raw = (pq.read_schema(path).metadata or {}).get(PARQUET_META_KEY.encode())
-    return None if raw is None else json.loads(raw)
+    raw, _ = _stored_metadata(Path(path))
+    return None if raw is None else _decode_meta(Path(path), raw)
 
 
 def is_parquet(head: bytes) -> bool:
     return head[:4] == b"PAR1"
 
 
-def read_parquet_frame(path: str | Path) -> tuple[pl.DataFrame, dict[str, Any]]:
-    """Read a previously imported frame: validated frame + its stored metadata."""
+def read_parquet_frame(path: str | Path) -> tuple[pl.DataFrame, dict[str, Any], list[str]]:
+    """Read a previously imported frame: the validated frame, its stored metadata, and warning lines
+    (a file without a content digest). A digest that does not match is an InputError."""
     import pyarrow as pa
     import pyarrow.parquet as pq
 
-    path = Path(path)
+    from loganalytics.inputs import check_input_file
+
+    path = check_input_file(path)
     try:
-        meta = parquet_meta(path) or {}
+        raw_meta, digest = _stored_metadata(path)
         # pyarrow, not pl.read_parquet: polars panics on some corrupt pages, and its panic hook
         # writes a multi-line backtrace to stderr even when the exception is caught
-        frame = pl.from_arrow(pq.read_table(path))
+        stored = pl.from_arrow(pq.read_table(path, page_checksum_verification=True))
     except (OSError, pa.ArrowException, pl.exceptions.PolarsError, ValueError) as exc:
-        raise InputError(path, f"unreadable parquet: {exc}") from None
-    if meta.get("format_version", FRAME_FORMAT_VERSION) > FRAME_FORMAT_VERSION:
-        raise InputError(path, f"frame format version {meta['format_version']} is newer than this tool ({FRAME_FORMAT_VERSION})")
-    return validate_frame(frame, path), meta
+        raise InputError(path, f"unreadable parquet: {' '.join(str(exc).split())}") from None
+    meta = _decode_meta(path, raw_meta)
+    version = meta.get("format_version", 1)
+    check_format_version(path, version, FRAME_FORMAT_VERSION, "frame", "upgrade loganalytics to read it")
+    warnings = []
+    if digest is not None:
+        if digest.decode("ascii", "replace") != content_digest(stored, raw_meta or b""):
+            raise InputError(path, "content digest mismatch: the frame or its metadata changed after it was written")
+    elif version >= 2:
+        raise InputError(path, f"frame format version {version} requires a content digest ({PARQUET_DIGEST_KEY}); it is missing")
+    else:
+        warnings.append(f"{path}: frame parquet without a content digest (format version 1 or another tool): "
+                        "a corrupted value would go undetected; re-import the source log to add one")
+    return validate_frame(stored, path), meta, warnings
