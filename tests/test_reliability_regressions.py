@@ -533,3 +533,29 @@ def test_mcap_without_crcs_loads_with_a_warning(tmp_path, capfd):
     assert main(["import", str(path), "--out", str(tmp_path / "out.parquet")]) == 0
     err = capfd.readouterr().err.splitlines()
     assert any(line.startswith("warning: ") and "CRC" in line for line in err), err
+
+
+@pytest.mark.parametrize("dropped", [("preceding_vel",), ("preceding_local_y", "preceding_acc")])
+def test_tidy_without_leader_columns_names_the_leaders_it_leaves_out(tmp_path, capfd, dropped):
+    """Issue 14: dropping the leader columns from a tidy NGSIM file imported 64 of 93 vehicles with 0
+    warnings. Every vehicle left out is named in a warning line and counted in the metadata."""
+    import re
+
+    import polars as pl
+
+    from loganalytics import io
+    from loganalytics.cli import main
+
+    full = io.import_log(corpus.TIDY)
+    cut = tmp_path / "no_leaders.csv"
+    pl.read_csv(corpus.TIDY, infer_schema_length=0).drop(dropped).write_csv(cut)
+    out = tmp_path / "out.parquet"
+    assert main(["import", str(cut), "--out", str(out)]) == 0
+    warned = [line for line in capfd.readouterr().err.splitlines() if line.startswith("warning: ")]
+    named = {int(v) for line in warned for v in re.findall(r"\b\d+\b", line.split("not imported:", 1)[-1])} \
+        if any("not imported:" in line for line in warned) else set()
+    kept = set(io.import_log(out).frame["agent_id"].unique().to_list())
+    lost = set(full.frame["agent_id"].unique().to_list()) - kept
+    assert len(lost) == 29 and lost <= named, (sorted(lost - named), warned)
+    meta = io.import_log(cut).meta
+    assert meta["warnings"]["leaders_not_imported"] == 29 and sorted(lost) == meta["leaders_not_imported"]

@@ -10,7 +10,10 @@ Options:
 - ``leaders=True``: also emit the leaders (``preceding`` ids) in frames where they are not
   followers themselves, from ``preceding_local_y/length/width/vel/acc``. Their lateral position is
   not in the file: they get the follower's ``local_x`` (same lane by construction), which the
-  metadata says. ``leaders=False`` keeps only the followers' own rows.
+  metadata says. ``leaders=False`` keeps only the followers' own rows. A header without every
+  ``preceding_*`` column cannot give the leaders: the followers are imported, and the leaders that
+  are never followers are named in a warning (``meta["leaders_not_imported"]``, counted under
+  ``meta["warnings"]["leaders_not_imported"]``).
 - ``site`` (default ``"i-80"``), ``log_id`` (default: the file stem), ``smoothing``.
 """
 
@@ -21,6 +24,7 @@ from pathlib import Path
 import polars as pl
 
 from loganalytics.errors import InputError
+from loganalytics.inputs import check_input_file, check_text_lines
 from loganalytics.io import _ngsim
 from loganalytics.io import kinematics as kin
 
@@ -42,23 +46,25 @@ def sniff(path: Path, head: bytes) -> bool:
 
 def read(path: str | Path, *, leaders: bool = True, site: str = "i-80", log_id: str | None = None,
          smoothing: kin.Smoothing | None = None, **_ignored) -> _ngsim.ImportedLog:
-    path = Path(path)
+    path = check_input_file(path)
+    check_text_lines(path)
     smoothing = smoothing or kin.Smoothing()
     lf, cols = _ngsim.scan_csv_strings(path)
-    try:
-        raw = lf.collect()
+    missing = [c for c in REQUIRED if c not in cols]
+    if missing:
+        raise InputError(path, f"tidy NGSIM header lacks {', '.join(missing)}", line=1)
+    try:  # only the columns used are materialized (every line is still parsed and field-counted)
+        raw = lf.select("line", *(c for c in cols if c in REQUIRED or c in LEADER), "_short").collect()
     except pl.exceptions.PolarsError as exc:
         raise _ngsim.parse_error(path, exc, len(cols)) from None
     _ngsim.check_field_counts(path, raw, len(cols))
     raw = raw.drop("_short")
-    missing = [c for c in REQUIRED if c not in raw.columns]
-    if missing:
-        raise InputError(path, f"tidy NGSIM header lacks {', '.join(missing)}", line=1)
     if raw.height == 0:
         raise InputError(path, "header only, no data rows", line=2)
-    positions = {c: i + 1 for i, c in enumerate(c for c in raw.columns if c != "line")}
-    use_leaders = leaders and all(c in raw.columns for c in LEADER)
-    numeric = [c for c in REQUIRED[1:] + (LEADER if use_leaders else ()) if c in raw.columns]
+    positions = {c: i + 1 for i, c in enumerate(cols)}
+    lacking = [c for c in LEADER if c not in cols]
+    use_leaders = leaders and not lacking
+    numeric = [c for c in REQUIRED[1:] + (LEADER if use_leaders else ("preceding",)) if c in raw.columns]
     vals = _ngsim.cast_checked(path, raw, {c: (pl.Int64() if c in _INT else pl.Float64()) for c in numeric}, positions)
     log_id = log_id or path.stem
 
@@ -88,6 +94,31 @@ def read(path: str | Path, *, leaders: bool = True, site: str = "i-80", log_id: 
         core = pl.concat([followers, lead])
         notes.append(f"{n_leader_rows} rows of {lead['agent_id'].n_unique()} leader vehicles added from the preceding_* "
                      "columns where the leader is not itself a follower; their lateral position is the follower's local_x")
+    dropped = [] if use_leaders else _leaders_left_out(vals, followers)
+    if not leaders:
+        notes.append(f"leaders=False: {len(dropped)} leader vehicle(s) that are never followers left out")
+    extra = {"leader_rows": n_leader_rows, "leaders": use_leaders, "leaders_not_imported": dropped}
     out = _ngsim.finish(path, core, fmt=NAME, site_of={log_id: site}, smoothing=smoothing, names=names, positions=pos,
-                        extra_meta={"leader_rows": n_leader_rows, "leaders": use_leaders}, notes=notes)
+                        extra_meta=extra, notes=notes)
+    if leaders and lacking:  # asked for leaders the file cannot give: never drop them silently
+        out.meta["warnings"]["leaders_not_imported"] = len(dropped)
+        if dropped:
+            out.warnings.append(f"{path}: the header lacks {', '.join(lacking)}, so the {len(dropped)} leader vehicle(s) "
+                                f"that are never followers are not imported: {_id_list(dropped)}")
+        elif "preceding" not in cols:
+            out.warnings.append(f"{path}: the header lacks {', '.join(lacking)}: leader vehicles are not imported "
+                                "(the file does not say which they are)")
     return out
+
+
+def _leaders_left_out(vals: pl.DataFrame, followers: pl.DataFrame) -> list[int]:
+    """Vehicle ids named in ``preceding`` that have no follower row of their own (sorted)."""
+    if "preceding" not in vals.columns:
+        return []
+    named = vals.filter(pl.col("preceding") > 0).select(pl.col("preceding").alias("agent_id")).unique()
+    return sorted(named.join(followers.select("agent_id").unique(), on="agent_id", how="anti")["agent_id"].to_list())
+
+
+def _id_list(ids: list[int], limit: int = 50) -> str:
+    shown = ", ".join(map(str, ids[:limit]))
+    return shown + (f" and {len(ids) - limit} more (all in meta['leaders_not_imported'])" if len(ids) > limit else "")
