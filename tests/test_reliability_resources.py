@@ -1,9 +1,15 @@
-"""Resource limits on a full NGSIM period (slow; ``pytest -m slow``).
+"""Resource limits: hostile inputs are refused quickly with bounded memory; a full NGSIM period stays bounded.
 
-A seeded synthetic raw NGSIM file of ``LOGANALYTICS_PERIOD_ROWS`` rows (default 1,000,000, about a
-15-minute FHWA period at ~140 vehicles per frame) is imported, scored with tiny tables and turned
-into a rerun timeline, each step a subprocess whose peak RSS is measured (``wait4``). The bounds
-are generous ceilings that catch "materializes everything" regressions, not performance targets.
+Default run: 2 GiB sparse files behind the first bytes of every layout (a header line, a magic
+number) and inputs that are not regular files (a FIFO, a character device, a directory) go through
+the importer in a subprocess whose resident memory is watched (``/proc``; killed above
+:data:`HOSTILE_RSS_LIMIT`) and whose peak RSS is measured (``wait4``).
+
+Slow (``pytest -m slow``): a seeded synthetic raw NGSIM file of ``LOGANALYTICS_PERIOD_ROWS`` rows
+(default 1,000,000, about a 15-minute FHWA period at ~140 vehicles per frame) is imported, scored
+with tiny tables and turned into a rerun timeline, each step a subprocess whose peak RSS is measured
+(``wait4``). The bounds are generous ceilings that catch "materializes everything" regressions, not
+performance targets.
 """
 
 from __future__ import annotations
@@ -14,10 +20,7 @@ import sys
 from pathlib import Path
 
 import pytest
-
 from fuzz import corpus
-
-pytestmark = pytest.mark.slow
 
 ROWS = int(os.environ.get("LOGANALYTICS_PERIOD_ROWS", "1000000"))
 PEAK_RSS_LIMIT_GB = float(os.environ.get("LOGANALYTICS_PEAK_RSS_GB", "6"))
@@ -38,6 +41,7 @@ def _run(*argv: str) -> tuple[int, float, str]:
     return proc.returncode, usage.ru_maxrss / 2**20, b"".join(err).decode(errors="replace")  # KiB -> GiB
 
 
+@pytest.mark.slow
 def test_full_period_import_score_timeline_stay_bounded(tmp_path):
     from loganalytics.io import synthetic
 
@@ -55,3 +59,132 @@ def test_full_period_import_score_timeline_stay_bounded(tmp_path):
 
     n = sum(1 for _ in rr.chunk.RrdReader(str(rrd)).stream())
     assert n > 0
+
+
+# -- hostile inputs (default run) -----------------------------------------------------------------
+HOSTILE_RSS_LIMIT = 2 << 30  # bytes
+SPARSE_BYTES = 2 << 30
+
+
+def _rss(pid: int) -> int:
+    """Resident set size of a running process in bytes (0 once it is gone)."""
+    try:
+        with open(f"/proc/{pid}/status") as fh:
+            return next(int(line.split()[1]) * 1024 for line in fh if line.startswith("VmRSS:"))
+    except (OSError, StopIteration):
+        return 0
+
+
+def _run_watched(code: str, cwd: Path, timeout: float = 180.0) -> tuple[int, int, str, str]:
+    """Run ``python -c code``, killing it when its RSS passes HOSTILE_RSS_LIMIT or it outlives
+    ``timeout``; ``(exit status, peak RSS bytes, stdout, why killed or "")``."""
+    import time
+
+    import loganalytics
+
+    root = str(Path(loganalytics.__file__).resolve().parents[1])  # the package under test
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([root, os.environ.get("PYTHONPATH", "")])}
+    out = cwd / "child.out"
+    with open(out, "wb") as fh:
+        proc = subprocess.Popen([sys.executable, "-c", code], stdout=fh, stderr=subprocess.STDOUT, cwd=cwd, env=env)
+    killed, deadline = "", time.monotonic() + timeout
+    while True:
+        pid, status, usage = os.wait4(proc.pid, os.WNOHANG)
+        if pid:
+            break
+        if not killed and _rss(proc.pid) > HOSTILE_RSS_LIMIT:
+            killed = f"RSS above {HOSTILE_RSS_LIMIT / 2**30:.0f} GiB"
+        elif not killed and time.monotonic() > deadline:
+            killed = f"still running after {timeout:.0f} s"
+        if killed:
+            proc.kill()
+            pid, status, usage = os.wait4(proc.pid, 0)
+            break
+        time.sleep(0.02)
+    proc.returncode = os.waitstatus_to_exitcode(status)
+    return proc.returncode, usage.ru_maxrss * 1024, out.read_text(errors="replace"), killed
+
+
+_IMPORT_EACH = """
+import contextlib, io, json, sys
+from loganalytics.cli import main
+for path in sys.argv[1:] if len(sys.argv) > 1 else {paths!r}:
+    err = io.StringIO()
+    with contextlib.redirect_stderr(err):
+        code = main(["import", path, "--out", path + ".out.parquet"])
+    print(json.dumps({{"path": path, "code": code, "err": err.getvalue()}}), flush=True)
+"""
+
+
+def _heads() -> dict[str, bytes]:
+    """The first bytes of every layout: what the sniffers see, followed by nothing real."""
+    tidy_header = corpus.TIDY.read_bytes().split(b"\n", 1)[0] + b"\n"
+    dtg_header = corpus.PEACH.read_bytes().split(b"\n", 1)[0] + b"\n"
+    tw_header = corpus.TW_CSV.read_bytes().split(b"\n", 1)[0] + b"\n"
+    jld = (corpus.ROOT / "examples" / "data" / "traffic_weaving" / "HITL_samples" / "fight_cut_behind.jld").read_bytes()
+    return {"tidy.csv": tidy_header, "dtg.csv": dtg_header, "tw.csv": tw_header,
+            "raw.txt": b" ".join([b"1"] * 18) + b"\n", "agents.mcap": b"\x89MCAP0\r\n", "trial.jld": jld[:1024],
+            "trials.npz": b"PK\x03\x04" + b"\0" * 26 + b"car1.npy", "frame.parquet": b"PAR1"}
+
+
+def test_sparse_2gib_inputs_are_refused_quickly_in_bounded_memory(tmp_path):
+    """Issue 14: a 2 GiB sparse file (``truncate -s 2G x.csv`` after a header line) drove the import to
+    16 GB RSS with no result after 80 s. Every layout's first bytes followed by 2 GiB of holes: one
+    ``error:`` line each, exit 2, and the whole run's peak RSS under 2 GiB."""
+    import json
+
+    paths = []
+    for name, head in _heads().items():
+        path = tmp_path / name
+        path.write_bytes(head)
+        os.truncate(path, SPARSE_BYTES)
+        assert path.stat().st_blocks * 512 < 1 << 20  # sparse: holes, not 2 GiB of disk
+        paths.append(str(path))
+    code, peak, out, killed = _run_watched(_IMPORT_EACH.format(paths=paths), tmp_path)
+    assert not killed and code == 0, (killed, out[-3000:])
+    results = [json.loads(line) for line in out.splitlines() if line.startswith("{")]
+    assert [r["path"] for r in results] == paths
+    for r in results:
+        lines = r["err"].strip().splitlines()
+        assert r["code"] == 2 and len(lines) == 1 and lines[0].startswith("error: "), r
+    assert peak < HOSTILE_RSS_LIMIT, f"peak RSS {peak / 2**30:.2f} GiB"
+
+
+def test_inputs_that_are_not_regular_files_are_refused_at_every_entry_point(tmp_path):
+    """Issue 14: a FIFO as input hung the import. A FIFO, a character device and a directory that no
+    reader owns are refused, before anything opens them, by io.import_log, io.detect_format and
+    every reader's entry point (each call in a watched subprocess: a hang fails the test)."""
+    import json
+
+    fifo = tmp_path / "pipe.csv"
+    os.mkfifo(fifo)
+    plain_dir = tmp_path / "a_directory"
+    plain_dir.mkdir()
+    calls = ["io.import_log", "io.detect_format", "ngsim_tidy.read", "ngsim_dtg.read", "ngsim_raw.read",
+             "mcap_io.read_frame_mcap", "frame.read_parquet_frame", "traffic_weaving.read_jld",
+             "traffic_weaving.read_npz", "traffic_weaving.read_csv", "traffic_weaving.read_trials",
+             "traffic_weaving.read_traffic_weaving"]
+    code = f"""
+import json
+from loganalytics import io
+from loganalytics.errors import InputError
+from loganalytics.io import frame, mcap_io, ngsim_dtg, ngsim_raw, ngsim_tidy, traffic_weaving
+for path in {[str(fifo), "/dev/zero", str(plain_dir)]!r}:
+    for call in {calls!r}:
+        module, name = call.split(".")
+        try:
+            getattr(eval(module), name)(path)
+            outcome = "loaded"
+        except InputError as exc:
+            outcome = exc.message
+        print(json.dumps({{"path": path, "call": call, "outcome": outcome}}), flush=True)
+"""
+    status, _, out, killed = _run_watched(code, tmp_path, timeout=120)
+    assert not killed and status == 0, (killed, out[-3000:])
+    results = [json.loads(line) for line in out.splitlines() if line.startswith("{")]
+    assert len(results) == 3 * len(calls), out[-3000:]
+    for r in results:
+        if r["path"] == str(plain_dir):
+            assert "directory" in r["outcome"], r
+        else:
+            assert ("FIFO" if r["path"] == str(fifo) else "character device") in r["outcome"], r
