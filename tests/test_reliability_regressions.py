@@ -559,3 +559,76 @@ def test_tidy_without_leader_columns_names_the_leaders_it_leaves_out(tmp_path, c
     assert len(lost) == 29 and lost <= named, (sorted(lost - named), warned)
     meta = io.import_log(cut).meta
     assert meta["warnings"]["leaders_not_imported"] == 29 and sorted(lost) == meta["leaders_not_imported"]
+
+
+def _edited_tidy(tmp_path: Path, edit) -> tuple[Path, int, int]:
+    """The first 30 frames of the real tidy excerpt with ``edit(table, vehicle, frame)`` applied to a
+    follower row in the middle of one vehicle's track; returns (path, vehicle, frame)."""
+    import polars as pl
+
+    table = pl.read_csv(corpus.tidy(tmp_path, frames=30), infer_schema_length=0)
+    counts = table.group_by("vehicle_id").len().filter(pl.col("len") >= 20).sort("vehicle_id")
+    vehicle = counts["vehicle_id"][0]
+    frames = sorted(int(f) for f in table.filter(pl.col("vehicle_id") == vehicle)["frame_id"])
+    frame = frames[len(frames) // 2]
+    path = tmp_path / "edited.csv"
+    edit(table, vehicle, str(frame)).write_csv(path)
+    return path, int(vehicle), frame
+
+
+def _set(column: str, value, *, from_frame: bool = False):
+    import polars as pl
+
+    def edit(table, vehicle, frame):
+        rows = (pl.col("vehicle_id") == vehicle) & ((pl.col("frame_id").cast(pl.Int64) >= int(frame)) if from_frame
+                                                    else (pl.col("frame_id") == frame))
+        new = value(pl.col(column).cast(pl.Float64)) if callable(value) else pl.lit(str(value))
+        return table.with_columns(pl.when(rows).then(new.cast(pl.String)).otherwise(pl.col(column)).alias(column))
+
+    return edit
+
+
+@pytest.mark.parametrize("kind,edit", [
+    ("implausible_steps", _set("local_y", lambda y: y + 1000.0)),            # a 1,000 m jump at normal speed
+    ("dimension_changes", _set("v_length", lambda v: v * 3, from_frame=True)),  # the vehicle's length triples
+    ("unknown_lanes", _set("lane_id", 99)),                                  # lane 99 on I-80
+])
+def test_impossible_motion_is_warned_with_vehicle_and_frame(tmp_path, capfd, kind, edit):
+    """Issue 14: physically impossible motion imported with 0 warnings. Now one ``warning:`` line names
+    the vehicle and frame, and the count is in the metadata."""
+    from loganalytics.cli import main
+    from loganalytics.io.frame import parquet_meta
+
+    path, vehicle, frame = _edited_tidy(tmp_path, edit)
+    out = tmp_path / "out.parquet"
+    assert main(["import", str(path), "--out", str(out)]) == 0
+    warned = [line for line in capfd.readouterr().err.splitlines() if line.startswith("warning: ")]
+    assert any(f"vehicle {vehicle} frame {frame}" in line or f"vehicle {vehicle} frame {frame - 1}->{frame}" in line
+               for line in warned), warned
+    assert parquet_meta(out)["warnings"][kind] >= 1
+
+
+def test_impossible_values_are_errors_naming_vehicle_and_frame(tmp_path, capfd):
+    """Issue 14: x = 1e12 m and time running backwards within a vehicle imported silently."""
+    import polars as pl
+
+    from loganalytics import io
+    from loganalytics.cli import main
+
+    path, _, _ = _edited_tidy(tmp_path, _set("local_y", 1e12))
+    assert main(["import", str(path), "--out", str(tmp_path / "a.parquet")]) == 2
+    err = capfd.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "not a road coordinate" in err[0], err
+
+    log = io.import_log(corpus.tidy(tmp_path, frames=30))
+    agent = int(log.frame["agent_id"][0])
+    second = int(log.frame.filter(pl.col("agent_id") == agent)["frame"][1])
+    is_row = (pl.col("agent_id") == agent) & (pl.col("frame") == second)
+    far = log.frame.with_columns(pl.when(is_row).then(1e12).otherwise(pl.col("x")).alias("x"))
+    backwards = log.frame.with_columns(pl.when(is_row).then(-1.0).otherwise(pl.col("t")).alias("t"))
+    for frame_, what in ((far, "not a road coordinate"), (backwards, "time must increase")):
+        for suffix in (".parquet", ".mcap"):
+            case = io.write_frame(frame_, log.meta, tmp_path / f"case{suffix}")
+            assert main(["import", str(case), "--out", str(tmp_path / "b.parquet")]) == 2
+            err = capfd.readouterr().err.strip().splitlines()
+            assert len(err) == 1 and what in err[0] and f"vehicle {agent} " in err[0] and f"frame {second}" in err[0], err

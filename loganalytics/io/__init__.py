@@ -110,8 +110,10 @@ def import_log(path: str | Path, format: str = "auto", **options: Any) -> Import
     """Read any supported log into the normalized frame plus metadata.
 
     ``meta`` holds at least: source, format (the detected one), units, smoothing (filter and
-    window), warnings (counts per kind), logs (per log_id: site, lane meanings, counts).
-    ``warnings`` holds one human-readable line per kind of recoverable problem.
+    window), warnings (counts per kind), logs (per log_id: site, lane meanings, counts),
+    plausibility (:mod:`.plausibility`: thresholds, counts, examples). ``warnings`` holds one
+    human-readable line per kind of recoverable problem. ``path`` must be a regular file, or a
+    directory that a reader owns (:func:`loganalytics.inputs.check_input_file`).
     """
     path = Path(path)
     if format == "auto":
@@ -135,7 +137,9 @@ def import_log(path: str | Path, format: str = "auto", **options: Any) -> Import
         raise InputError(path, f"cannot read as {format}: {text}") from None
     log.meta.setdefault("source", str(path))
     log.meta["format"] = format
-    return log
+    from loganalytics.io import plausibility
+
+    return plausibility.apply(log, path)  # every reader's frame, whoever registered it
 
 
 def read_log(path: str | Path, format: str = "auto", **options: Any):

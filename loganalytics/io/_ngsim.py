@@ -157,8 +157,14 @@ def _first_failure(path: Path, table: pl.DataFrame, checks, positions: Mapping[s
 
 
 def check_plausible(path: Path, core: pl.DataFrame, names: Mapping[str, str], positions: Mapping[str, int]) -> None:
-    """Negative or absurd speeds, accelerations and sizes are errors (SI limits from frame.py)."""
+    """Negative or absurd speeds, accelerations, sizes and coordinates are errors (SI limits from
+    frame.py and plausibility.py)."""
+    from loganalytics.io.plausibility import MAX_COORDINATE
+
+    far = f"beyond +-{MAX_COORDINATE:.0e} m, not a road coordinate"
     specs = (
+        ("x_front", pl.col("x_front").abs() > MAX_COORDINATE, far),
+        ("y_front", pl.col("y_front").abs() > MAX_COORDINATE, far),
         ("speed", (pl.col("speed") < 0) | (pl.col("speed") > fr.MAX_SPEED), f"outside [0, {fr.MAX_SPEED}] m/s"),
         ("accel", pl.col("accel").abs() > fr.MAX_ACCEL, f"outside +-{fr.MAX_ACCEL} m/s^2"),
         ("length", (pl.col("length") <= 0) | (pl.col("length") > fr.MAX_DIMENSION), f"outside (0, {fr.MAX_DIMENSION}] m"),

@@ -66,6 +66,16 @@ def lane_meanings(site: str | None) -> dict[str, str]:
                     "ids >= 10 treated as special lanes"}
 
 
+def lane_ids(site: str | None) -> frozenset[int] | None:
+    """The lane ids a documented site layout has (I-80, US-101), or None where the layout is not held
+    here (the arterials, an unknown or non-NGSIM site): then any id is possible."""
+    try:
+        site = canonical_site(site)
+    except ValueError:
+        return None
+    return frozenset(_MEANINGS[site]) if site in _MEANINGS else None
+
+
 def adjacent_pairs(site: str | None, lanes: range = range(1, 10)) -> frozenset[tuple[int, int]]:
     """Ordered (lane_a, lane_b) pairs that are adjacent at ``site`` (both orders included).
     Unknown site: ids differing by one, for every id in ``lanes``."""
@@ -82,7 +92,7 @@ def adjacency_table(sites: Mapping[str, str | None] | str | None, log_ids) -> di
     out: dict[str, list] = {"log_id": [], "ego_lane": [], "other_lane": []}
     for log_id in log_ids:
         site = sites.get(log_id) if isinstance(sites, Mapping) else sites
-        pairs = adjacent_pairs(site) if site else adjacent_pairs(None, range(0, 100))
+        pairs = adjacent_pairs(site) if site else adjacent_pairs(None, range(100))
         for a, b in sorted(pairs):
             out["log_id"].append(log_id)
             out["ego_lane"].append(a)

@@ -405,12 +405,23 @@ def _content_hash(path: Path) -> str:
 
 def read_traffic_weaving(path: str | Path, layout: str = "auto", spec=None, centre_offset: float = REF_TO_CENTRE,
                          min_steps: int = 1):
-    """Read traffic-weaving trials into ``(frame, meta)``.
+    """Read traffic-weaving trials into ``(frame, meta)``, checked by :mod:`.plausibility` (its
+    counts in ``meta["warnings"]``; :func:`loganalytics.io.import_log` also returns the lines).
 
     ``spec`` (ConceptSpec, dict or None) supplies the wheelbase of the steering inference.
     ``min_steps``: trials shorter than this are an InputError naming the file and trial
     (the CVAE needs its history length plus one).
     """
+    from loganalytics.io import plausibility
+
+    log = plausibility.apply(_import(path, layout, spec, centre_offset, min_steps), path)
+    return log.frame, log.meta
+
+
+def _import(path: str | Path, layout: str = "auto", spec=None, centre_offset: float = REF_TO_CENTRE,
+            min_steps: int = 1):
+    """:func:`read_traffic_weaving` before the plausibility check, as an ImportedLog."""
+    from loganalytics.io._ngsim import ImportedLog
     from loganalytics.spec import as_spec
 
     path = Path(path)
@@ -452,7 +463,7 @@ def read_traffic_weaving(path: str | Path, layout: str = "auto", spec=None, cent
 
     frame = validate_frame(frame, path)  # the frame contract: finite, plausible speeds/accelerations, unique keys
     meta.update(frame_summary(frame))
-    return frame, meta
+    return ImportedLog(frame=frame, meta=meta)
 
 
 # --------------------------------------------------------------------------- registry
@@ -467,8 +478,7 @@ def _register() -> None:
             return sniff(path, head) in layouts
 
         def read_fn(path, **options: Any):
-            frame, meta = read_traffic_weaving(path, layout="auto", **_known(options))
-            return io.ImportedLog(frame=frame, meta=meta)
+            return _import(path, layout="auto", **_known(options))  # import_log applies the plausibility check
 
         return io.Reader(name, sniff_fn, read_fn, description)
 

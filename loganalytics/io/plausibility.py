@@ -1,0 +1,178 @@
+"""Physically impossible motion never imports silently: one check of every reader's normalized frame.
+
+The agent-state frame is sorted by ``(log_id, agent_id, frame)`` (:func:`.frame.validate_frame`), so
+two consecutive rows of one vehicle are one *step*. Every check is a polars expression over the
+whole frame; nothing loops over rows in Python. Thresholds are the named constants below (their
+reasons are in docs/io.md, "Plausibility").
+
+Errors (:class:`~loganalytics.errors.InputError` naming the log, vehicle and frame):
+
+- a coordinate ``|x|`` or ``|y|`` above :data:`MAX_COORDINATE`;
+- time that does not increase from one frame of a vehicle to its next.
+
+Warnings (one ``warning:`` line per kind naming up to :data:`MAX_LISTED` vehicles and frames, and a
+count in ``meta["warnings"]``), the rows kept as they are:
+
+- ``implausible_steps``: a step whose length ``d`` disagrees with the logged speeds ``v0, v1`` over
+  the frame interval ``dt``: ``|d - (v0 + v1) / 2 * dt| > STEP_TOLERANCE + MAX_ACCEL * dt**2 / 4
+  + length * |sin(dheading / 2)|``. The second term is the most a speed changing at
+  ``|a| <= MAX_ACCEL`` moves the distance travelled away from the trapezoid ``(v0 + v1) / 2 * dt``;
+  the third is the most the vehicle centre moves relative to the log's own reference point (front
+  centre, rear axle: anywhere on the body) when the heading turns;
+- ``dimension_changes``: a vehicle whose length or width departs from its first value by more
+  than :data:`DIMENSION_TOLERANCE` (relative);
+- ``unknown_lanes``: a lane id that the site's documented layout (:func:`.sites.lane_ids`) lacks.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+import polars as pl
+
+from loganalytics.errors import InputError
+from loganalytics.io import frame as fr
+from loganalytics.io import sites
+
+#: m. No projected earth coordinate is larger (UTM northings stay below 1e7 m, state-plane and
+#: local road frames are smaller): a larger |x| or |y| is a corrupted number, not a position.
+MAX_COORDINATE = 1.0e7
+#: m. Two positions, each off by the NGSIM I-80 metadata's stated Y accuracy (about 4 ft = 1.2 m),
+#: make one step up to 2.4 m longer or shorter than the speed says.
+STEP_TOLERANCE = 2.5
+#: Relative change of a vehicle's length or width from its first frame that is flagged (a tracked
+#: vehicle's size is one number in every NGSIM and traffic-weaving log).
+DIMENSION_TOLERANCE = 0.2
+#: Examples named per kind in a warning line (all of them are counted).
+MAX_LISTED = 5
+
+THRESHOLDS = {"max_coordinate_m": MAX_COORDINATE, "step_tolerance_m": STEP_TOLERANCE,
+              "accel_bound_m_s2": fr.MAX_ACCEL, "dimension_tolerance": DIMENSION_TOLERANCE}
+KINDS = ("implausible_steps", "dimension_changes", "unknown_lanes")
+
+_SAME_VEHICLE = (pl.col("log_id") == pl.col("log_id").shift(1)) & (pl.col("agent_id") == pl.col("agent_id").shift(1))
+
+
+@dataclasses.dataclass(frozen=True)
+class Findings:
+    """What :func:`check` found: ``counts`` per kind, one ``warnings`` line per non-zero kind, and
+    the first :data:`MAX_LISTED` ``examples`` of each kind (dicts naming log, vehicle, frame)."""
+
+    counts: dict[str, int]
+    warnings: list[str]
+    examples: dict[str, list[dict[str, Any]]]
+
+    def meta(self) -> dict[str, Any]:
+        return {"thresholds": dict(THRESHOLDS), "counts": dict(self.counts), "examples": self.examples}
+
+
+def _prev(name: str) -> pl.Expr:
+    return pl.col(name).shift(1)
+
+
+def _step_excess() -> pl.Expr:
+    """How far (m) a step's length lies outside the band the logged speeds allow (> 0: flagged)."""
+    dt = pl.col("t") - _prev("t")
+    d = ((pl.col("x") - _prev("x")) ** 2 + (pl.col("y") - _prev("y")) ** 2).sqrt()
+    travelled = 0.5 * (pl.col("speed") + _prev("speed")) * dt
+    turn = pl.max_horizontal("length", _prev("length")) * ((pl.col("heading") - _prev("heading")) / 2).sin().abs()
+    return (d - travelled).abs() - (STEP_TOLERANCE + fr.MAX_ACCEL * dt**2 / 4 + turn)
+
+
+def _first_of_vehicle(name: str) -> pl.Expr:
+    """The vehicle's value in its first frame, on every row (a forward fill over the sorted frame)."""
+    return pl.when(~_SAME_VEHICLE.fill_null(False)).then(pl.col(name)).forward_fill()
+
+
+def _raise_errors(frame: pl.DataFrame, source: str | Path | None) -> None:
+    same = _SAME_VEHICLE.fill_null(False)
+    far = (pl.col("x").abs() > MAX_COORDINATE) | (pl.col("y").abs() > MAX_COORDINATE)
+    backwards = same & (pl.col("t") <= _prev("t"))
+    far_row, back_row = frame.select(far.arg_true().first(), backwards.arg_true().first()).row(0)
+    if far_row is not None:
+        r = frame.row(int(far_row), named=True)
+        raise InputError(source, f"vehicle {r['agent_id']} of log {r['log_id']!r} at frame {r['frame']}: position "
+                                 f"({r['x']:.6g}, {r['y']:.6g}) m is beyond +-{MAX_COORDINATE:.0e} m, not a road coordinate")
+    if back_row is not None:
+        r, q = frame.row(int(back_row) - 1, named=True), frame.row(int(back_row), named=True)
+        raise InputError(source, f"vehicle {q['agent_id']} of log {q['log_id']!r}: t goes from {r['t']:.6g} s at frame "
+                                 f"{r['frame']} to {q['t']:.6g} s at frame {q['frame']}; time must increase with the frame")
+
+
+def _lane_mask(frame: pl.DataFrame, site_of: Mapping[str, str | None]) -> pl.Expr | None:
+    """Rows whose lane the log's documented site layout lacks (None: no log has a documented layout)."""
+    terms = []
+    for log_id in frame["log_id"].unique().to_list():
+        ids = sites.lane_ids(site_of.get(log_id))
+        if ids is not None:
+            terms.append((pl.col("log_id") == log_id) & pl.col("lane").is_not_null() & ~pl.col("lane").is_in(sorted(ids)))
+    return pl.any_horizontal(terms) if terms else None
+
+
+def _listed(n: int, items: list[str]) -> str:
+    more = f"; and {n - len(items)} more" if n > len(items) else ""
+    return "; ".join(items) + more
+
+
+def check(frame: pl.DataFrame, site_of: Mapping[str, str | None] | None = None,
+          source: str | Path | None = None) -> Findings:
+    """Check a validated, sorted agent-state frame (see the module docstring).
+
+    ``site_of`` maps log_id -> site name (``meta["logs"][id]["site"]``), for the lane check.
+    Raises InputError for the errors; returns the warnings' counts, lines and examples.
+    """
+    _raise_errors(frame, source)
+    where = f"{source}: " if source is not None else ""
+    lf = frame.lazy()
+    steps = (lf.with_columns(_prev("frame").alias("from_frame"), (pl.col("t") - _prev("t")).alias("dt"),
+                             ((pl.col("x") - _prev("x")) ** 2 + (pl.col("y") - _prev("y")) ** 2).sqrt().alias("step"),
+                             (0.5 * (pl.col("speed") + _prev("speed"))).alias("mean_speed"),
+                             (_SAME_VEHICLE & (_step_excess() > 0)).alias("_bad"))
+             .filter(pl.col("_bad")).select("log_id", "agent_id", "from_frame", "frame", "step", "dt", "mean_speed"))
+    dims = (lf.with_columns(_first_of_vehicle("length").alias("first_length"), _first_of_vehicle("width").alias("first_width"))
+            .filter(((pl.col("length") / pl.col("first_length") - 1).abs() > DIMENSION_TOLERANCE)
+                    | ((pl.col("width") / pl.col("first_width") - 1).abs() > DIMENSION_TOLERANCE))
+            .group_by("log_id", "agent_id", maintain_order=True)
+            .agg(pl.col("frame", "length", "width", "first_length", "first_width").first()))
+    queries = {"implausible_steps": steps, "dimension_changes": dims}
+    lane_bad = _lane_mask(frame, site_of or {})
+    if lane_bad is not None:
+        queries["unknown_lanes"] = lf.filter(lane_bad).select("log_id", "agent_id", "frame", "lane")
+    found = dict(zip(queries, pl.collect_all(list(queries.values()))))
+    steps, dims, lanes = found["implausible_steps"], found["dimension_changes"], found.get("unknown_lanes")
+
+    counts = {kind: found[kind].height if kind in found else 0 for kind in KINDS}
+    examples = {kind: found[kind].head(MAX_LISTED).to_dicts() if kind in found else [] for kind in KINDS}
+    lines = []
+    if steps.height:
+        items = [f"log {r['log_id']!r} vehicle {r['agent_id']} frame {r['from_frame']}->{r['frame']}: {r['step']:.4g} m "
+                 f"in {r['dt']:.4g} s at {r['mean_speed']:.4g} m/s" for r in examples["implausible_steps"]]
+        lines.append(f"{where}{steps.height} position step(s) disagree with the logged speed by more than "
+                     f"{STEP_TOLERANCE} m (plus the acceleration and turning allowances of docs/io.md), rows kept: "
+                     + _listed(steps.height, items))
+    if dims.height:
+        items = [f"log {r['log_id']!r} vehicle {r['agent_id']} frame {r['frame']}: {r['length']:.4g} x {r['width']:.4g} m, "
+                 f"first {r['first_length']:.4g} x {r['first_width']:.4g} m" for r in examples["dimension_changes"]]
+        lines.append(f"{where}{dims.height} vehicle(s) change length or width by more than "
+                     f"{DIMENSION_TOLERANCE:.0%} of their first value, rows kept: " + _listed(dims.height, items))
+    if lanes is not None and lanes.height:
+        items = [f"log {r['log_id']!r} vehicle {r['agent_id']} frame {r['frame']}: lane {r['lane']}"
+                 for r in examples["unknown_lanes"]]
+        lines.append(f"{where}{lanes.height} row(s) of {lanes['agent_id'].n_unique()} vehicle(s) have a lane id the "
+                     "site's documented layout lacks (docs/io.md, lane meanings), rows kept: " + _listed(lanes.height, items))
+    return Findings(counts, lines, examples)
+
+
+def apply(log, source: str | Path | None = None):
+    """Run :func:`check` on an :class:`~loganalytics.io.ImportedLog`: counts go to ``meta["warnings"]``
+    (replacing those of an earlier check stored in a re-imported frame), the lines to
+    ``log.warnings``, the details to ``meta["plausibility"]``. Returns ``log``."""
+    site_of = {k: (v or {}).get("site") for k, v in (log.meta.get("logs") or {}).items() if isinstance(v, Mapping)}
+    found = check(log.frame, site_of, source if source is not None else log.meta.get("source"))
+    log.meta["warnings"] = {**(log.meta.get("warnings") or {}), **found.counts}
+    log.meta["plausibility"] = found.meta()
+    log.warnings.extend(found.warnings)
+    return log
