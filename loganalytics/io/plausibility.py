@@ -87,11 +87,24 @@ def _first_of_vehicle(name: str) -> pl.Expr:
     return pl.when(~_SAME_VEHICLE.fill_null(False)).then(pl.col(name)).forward_fill()
 
 
-def _raise_errors(frame: pl.DataFrame, source: str | Path | None) -> None:
+def _masks(site_of: Mapping[str, str | None]) -> dict[str, pl.Expr]:
+    """Row flags of every check (errors first), as expressions over the sorted frame."""
     same = _SAME_VEHICLE.fill_null(False)
-    far = (pl.col("x").abs() > MAX_COORDINATE) | (pl.col("y").abs() > MAX_COORDINATE)
-    backwards = same & (pl.col("t") <= _prev("t"))
-    far_row, back_row = frame.select(far.arg_true().first(), backwards.arg_true().first()).row(0)
+    relative = [(pl.col(c) / _first_of_vehicle(c) - 1).abs() > DIMENSION_TOLERANCE for c in ("length", "width")]
+    lanes = [(pl.col("log_id") == log_id) & pl.col("lane").is_not_null() & ~pl.col("lane").is_in(sorted(ids))
+             for log_id, ids in ((k, sites.lane_ids(v)) for k, v in site_of.items()) if ids is not None]
+    return {
+        "far": (pl.col("x").abs() > MAX_COORDINATE) | (pl.col("y").abs() > MAX_COORDINATE),
+        "backwards": same & (pl.col("t") <= _prev("t")),
+        "implausible_steps": same & (_step_excess() > 0),
+        "dimension_changes": pl.any_horizontal(relative),
+        "unknown_lanes": pl.any_horizontal(lanes) if lanes else pl.lit(False),
+    }
+
+
+def _raise_errors(frame: pl.DataFrame, masks: Mapping[str, pl.Expr], source: str | Path | None) -> None:
+    far_row, back_row = frame.select(masks["far"].fill_null(False).arg_true().first(),
+                                     masks["backwards"].fill_null(False).arg_true().first()).row(0)
     if far_row is not None:
         r = frame.row(int(far_row), named=True)
         raise InputError(source, f"vehicle {r['agent_id']} of log {r['log_id']!r} at frame {r['frame']}: position "
@@ -100,16 +113,6 @@ def _raise_errors(frame: pl.DataFrame, source: str | Path | None) -> None:
         r, q = frame.row(int(back_row) - 1, named=True), frame.row(int(back_row), named=True)
         raise InputError(source, f"vehicle {q['agent_id']} of log {q['log_id']!r}: t goes from {r['t']:.6g} s at frame "
                                  f"{r['frame']} to {q['t']:.6g} s at frame {q['frame']}; time must increase with the frame")
-
-
-def _lane_mask(frame: pl.DataFrame, site_of: Mapping[str, str | None]) -> pl.Expr | None:
-    """Rows whose lane the log's documented site layout lacks (None: no log has a documented layout)."""
-    terms = []
-    for log_id in frame["log_id"].unique().to_list():
-        ids = sites.lane_ids(site_of.get(log_id))
-        if ids is not None:
-            terms.append((pl.col("log_id") == log_id) & pl.col("lane").is_not_null() & ~pl.col("lane").is_in(sorted(ids)))
-    return pl.any_horizontal(terms) if terms else None
 
 
 def _listed(n: int, items: list[str]) -> str:
@@ -124,28 +127,29 @@ def check(frame: pl.DataFrame, site_of: Mapping[str, str | None] | None = None,
     ``site_of`` maps log_id -> site name (``meta["logs"][id]["site"]``), for the lane check.
     Raises InputError for the errors; returns the warnings' counts, lines and examples.
     """
-    _raise_errors(frame, source)
+    masks = _masks(site_of or {})
+    flagged = frame.select(m.fill_null(False).any().alias(k) for k, m in masks.items()).row(0, named=True)
+    if flagged["far"] or flagged["backwards"]:
+        _raise_errors(frame, masks, source)
+    if not any(flagged[k] for k in KINDS):  # the common case: one pass over the frame, nothing to report
+        return Findings(dict.fromkeys(KINDS, 0), [], {k: [] for k in KINDS})
     where = f"{source}: " if source is not None else ""
     lf = frame.lazy()
     steps = (lf.with_columns(_prev("frame").alias("from_frame"), (pl.col("t") - _prev("t")).alias("dt"),
                              ((pl.col("x") - _prev("x")) ** 2 + (pl.col("y") - _prev("y")) ** 2).sqrt().alias("step"),
                              (0.5 * (pl.col("speed") + _prev("speed"))).alias("mean_speed"),
-                             (_SAME_VEHICLE & (_step_excess() > 0)).alias("_bad"))
+                             masks["implausible_steps"].alias("_bad"))
              .filter(pl.col("_bad")).select("log_id", "agent_id", "from_frame", "frame", "step", "dt", "mean_speed"))
     dims = (lf.with_columns(_first_of_vehicle("length").alias("first_length"), _first_of_vehicle("width").alias("first_width"))
-            .filter(((pl.col("length") / pl.col("first_length") - 1).abs() > DIMENSION_TOLERANCE)
-                    | ((pl.col("width") / pl.col("first_width") - 1).abs() > DIMENSION_TOLERANCE))
+            .filter(masks["dimension_changes"])
             .group_by("log_id", "agent_id", maintain_order=True)
             .agg(pl.col("frame", "length", "width", "first_length", "first_width").first()))
-    queries = {"implausible_steps": steps, "dimension_changes": dims}
-    lane_bad = _lane_mask(frame, site_of or {})
-    if lane_bad is not None:
-        queries["unknown_lanes"] = lf.filter(lane_bad).select("log_id", "agent_id", "frame", "lane")
-    found = dict(zip(queries, pl.collect_all(list(queries.values()))))
-    steps, dims, lanes = found["implausible_steps"], found["dimension_changes"], found.get("unknown_lanes")
+    lanes = lf.filter(masks["unknown_lanes"]).select("log_id", "agent_id", "frame", "lane")
+    found = dict(zip(KINDS, pl.collect_all([steps, dims, lanes])))
+    steps, dims, lanes = (found[k] for k in KINDS)
 
-    counts = {kind: found[kind].height if kind in found else 0 for kind in KINDS}
-    examples = {kind: found[kind].head(MAX_LISTED).to_dicts() if kind in found else [] for kind in KINDS}
+    counts = {kind: found[kind].height for kind in KINDS}
+    examples = {kind: found[kind].head(MAX_LISTED).to_dicts() for kind in KINDS}
     lines = []
     if steps.height:
         items = [f"log {r['log_id']!r} vehicle {r['agent_id']} frame {r['from_frame']}->{r['frame']}: {r['step']:.4g} m "
@@ -158,7 +162,7 @@ def check(frame: pl.DataFrame, site_of: Mapping[str, str | None] | None = None,
                  f"first {r['first_length']:.4g} x {r['first_width']:.4g} m" for r in examples["dimension_changes"]]
         lines.append(f"{where}{dims.height} vehicle(s) change length or width by more than "
                      f"{DIMENSION_TOLERANCE:.0%} of their first value, rows kept: " + _listed(dims.height, items))
-    if lanes is not None and lanes.height:
+    if lanes.height:
         items = [f"log {r['log_id']!r} vehicle {r['agent_id']} frame {r['frame']}: lane {r['lane']}"
                  for r in examples["unknown_lanes"]]
         lines.append(f"{where}{lanes.height} row(s) of {lanes['agent_id'].n_unique()} vehicle(s) have a lane id the "
