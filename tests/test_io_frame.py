@@ -101,3 +101,19 @@ def test_page_crcs_are_written_and_verified(written, tmp_path):
     case.write_bytes(data[:at] + bytes([data[at] ^ 0xFF]) + data[at + 1:])
     with pytest.raises(InputError):
         io.import_log(case)
+
+
+def test_invalid_utf8_in_schema_metadata_prints_no_rust_panic(written, tmp_path, capfd):
+    """Found by fuzzing the digest reader: pl.from_arrow panicked on invalid UTF-8 in the schema
+    metadata (a Rust backtrace on stderr, then PanicException). polars now gets no metadata; the
+    loganalytics keys are read and verified by pyarrow."""
+    from loganalytics.cli import main
+
+    log, path = written
+    table = pq.read_table(path)
+    case = tmp_path / "junk.parquet"
+    pq.write_table(table.replace_schema_metadata({**table.schema.metadata, b"other.tool": b"\xff\xfe"}), case)
+    code = main(["import", str(case), "--out", str(tmp_path / "out.parquet")])
+    err = capfd.readouterr().err
+    assert code == 0 and "panicked" not in err, err
+    assert io.import_log(case).frame.equals(log.frame)

@@ -164,3 +164,26 @@ def test_records_are_refused_before_they_are_allocated(small_log, tmp_path):
     (tmp_path / "zero.mcap").write_bytes(bytes(data))
     with pytest.raises(InputError, match="unknown MCAP record type 0x00"):
         io.import_log(tmp_path / "zero.mcap")
+
+
+def test_a_field_length_beyond_its_record_is_input_error(tmp_path):
+    """Found by the default fuzz run: a chunk whose inner data length (8 bytes) overflowed an index
+    made BytesIO.read raise OverflowError out of the reader."""
+    import struct
+
+    from mcap.data_stream import RecordBuilder
+    from mcap.opcode import Opcode
+    from mcap.records import DataEnd, Footer, Header
+
+    body = struct.pack("<QQQI", 0, 0, 0, 0) + struct.pack("<I", 0) + struct.pack("<Q", 1 << 63)  # data_length 2^63
+    builder = RecordBuilder()
+    Header(profile="", library="test").write(builder)
+    builder.start_record(Opcode.CHUNK)
+    builder.write(body)
+    builder.finish_record()
+    for record in (DataEnd(data_section_crc=0), Footer(summary_start=0, summary_offset_start=0, summary_crc=0)):
+        record.write(builder)
+    path = tmp_path / "overflow.mcap"
+    path.write_bytes(mcap_io.MCAP_MAGIC + builder.end() + mcap_io.MCAP_MAGIC)
+    with pytest.raises(InputError, match="not a readable MCAP file"):
+        io.import_log(path)

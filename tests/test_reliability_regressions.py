@@ -561,6 +561,17 @@ def test_tidy_without_leader_columns_names_the_leaders_it_leaves_out(tmp_path, c
     assert meta["warnings"]["leaders_not_imported"] == 29 and sorted(lost) == meta["leaders_not_imported"]
 
 
+
+def test_tidy_with_leader_values_but_no_leader_ids_is_refused(tmp_path):
+    """Found by the line-by-line fuzz check: a damaged ``preceding`` header name left the leader values
+    without their ids, so the leaders vanished with a warning that could not name them."""
+    import polars as pl
+
+    cut = tmp_path / "no_ids.csv"
+    pl.read_csv(corpus.TIDY, infer_schema_length=0).drop("preceding").write_csv(cut)
+    with pytest.raises(InputError, match="no 'preceding' column"):
+        _import(cut)
+
 def _edited_tidy(tmp_path: Path, edit) -> tuple[Path, int, int]:
     """The first 30 frames of the real tidy excerpt with ``edit(table, vehicle, frame)`` applied to a
     follower row in the middle of one vehicle's track; returns (path, vehicle, frame)."""

@@ -221,8 +221,12 @@ def read_parquet_frame(path: str | Path) -> tuple[pl.DataFrame, dict[str, Any], 
     try:
         raw_meta, digest = _stored_metadata(path)
         # pyarrow, not pl.read_parquet: polars panics on some corrupt pages, and its panic hook
-        # writes a multi-line backtrace to stderr even when the exception is caught
-        stored = pl.from_arrow(pq.read_table(path, page_checksum_verification=True))
+        # writes a multi-line backtrace to stderr even when the exception is caught. For the same
+        # reason polars gets no schema or field metadata (from_arrow panics on invalid UTF-8 there;
+        # the metadata was read above)
+        table = pq.read_table(path, page_checksum_verification=True)
+        plain = pa.schema([pa.field(f.name, f.type, f.nullable) for f in table.schema])
+        stored = pl.from_arrow(pa.Table.from_arrays(table.columns, schema=plain))
     except (OSError, pa.ArrowException, pl.exceptions.PolarsError, ValueError) as exc:
         raise InputError(path, f"unreadable parquet: {' '.join(str(exc).split())}") from None
     meta = _decode_meta(path, raw_meta)

@@ -242,7 +242,7 @@ def scan(path: str | Path, topic: str) -> McapContent:
                     raise InputError(path, "footer before the DataEnd record: not a complete MCAP file")
     except InputError:
         raise
-    except (McapError, ValueError, EOFError, OSError, struct.error, KeyError, zstandard.ZstdError) as exc:
+    except (McapError, ValueError, EOFError, OSError, OverflowError, struct.error, KeyError, zstandard.ZstdError) as exc:
         # the mcap library's own errors (EndOfFile, ...), CRCValidationError (a ValueError), struct and zstd errors
         kind = "CRC mismatch" if "crc" in str(exc).lower() else type(exc).__name__
         raise InputError(path, f"not a readable MCAP file: {kind}: {' '.join(str(exc).split())[:200]}") from None

@@ -63,6 +63,10 @@ def read(path: str | Path, *, leaders: bool = True, site: str = "i-80", log_id: 
         raise InputError(path, "header only, no data rows", line=2)
     positions = {c: i + 1 for i, c in enumerate(cols)}
     lacking = [c for c in LEADER if c not in cols]
+    if leaders and "preceding" in lacking and len(lacking) < len(LEADER):
+        # leader values without leader ids: the leaders could be neither imported nor named
+        raise InputError(path, f"tidy NGSIM header has {', '.join(c for c in LEADER if c in cols)} but no 'preceding' "
+                               "column (the leader ids)", line=1)
     use_leaders = leaders and not lacking
     numeric = [c for c in REQUIRED[1:] + (LEADER if use_leaders else ("preceding",)) if c in raw.columns]
     vals = _ngsim.cast_checked(path, raw, {c: (pl.Int64() if c in _INT else pl.Float64()) for c in numeric}, positions)
@@ -105,9 +109,8 @@ def read(path: str | Path, *, leaders: bool = True, site: str = "i-80", log_id: 
         if dropped:
             out.warnings.append(f"{path}: the header lacks {', '.join(lacking)}, so the {len(dropped)} leader vehicle(s) "
                                 f"that are never followers are not imported: {_id_list(dropped)}")
-        elif "preceding" not in cols:
-            out.warnings.append(f"{path}: the header lacks {', '.join(lacking)}: leader vehicles are not imported "
-                                "(the file does not say which they are)")
+        elif "preceding" not in cols:  # no leader column at all: the file names no other vehicle
+            out.warnings.append(f"{path}: the header has no preceding_* columns: followers only, no leader vehicles")
     return out
 
 
