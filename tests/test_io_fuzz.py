@@ -2,8 +2,11 @@
 
 Each reader gets a valid small file made from the real excerpts; hypothesis applies 1-3 random
 mutations (byte flips, truncation, line drops/duplications, a field replaced by garbage, random
-bytes inserted) and the import must either succeed with a frame that passes the frame contract, or
-raise InputError. A few examples run through the CLI to check the one-line / exit-2 contract.
+bytes inserted) and the import must either raise InputError or succeed with a load that passes the
+checks of :mod:`fuzz.targets`: MCAP and frame parquet (CRCs, digest) give exactly the original
+frame and metadata; text logs pass the frame contract, count their plausibility findings and keep
+every intact line's row and vehicle (:mod:`fuzz.lines`). A few examples run through the CLI to check
+the one-line / exit-2 contract.
 Default run: 60 examples per layout from :func:`fuzz.mutations.seeded_cases` (the same whichever
 hypothesis version is installed); ``pytest -m fuzz`` runs 2,000 hypothesis examples each.
 """
@@ -15,13 +18,13 @@ from pathlib import Path
 import pytest
 from hypothesis import HealthCheck, given, settings
 
+from fuzz import targets
 from fuzz.mutations import apply as mutate
 from fuzz.mutations import mutations, seeded_cases
 from io_fixtures import PEACH, raw_subset, tidy_subset
 from loganalytics import io
 from loganalytics.cli import main
 from loganalytics.errors import InputError
-from loganalytics.io.frame import validate_frame
 
 # The reliability suite's shared corruption kit, restricted to the edits of a text log.
 TEXT_LOG_OPS = ("flip", "truncate", "drop", "dup", "field", "insert")
@@ -42,29 +45,34 @@ def corpus(tmp_path_factory):
         "mcap": io.write_frame(frame, {"source": "fuzz"}, d / "f.mcap"),
         "frame": io.write_frame(frame, {"source": "fuzz"}, d / "f.parquet"),
     }
-    return {k: (p, p.read_bytes()) for k, p in files.items()}
+    return {k: (p, p.read_bytes(), io.import_log(p)) for k, p in files.items()}
 
 
-def check_one(tmp: Path, name: str, data: bytes, fmt: str) -> None:
+def _check(layout: str):
+    return targets._check_same_log if layout in ("mcap", "frame") else targets._check_text_log(layout)
+
+
+def check_one(tmp: Path, name: str, data: bytes, fmt: str, layout: str, original) -> None:
     path = tmp / name
     path.write_bytes(data)
+    src, src_data, src_log = original
     for form in ("auto", fmt):
         try:
             log = io.import_log(path, form)
         except InputError as exc:
             assert "\n" not in str(exc)
             continue
-        validate_frame(log.frame)  # what loads must satisfy the frame contract
-        assert log.frame.height > 0
+        _check(layout)(log, targets.Original(src, src_data, src_log, data, path))
 
 
 LAYOUTS = ["ngsim-raw", "ngsim-raw-aligned", "ngsim-tidy", "ngsim-dtg", "mcap", "frame"]
 
 
 def _fuzz(corpus, tmp_path_factory, layout, ops):
-    path, data = corpus[layout]
+    path, data, _ = corpus[layout]
     fmt = "ngsim-raw" if layout.startswith("ngsim-raw") else layout
-    check_one(tmp_path_factory.getbasetemp(), f"case-{layout}{path.suffix}", mutate(data, ops), fmt)
+    check_one(tmp_path_factory.getbasetemp(), f"case-{layout}{path.suffix}", mutate(data, ops), fmt, layout,
+              corpus[layout])
 
 
 @pytest.mark.parametrize("layout", LAYOUTS)
@@ -85,7 +93,7 @@ def test_corruption_never_crashes_long(corpus, tmp_path_factory, layout, ops):
 @pytest.mark.parametrize("case", range(5))
 def test_cli_contract_under_corruption(corpus, tmp_path_factory, capsys, layout, case):
     ops = list(seeded_cases(f"io-cli-fuzz:{layout}", 5, TEXT_LOG_OPS))[case]
-    path, data = corpus[layout]
+    path, data, _ = corpus[layout]
     base = tmp_path_factory.getbasetemp()
     src = base / f"cli-{layout}{path.suffix}"
     src.write_bytes(mutate(data, ops))

@@ -4,8 +4,11 @@ For each target in :data:`fuzz.targets.TARGETS` (the three NGSIM layouts, traffi
 JLD/NPZ/CSV, MCAP, imported-frame parquet, value tables, learned-parameter JSON, CVAE checkpoints,
 scored parquet) hypothesis draws 1-3 mutations of a small valid file (byte flips, truncation, line
 drops/duplicates/swaps, junk fields, NaN/inf numbers, header damage, empty and header-only files)
-and the in-process reader must either return a result that passes that format's schema check (for
-checksummed formats: the original content) or raise InputError with a one-line message.
+and the in-process reader must either raise InputError with a one-line message or return a load
+that is compared with the original (:mod:`fuzz.targets`): formats with integrity (MCAP CRCs, frame
+digest, NPZ zip CRCs, value tables, scored parquet, checksummed JSON, CVAE checkpoints) must give
+exactly the original; text logs must pass the frame contract, count their plausibility findings and
+keep every intact line's row and vehicle (:mod:`fuzz.lines`); HDF5 (no checksums) the first two.
 Identical mutated inputs are run once (the property is deterministic). A second set runs mutated
 files through the CLI and checks exit status 2, one stderr line (file descriptor level, so a Rust
 panic message counts), no traceback and no output file.
@@ -37,7 +40,7 @@ from fuzz.targets import TARGETS, Workspace
 # flax module), so those get fewer.
 DEFAULT_CASES = {
     "ngsim-tidy": 600, "ngsim-raw": 600, "ngsim-raw-aligned": 400, "ngsim-dtg": 600,
-    "mcap": 800, "frame": 600, "tw-csv": 2000, "tw-npz": 2000, "tw-jld": 1000,
+    "mcap": 800, "frame": 600, "tw-csv": 2000, "tw-npz": 2000, "tw-jld": 800,
     "value-table": 2000, "hocbf-params": 2000, "cvae-json": 25, "cvae-msgpack": 2000, "scored": 2000,
 }
 LONG_CASES = 5000
@@ -172,3 +175,29 @@ def test_default_fuzz_finds_a_reintroduced_reader_bug(workspaces, monkeypatch):
     monkeypatch.setattr(npz, "check_members", lambda *args: None)
     with pytest.raises(RuntimeError, match="encrypted"):
         run_seeded(workspaces("tw-npz"), DEFAULT_CASES["tw-npz"])
+
+
+
+def _mcap_crcs_ignored(mp) -> None:
+    """Read every MCAP as if written without CRCs (the reader before issue 14)."""
+    import dataclasses
+
+    from mcap.records import Chunk, DataEnd
+
+    for cls, field in ((Chunk, "uncompressed_crc"), (DataEnd, "data_section_crc")):
+        mp.setattr(cls, "read", staticmethod(lambda stream, read=cls.read, field=field:
+                                             dataclasses.replace(read(stream), **{field: 0})))
+
+
+def _tidy_leaders_dropped_silently(mp) -> None:
+    mp.setattr("loganalytics.io.ngsim_tidy._leaders_left_out", lambda *args: [])
+
+
+@pytest.mark.parametrize("name,bug,found", [("mcap", _mcap_crcs_ignored, "a corrupted file loaded with different"),
+                                            ("ngsim-tidy", _tidy_leaders_dropped_silently, "neither loaded nor named")])
+def test_default_fuzz_finds_corrupted_loads(tmp_path, monkeypatch, name, bug, found):
+    """The default run compares what loads with the original: with either issue-14 bug put back
+    (MCAP without CRC checks, leaders dropped without a warning), the seeded run reports it."""
+    bug(monkeypatch)
+    with pytest.raises(AssertionError, match=found):
+        run_seeded(Workspace(TARGETS[name], tmp_path / name), DEFAULT_CASES[name])

@@ -3,7 +3,10 @@
 ``Target.run(path)`` loads the (possibly corrupted) input in-process and returns ``"ok"`` or
 ``"error"``; it raises AssertionError when the contract is broken: an exception other than
 :class:`InputError`, an error message that is not one line, or a load that "succeeds" with a result
-that fails the schema check (or, for checksummed formats, differs from the original).
+that fails its check: for formats with integrity (MCAP CRCs, frame digest, NPZ zip CRCs, value
+tables, scored parquet, checksummed JSON, CVAE checkpoints) any difference from the original; for
+text logs and HDF5 the frame contract, counted plausibility findings and (text) the line-by-line
+guarantees of :mod:`.lines`.
 """
 
 from __future__ import annotations
@@ -18,7 +21,7 @@ import numpy as np
 
 from loganalytics.errors import InputError
 
-from . import corpus
+from . import corpus, lines
 from .mutations import BINARY_OPS, OPS
 
 
@@ -44,11 +47,14 @@ class Target:
 
 @dataclasses.dataclass
 class Original:
-    """The valid input (its path and what loading it gives), for comparisons."""
+    """The valid input (its path, bytes and what loading it gives) and the case being run (the
+    mutated bytes and where they were written), for comparisons."""
 
     path: Path
     data: bytes
     loaded: Any
+    current: bytes = b""
+    case_path: Path | None = None
 
 
 # -- loaders and checks ------------------------------------------------------------------------
@@ -62,11 +68,46 @@ def _import(fmt: str):
 
 
 def _check_log(result, original) -> None:
+    """What every successful import must satisfy: the frame contract, and the plausibility checks
+    counted (a fresh check of the loaded frame gives the counts in the metadata, each with its line)."""
+    from loganalytics.io import plausibility
     from loganalytics.io.frame import validate_frame
 
     assert result.frame.height > 0
     validate_frame(result.frame)  # raises InputError (a test failure here) if the frame breaks the contract
     assert isinstance(result.meta, dict) and result.meta.get("format")
+    sites = {k: v.get("site") for k, v in (result.meta.get("logs") or {}).items() if isinstance(v, dict)}
+    fresh = plausibility.check(result.frame, sites)
+    assert {k: result.meta["warnings"][k] for k in plausibility.KINDS} == fresh.counts, "plausibility not counted"
+    for line in fresh.warnings:  # the same lines, behind the file name
+        assert any(w.endswith(": " + line) for w in result.warnings), f"a plausibility count without its line: {line}"
+
+
+def _check_text_log(layout: str):
+    """Text logs (no integrity): the contract, and the line-by-line guarantees of :mod:`.lines`."""
+    def check(result, original) -> None:
+        _check_log(result, original)
+        lines.check_intact_lines(layout, original.data, original.current, result)
+
+    return check
+
+
+#: Import metadata that describes the file rather than its content (a corrupted copy's name and hash).
+_FILE_KEYS = frozenset({"source", "content_sha256"})
+
+
+def _check_same_log(result, original) -> None:
+    """Formats with integrity (MCAP CRCs, frame digest and page CRCs, NPZ zip CRCs): a corrupted file
+    that loads gives exactly the original frame and metadata."""
+    _check_log(result, original)
+    want = original.loaded
+    assert result.frame.equals(want.frame), "a corrupted file loaded with a different frame"
+    assert _content_meta(result.meta) == _content_meta(want.meta), "a corrupted file loaded with different metadata"
+    assert result.warnings == [w.replace(str(original.path), str(original.case_path)) for w in want.warnings]
+
+
+def _content_meta(meta: dict) -> dict:
+    return {k: v for k, v in meta.items() if k not in _FILE_KEYS}
 
 
 def _load_table(path: Path):
@@ -131,13 +172,16 @@ def _targets() -> dict[str, Target]:
     out: dict[str, Target] = {}
     for name, fmt in (("ngsim-tidy", "ngsim-tidy"), ("ngsim-raw", "ngsim-raw"), ("ngsim-raw-aligned", "ngsim-raw"),
                       ("ngsim-dtg", "ngsim-dtg")):
-        out[name] = Target(name, corpus.BUILDERS[name], _import("auto"), _check_log,
+        out[name] = Target(name, corpus.BUILDERS[name], _import("auto"), _check_text_log(name),
                            cli=("import", "{path}", "--out", "{out}.parquet"))
-        out[name + "@" + fmt] = Target(name + "@" + fmt, corpus.BUILDERS[name], _import(fmt), _check_log)
-    for name in ("mcap", "frame", "tw-npz", "tw-jld"):
-        out[name] = Target(name, corpus.BUILDERS[name], _import("auto"), _check_log, ops=BINARY_OPS,
+        out[name + "@" + fmt] = Target(name + "@" + fmt, corpus.BUILDERS[name], _import(fmt), _check_text_log(name))
+    for name in ("mcap", "frame", "tw-npz"):
+        out[name] = Target(name, corpus.BUILDERS[name], _import("auto"), _check_same_log, ops=BINARY_OPS,
                            cli=("import", "{path}", "--out", "{out}.parquet"))
-    out["tw-csv"] = Target("tw-csv", corpus.BUILDERS["tw-csv"], _import("auto"), _check_log,
+    # HDF5 without checksums: a flipped data byte changes a value undetectably (docs/reliability.md)
+    out["tw-jld"] = Target("tw-jld", corpus.BUILDERS["tw-jld"], _import("auto"), _check_log, ops=BINARY_OPS,
+                           cli=("import", "{path}", "--out", "{out}.parquet"))
+    out["tw-csv"] = Target("tw-csv", corpus.BUILDERS["tw-csv"], _import("auto"), _check_text_log("tw-csv"),
                            cli=("import", "{path}", "--out", "{out}.parquet"))
     out["value-table"] = Target("value-table", corpus.table_file, _load_table, _check_table, ops=BINARY_OPS,
                                 cli=("tables", "info", "{path}"))
@@ -167,7 +211,7 @@ class Workspace:
             data = (built / target.member).read_bytes()
         else:
             data = built.read_bytes()
-        self.original = Original(built, data, target.load(built))
+        self.original = Original(built, data, target.load(built), data, self.case_path)
 
     def write(self, data: bytes) -> Path:
         """Put ``data`` where the reader will look and return the path to load."""
