@@ -27,6 +27,7 @@ count in ``meta["warnings"]``), the rows kept as they are:
 from __future__ import annotations
 
 import dataclasses
+import functools
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
@@ -87,12 +88,14 @@ def _first_of_vehicle(name: str) -> pl.Expr:
     return pl.when(~_SAME_VEHICLE.fill_null(False)).then(pl.col(name)).forward_fill()
 
 
-def _masks(site_of: Mapping[str, str | None]) -> dict[str, pl.Expr]:
-    """Row flags of every check (errors first), as expressions over the sorted frame."""
+@functools.lru_cache(maxsize=64)
+def _masks(site_of: tuple[tuple[str, str | None], ...]) -> dict[str, pl.Expr]:
+    """Row flags of every check (errors first), as expressions over the sorted frame, for the
+    ``(log_id, site)`` pairs given (expressions are immutable: built once per set of sites)."""
     same = _SAME_VEHICLE.fill_null(False)
     relative = [(pl.col(c) / _first_of_vehicle(c) - 1).abs() > DIMENSION_TOLERANCE for c in ("length", "width")]
     lanes = [(pl.col("log_id") == log_id) & pl.col("lane").is_not_null() & ~pl.col("lane").is_in(sorted(ids))
-             for log_id, ids in ((k, sites.lane_ids(v)) for k, v in site_of.items()) if ids is not None]
+             for log_id, ids in ((k, sites.lane_ids(v)) for k, v in site_of) if ids is not None]
     return {
         "far": (pl.col("x").abs() > MAX_COORDINATE) | (pl.col("y").abs() > MAX_COORDINATE),
         "backwards": same & (pl.col("t") <= _prev("t")),
@@ -127,25 +130,27 @@ def check(frame: pl.DataFrame, site_of: Mapping[str, str | None] | None = None,
     ``site_of`` maps log_id -> site name (``meta["logs"][id]["site"]``), for the lane check.
     Raises InputError for the errors; returns the warnings' counts, lines and examples.
     """
-    masks = _masks(site_of or {})
+    masks = _masks(tuple(sorted((str(k), None if v is None else str(v)) for k, v in (site_of or {}).items())))
     flagged = frame.select(m.fill_null(False).any().alias(k) for k, m in masks.items()).row(0, named=True)
     if flagged["far"] or flagged["backwards"]:
         _raise_errors(frame, masks, source)
     if not any(flagged[k] for k in KINDS):  # the common case: one pass over the frame, nothing to report
         return Findings(dict.fromkeys(KINDS, 0), [], {k: [] for k in KINDS})
     where = f"{source}: " if source is not None else ""
-    lf = frame.lazy()
-    steps = (lf.with_columns(_prev("frame").alias("from_frame"), (pl.col("t") - _prev("t")).alias("dt"),
-                             ((pl.col("x") - _prev("x")) ** 2 + (pl.col("y") - _prev("y")) ** 2).sqrt().alias("step"),
-                             (0.5 * (pl.col("speed") + _prev("speed"))).alias("mean_speed"),
-                             masks["implausible_steps"].alias("_bad"))
-             .filter(pl.col("_bad")).select("log_id", "agent_id", "from_frame", "frame", "step", "dt", "mean_speed"))
-    dims = (lf.with_columns(_first_of_vehicle("length").alias("first_length"), _first_of_vehicle("width").alias("first_width"))
-            .filter(masks["dimension_changes"])
-            .group_by("log_id", "agent_id", maintain_order=True)
-            .agg(pl.col("frame", "length", "width", "first_length", "first_width").first()))
-    lanes = lf.filter(masks["unknown_lanes"]).select("log_id", "agent_id", "frame", "lane")
-    found = dict(zip(KINDS, pl.collect_all([steps, dims, lanes])))
+    # details, only for a frame with findings: one pass for every derived column, then small filters
+    marked = frame.with_columns(
+        _prev("frame").alias("from_frame"), (pl.col("t") - _prev("t")).alias("dt"),
+        ((pl.col("x") - _prev("x")) ** 2 + (pl.col("y") - _prev("y")) ** 2).sqrt().alias("step"),
+        (0.5 * (pl.col("speed") + _prev("speed"))).alias("mean_speed"),
+        _first_of_vehicle("length").alias("first_length"), _first_of_vehicle("width").alias("first_width"),
+        *(masks[k].fill_null(False).alias(f"_{k}") for k in KINDS))
+    found = {
+        "implausible_steps": marked.filter("_implausible_steps").select(
+            "log_id", "agent_id", "from_frame", "frame", "step", "dt", "mean_speed"),
+        "dimension_changes": marked.filter("_dimension_changes").group_by("log_id", "agent_id", maintain_order=True)
+        .agg(pl.col("frame", "length", "width", "first_length", "first_width").first()),
+        "unknown_lanes": marked.filter("_unknown_lanes").select("log_id", "agent_id", "frame", "lane"),
+    }
     steps, dims, lanes = (found[k] for k in KINDS)
 
     counts = {kind: found[kind].height for kind in KINDS}
