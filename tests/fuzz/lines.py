@@ -19,6 +19,7 @@ protect (docs/reliability.md, "Not protected").
 from __future__ import annotations
 
 import csv
+import functools
 import math
 from collections.abc import Callable
 
@@ -94,10 +95,15 @@ PARSERS: dict[str, Callable[[bytes], list[tuple[bytes, Row, set]]]] = {
     "ngsim-tidy": tidy, "ngsim-dtg": dtg, "ngsim-raw": raw, "ngsim-raw-aligned": raw, "tw-csv": tw_csv}
 
 
+@functools.lru_cache(maxsize=16)
+def _parsed(layout: str, original: bytes) -> tuple:
+    return tuple(PARSERS[layout](original))
+
+
 def check_intact_lines(layout: str, original: bytes, mutated: bytes, log) -> None:
     """Properties 1 and 2 of the module docstring for a successful ``log`` of ``mutated`` (AssertionError)."""
     present = set(mutated.split(b"\n"))
-    intact = [entry for entry in PARSERS[layout](original) if entry[0] in present]
+    intact = [entry for entry in _parsed(layout, original) if entry[0] in present]
     frame = log.frame
     columns = sorted({name for _, (_, values), _ in intact for name in values})
     by_key: dict[tuple, list[dict]] = {}
