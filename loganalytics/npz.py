@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from loganalytics.errors import InputError
+from loganalytics.inputs import check_input_file
 
 _ENCRYPTED = 0x1  # general-purpose flag bit 0 (APPNOTE 4.4.4)
 
@@ -33,8 +34,10 @@ def open_npz(path: str | Path, max_member_bytes: int, what: str) -> np.lib.npyio
     """``numpy.load(path, allow_pickle=False)`` after :func:`check_members`; container errors -> InputError.
 
     ``what`` names the expected content in messages ("not a value table", ...). Errors raised while
-    reading members later (a bad CRC, a truncated stream) are the caller's to translate.
+    reading members later (a bad CRC, a truncated stream) are the caller's to translate. Anything but
+    a regular file (a FIFO would block the open) is refused first.
     """
+    check_input_file(path)
     try:
         check_members(path, max_member_bytes, what)
         return np.load(path, allow_pickle=False)

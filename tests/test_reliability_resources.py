@@ -152,8 +152,8 @@ def test_sparse_2gib_inputs_are_refused_quickly_in_bounded_memory(tmp_path):
 
 def test_inputs_that_are_not_regular_files_are_refused_at_every_entry_point(tmp_path):
     """Issue 14: a FIFO as input hung the import. A FIFO, a character device and a directory that no
-    reader owns are refused, before anything opens them, by io.import_log, io.detect_format and
-    every reader's entry point (each call in a watched subprocess: a hang fails the test)."""
+    reader owns are refused, before anything opens them, by io.import_log, io.detect_format, every
+    reader's entry point and npz.open_npz (value tables), in a watched subprocess: a hang fails it."""
     import json
 
     fifo = tmp_path / "pipe.csv"
@@ -163,17 +163,18 @@ def test_inputs_that_are_not_regular_files_are_refused_at_every_entry_point(tmp_
     calls = ["io.import_log", "io.detect_format", "ngsim_tidy.read", "ngsim_dtg.read", "ngsim_raw.read",
              "mcap_io.read_frame_mcap", "frame.read_parquet_frame", "traffic_weaving.read_jld",
              "traffic_weaving.read_npz", "traffic_weaving.read_csv", "traffic_weaving.read_trials",
-             "traffic_weaving.read_traffic_weaving"]
+             "traffic_weaving.read_traffic_weaving", "npz.open_npz"]
     code = f"""
 import json
-from loganalytics import io
+from loganalytics import io, npz
 from loganalytics.errors import InputError
 from loganalytics.io import frame, mcap_io, ngsim_dtg, ngsim_raw, ngsim_tidy, traffic_weaving
+extra = {{"npz.open_npz": (1 << 20, "a test archive")}}  # used by value tables and traffic-weaving NPZ
 for path in {[str(fifo), "/dev/zero", str(plain_dir)]!r}:
     for call in {calls!r}:
         module, name = call.split(".")
         try:
-            getattr(eval(module), name)(path)
+            getattr(eval(module), name)(path, *extra.get(call, ()))
             outcome = "loaded"
         except InputError as exc:
             outcome = exc.message
