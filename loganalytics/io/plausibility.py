@@ -83,6 +83,14 @@ def _step_excess() -> pl.Expr:
     return (d - travelled).abs() - (STEP_TOLERANCE + fr.MAX_ACCEL * dt**2 / 4 + turn)
 
 
+def _step_may_exceed() -> pl.Expr:
+    """A cheap superset of the flagged steps: outside the band with the smallest allowance,
+    STEP_TOLERANCE (no sine, each column shifted once). Only rows it marks can have
+    ``_step_excess() > 0``."""
+    d = ((pl.col("x") - _prev("x")) ** 2 + (pl.col("y") - _prev("y")) ** 2).sqrt()
+    return (d - 0.5 * (pl.col("speed") + _prev("speed")) * (pl.col("t") - _prev("t"))).abs() > STEP_TOLERANCE
+
+
 def _first_of_vehicle(name: str) -> pl.Expr:
     """The vehicle's value in its first frame, on every row (a forward fill over the sorted frame)."""
     return pl.when(~_SAME_VEHICLE.fill_null(False)).then(pl.col(name)).forward_fill()
@@ -103,6 +111,15 @@ def _masks(site_of: tuple[tuple[str, str | None], ...]) -> dict[str, pl.Expr]:
         "dimension_changes": pl.any_horizontal(relative),
         "unknown_lanes": pl.any_horizontal(lanes) if lanes else pl.lit(False),
     }
+
+
+#: Cheap supersets of the warning masks, for the one pass over a frame that usually has no findings:
+#: a step outside the smallest band; any change of size within a vehicle.
+_MAY_BE_FLAGGED = {
+    "implausible_steps": _SAME_VEHICLE.fill_null(False) & _step_may_exceed(),
+    "dimension_changes": _SAME_VEHICLE.fill_null(False) & ((pl.col("length") != _prev("length"))
+                                                           | (pl.col("width") != _prev("width"))),
+}
 
 
 def _raise_errors(frame: pl.DataFrame, masks: Mapping[str, pl.Expr], source: str | Path | None) -> None:
@@ -131,7 +148,9 @@ def check(frame: pl.DataFrame, site_of: Mapping[str, str | None] | None = None,
     Raises InputError for the errors; returns the warnings' counts, lines and examples.
     """
     masks = _masks(tuple(sorted((str(k), None if v is None else str(v)) for k, v in (site_of or {}).items())))
-    flagged = frame.select(m.fill_null(False).any().alias(k) for k, m in masks.items()).row(0, named=True)
+    first_pass = {**masks, **_MAY_BE_FLAGGED}  # lazy: common subexpressions (the shifts) are computed once
+    flagged = frame.lazy().select(m.fill_null(False).any().alias(k) for k, m in first_pass.items()).collect()
+    flagged = flagged.row(0, named=True)
     if flagged["far"] or flagged["backwards"]:
         _raise_errors(frame, masks, source)
     if not any(flagged[k] for k in KINDS):  # the common case: one pass over the frame, nothing to report
