@@ -3,7 +3,7 @@
 Default run: 2 GiB sparse files behind the first bytes of every layout (a header line, a magic
 number) and inputs that are not regular files (a FIFO, a character device, a directory) go through
 the importer in a subprocess whose resident memory is watched (``/proc``; killed above
-:data:`HOSTILE_RSS_LIMIT`) and whose peak RSS is measured (``wait4``).
+:data:`HOSTILE_RSS_LIMIT`) and which reports its own peak RSS (``VmHWM``).
 
 Slow (``pytest -m slow``): a seeded synthetic raw NGSIM file of ``LOGANALYTICS_PERIOD_ROWS`` rows
 (default 1,000,000, about a 15-minute FHWA period at ~140 vehicles per frame) is imported, scored
@@ -27,7 +27,8 @@ PEAK_RSS_LIMIT_GB = float(os.environ.get("LOGANALYTICS_PEAK_RSS_GB", "6"))
 
 
 def _run(*argv: str) -> tuple[int, float, str]:
-    """Run the CLI; ``(status, peak RSS in GB, stderr)``."""
+    """Run the CLI; ``(status, peak RSS in GB, stderr)``. ru_maxrss includes the parent's RSS shared at
+    fork (see _PEAK_RSS), negligible for this slow test run on its own."""
     proc = subprocess.Popen([sys.executable, "-m", "loganalytics", *argv], stdout=subprocess.PIPE, stderr=subprocess.PIPE)
     import threading
 
@@ -77,7 +78,7 @@ def _rss(pid: int) -> int:
 
 def _run_watched(code: str, cwd: Path, timeout: float = 180.0) -> tuple[int, int, str, str]:
     """Run ``python -c code``, killing it when its RSS passes HOSTILE_RSS_LIMIT or it outlives
-    ``timeout``; ``(exit status, peak RSS bytes, stdout, why killed or "")``."""
+    ``timeout``; ``(exit status, largest RSS seen while polling, stdout + stderr, why killed or "")``."""
     import time
 
     import loganalytics
@@ -87,22 +88,30 @@ def _run_watched(code: str, cwd: Path, timeout: float = 180.0) -> tuple[int, int
     out = cwd / "child.out"
     with open(out, "wb") as fh:
         proc = subprocess.Popen([sys.executable, "-c", code], stdout=fh, stderr=subprocess.STDOUT, cwd=cwd, env=env)
-    killed, deadline = "", time.monotonic() + timeout
+    killed, deadline, seen = "", time.monotonic() + timeout, 0
     while True:
-        pid, status, usage = os.wait4(proc.pid, os.WNOHANG)
+        pid, status, _ = os.wait4(proc.pid, os.WNOHANG)
         if pid:
             break
-        if not killed and _rss(proc.pid) > HOSTILE_RSS_LIMIT:
+        seen = max(seen, _rss(proc.pid))
+        if not killed and seen > HOSTILE_RSS_LIMIT:
             killed = f"RSS above {HOSTILE_RSS_LIMIT / 2**30:.0f} GiB"
         elif not killed and time.monotonic() > deadline:
             killed = f"still running after {timeout:.0f} s"
         if killed:
             proc.kill()
-            pid, status, usage = os.wait4(proc.pid, 0)
+            pid, status, _ = os.wait4(proc.pid, 0)
             break
         time.sleep(0.02)
     proc.returncode = os.waitstatus_to_exitcode(status)
-    return proc.returncode, usage.ru_maxrss * 1024, out.read_text(errors="replace"), killed
+    return proc.returncode, seen, out.read_text(errors="replace"), killed
+
+
+#: Printed last by a watched child: its own peak RSS. (wait4's ru_maxrss also counts the moment after
+#: fork when the child still shares the parent's pages: a pytest parent of 2.5 GB makes it 2.5 GB.)
+_PEAK_RSS = """
+print("VmHWM", next(int(line.split()[1]) * 1024 for line in open("/proc/self/status") if line.startswith("VmHWM:")))
+"""
 
 
 _IMPORT_EACH = """
@@ -113,7 +122,11 @@ for path in sys.argv[1:] if len(sys.argv) > 1 else {paths!r}:
     with contextlib.redirect_stderr(err):
         code = main(["import", path, "--out", path + ".out.parquet"])
     print(json.dumps({{"path": path, "code": code, "err": err.getvalue()}}), flush=True)
-"""
+""" + _PEAK_RSS
+
+
+def _peak(out: str) -> int:
+    return int(next(line.split()[1] for line in out.splitlines() if line.startswith("VmHWM ")))
 
 
 def _heads() -> dict[str, bytes]:
@@ -140,8 +153,9 @@ def test_sparse_2gib_inputs_are_refused_quickly_in_bounded_memory(tmp_path):
         os.truncate(path, SPARSE_BYTES)
         assert path.stat().st_blocks * 512 < 1 << 20  # sparse: holes, not 2 GiB of disk
         paths.append(str(path))
-    code, peak, out, killed = _run_watched(_IMPORT_EACH.format(paths=paths), tmp_path)
+    code, _, out, killed = _run_watched(_IMPORT_EACH.format(paths=paths), tmp_path)
     assert not killed and code == 0, (killed, out[-3000:])
+    peak = _peak(out)
     results = [json.loads(line) for line in out.splitlines() if line.startswith("{")]
     assert [r["path"] for r in results] == paths
     for r in results:
