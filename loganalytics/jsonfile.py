@@ -28,13 +28,11 @@ def loads(path: str | Path | None, data: str | bytes, what: str = "not valid JSO
 
 def load(path: str | Path, what: str = "not valid JSON") -> Any:
     """Read and parse the JSON file at ``path``."""
-    path = Path(path)
+    from loganalytics.inputs import check_input_file
+
+    path = check_input_file(path)  # a FIFO or a device would block or never end
     try:
         data = path.read_bytes()
-    except FileNotFoundError:
-        raise InputError(path, "no such file") from None
-    except IsADirectoryError:
-        raise InputError(path, "is a directory, expected a JSON file") from None
     except OSError as exc:
         raise InputError(path, f"cannot read: {exc.strerror or exc}") from None
     return loads(path, data, what)

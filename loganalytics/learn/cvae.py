@@ -31,6 +31,7 @@ import numpy as np
 
 from loganalytics import jsonfile
 from loganalytics.errors import InputError
+from loganalytics.inputs import check_input_file
 
 CONTROL_NAMES = ("steer", "accel")
 # Per history frame, for contender c and the other car o (road frame, SI units).
@@ -543,8 +544,9 @@ def load(model_dir: str | Path) -> CVAEModel:
     model_dir = Path(model_dir)
     meta_path, params_path = model_dir / META_FILE, model_dir / PARAMS_FILE
     for p in (meta_path, params_path):
-        if not p.is_file():
+        if not p.exists():
             raise InputError(p, "no such file (a CVAE model directory holds cvae.json and cvae.msgpack)")
+        check_input_file(p)
     meta = jsonfile.load(meta_path)
     if not isinstance(meta, dict) or meta.get("format") != FORMAT:
         raise InputError(meta_path, f"not a CVAE checkpoint (format {meta.get('format') if isinstance(meta, dict) else None!r}, want {FORMAT!r})")

@@ -48,12 +48,12 @@ def read_demos(paths: Sequence[str | Path], spec=None, min_steps: int = 1):
     import polars as pl
 
     from loganalytics.digest import content_sha256
+    from loganalytics.inputs import check_input_file
     from loganalytics.io import traffic_weaving as tw
 
     frames, metas, seen = [], [], {}
     for path in map(Path, paths):
-        if not path.exists():
-            raise InputError(path, "no such file or directory")
+        check_input_file(path, directory=True)  # a FIFO would block the head read
         if path.is_dir():
             head = b""
         else:
