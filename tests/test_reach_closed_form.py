@@ -234,7 +234,7 @@ def test_rows_columns_and_scalar_functions_agree():
     np.testing.assert_array_equal(got[1], constant)
 
 
-@numba.njit(cache=True)
+@numba.njit  # not cache=True: numba's cache would not see a change in the inlined closed_form functions
 def scalar_caller(columns, a, b, decel, v_min, horizon):
     """The integration contract: the scalar functions called inside another numba kernel's loop."""
     n = columns.shape[1]

@@ -36,95 +36,91 @@ import numpy as np
 
 from loganalytics.spec import ConceptSpec, as_spec
 
-# The cubic formula divides by the leading coefficient; below this fraction of the largest
-# coefficient (on the unit interval) the cubic term is dropped and the Newton polish restores it.
-CUBIC_RTOL = 1e-3
-NEWTON_STEPS = 2
+# The cubic formula divides by the leading coefficient. Below this fraction of the largest coefficient
+# (on the unit interval) the cubic term is dropped and one Newton step on the full cubic restores it.
+CUBIC_RTOL = 1e-6
 _COS_2PI_3 = -0.5
 _SIN_2PI_3 = math.sqrt(3.0) / 2.0
 
 
 # -- the cubic -----------------------------------------------------------------------------------
 @numba.njit(inline="always")
-def _cubic(c3, c2, c1, c0, z):
-    return ((c3 * z + c2) * z + c1) * z + c0
-
-
-@numba.njit(inline="always")
-def _polish(c3, c2, c1, c0, z):
-    """``z`` clipped to [0, 1], then :data:`NEWTON_STEPS` Newton steps on the cubic, kept in [0, 1]."""
-    z = min(max(z, 0.0), 1.0)
-    for _ in range(NEWTON_STEPS):
-        slope = (3.0 * c3 * z + 2.0 * c2) * z + c1
-        if slope != 0.0:
-            z = min(max(z - _cubic(c3, c2, c1, c0, z) / slope, 0.0), 1.0)
-    return z
+def _newton_step(c3, c2, c1, c0, z):
+    """One Newton step on the cubic from ``z``."""
+    slope = (3.0 * c3 * z + 2.0 * c2) * z + c1
+    return z - (((c3 * z + c2) * z + c1) * z + c0) / slope if slope != 0.0 else z
 
 
 @numba.njit(inline="always")
 def cubic_min_candidates(c3, c2, c1, c0):
-    """Two points of [0, 1] near which ``p(z) = c3 z^3 + c2 z^2 + c1 z + c0`` (``c3 >= 0``) changes
-    sign from - to +, i.e. where the quartic whose derivative is ``p`` can have its minima.
+    """Two points near which ``p(z) = c3 z^3 + c2 z^2 + c1 z + c0`` (``c3 >= 0``) changes sign from -
+    to +, i.e. where the quartic whose derivative is ``p`` has its local minima; unclipped.
 
     - ``c3`` significant (> :data:`CUBIC_RTOL` of the largest coefficient): the depressed cubic
       ``y^3 + P y + Q``. Three real roots (trigonometric form): the smallest and the largest
       (the middle one is a maximum of the quartic). One real root (Cardano, the cube root taken
-      of the sum without cancellation): that root and the real part of the complex pair, which
-      is where a near-double root lies when rounding has pushed the discriminant past zero.
-    - otherwise ``c3`` is dropped: the two roots of the quadratic (the cancellation-free form),
-      or its vertex when they are complex; the root of the linear part when ``c2 = 0`` too.
+      of a sum without cancellation): that root and the real part of the complex pair, which is
+      where a near-double root lies if rounding has pushed the discriminant past zero.
+    - otherwise the cubic term is dropped: the two roots of the quadratic (the cancellation-free
+      form), or its vertex when they are complex, or the root of the linear part when ``c2 = 0``
+      too; then one Newton step on the full cubic each.
 
-    Each candidate is then polished by Newton steps on the full cubic and clipped to [0, 1]; a
-    candidate is only ever evaluated, never trusted, so a poor one costs accuracy nowhere. Both
+    A candidate is only ever evaluated, never trusted, so a poor one costs accuracy nowhere. Both
     are 0 when ``p`` is identically 0.
     """
     m = max(max(abs(c3), abs(c2)), max(abs(c1), abs(c0)))
     if m == 0.0:
         return 0.0, 0.0
     if c3 > CUBIC_RTOL * m:
-        b, c, d = c2 / c3, c1 / c3, c0 / c3
-        shift = b / 3.0
+        inv = 1.0 / c3
+        b, c, d = c2 * inv, c1 * inv, c0 * inv
+        shift = b * (1.0 / 3.0)
         p = c - b * shift
         q = (2.0 * shift * shift - c) * shift + d
-        disc = 0.25 * q * q + p * p * p / 27.0
+        disc = 0.25 * q * q + p * p * p * (1.0 / 27.0)
         if disc <= 0.0:  # three real roots (p <= 0)
-            r = math.sqrt(-p / 3.0)
+            r = math.sqrt(-p * (1.0 / 3.0))
             if r == 0.0:
-                z0 = z1 = -shift  # a triple root
-            else:
-                phi = math.acos(min(max(-q / (2.0 * r * r * r), -1.0), 1.0)) / 3.0
-                cos_phi, sin_phi = math.cos(phi), math.sin(phi)
-                z0 = 2.0 * r * cos_phi - shift  # the largest root
-                z1 = 2.0 * r * (cos_phi * _COS_2PI_3 - sin_phi * _SIN_2PI_3) - shift  # the smallest
-        else:  # one real root
-            w = -0.5 * q - math.copysign(math.sqrt(disc), q)  # |w| = |q|/2 + sqrt(disc): no cancellation
-            u = np.cbrt(w)
-            y = u - p / (3.0 * u)
-            z0 = y - shift
-            z1 = -0.5 * y - shift
-    elif c2 != 0.0:
+                return -shift, -shift  # a triple root
+            phi = math.acos(min(max(-0.5 * q / (r * r * r), -1.0), 1.0)) * (1.0 / 3.0)
+            cos_phi, sin_phi = math.cos(phi), math.sin(phi)
+            largest = 2.0 * r * cos_phi - shift
+            smallest = 2.0 * r * (cos_phi * _COS_2PI_3 - sin_phi * _SIN_2PI_3) - shift
+            return smallest, largest
+        w = -0.5 * q - math.copysign(math.sqrt(disc), q)  # |w| = |q|/2 + sqrt(disc): no cancellation
+        u = np.cbrt(w)
+        y = u - p / (3.0 * u)
+        return y - shift, -0.5 * y - shift
+    if c2 != 0.0:
         disc = c1 * c1 - 4.0 * c2 * c0
         if disc >= 0.0:
             k = -0.5 * (c1 + math.copysign(math.sqrt(disc), c1))
             z0 = k / c2
             z1 = c0 / k if k != 0.0 else z0
         else:
-            z0 = z1 = -c1 / (2.0 * c2)
+            z0 = z1 = -0.5 * c1 / c2
     elif c1 != 0.0:
         z0 = z1 = -c0 / c1
     else:
         return 0.0, 0.0
-    return _polish(c3, c2, c1, c0, z0), _polish(c3, c2, c1, c0, z1)
+    return _newton_step(c3, c2, c1, c0, z0), _newton_step(c3, c2, c1, c0, z1)
 
 
 @numba.njit(inline="always")
-def _may_change_sign(c3, c2, c1, c0):
-    """False when the cubic's Bernstein coefficients on [0, 1] all have one strict sign: the cubic is
-    a convex combination of them, so it has no root there (the quartic is monotone on the piece)."""
-    b1 = c0 + c1 / 3.0
-    b2 = b1 + (c1 + c2) / 3.0
+def _may_have_interior_min(c3, c2, c1, c0):
+    """False when the cubic ``p`` (``c3 >= 0``) cannot change sign from - to + inside [0, 1]:
+
+    - its Bernstein coefficients on [0, 1] all have one strict sign (``p`` is their convex
+      combination, so it has no root there: the quartic is monotone on the piece), or
+    - ``p(0) > 0 > p(1)``: then 0 lies right of the smallest root, 1 left of the largest, so
+      only the middle root (a maximum of the quartic) is inside.
+    """
+    b1 = c0 + c1 * (1.0 / 3.0)
+    b2 = b1 + (c1 + c2) * (1.0 / 3.0)
     b3 = c0 + c1 + c2 + c3
-    return not ((c0 > 0.0 and b1 > 0.0 and b2 > 0.0 and b3 > 0.0) or (c0 < 0.0 and b1 < 0.0 and b2 < 0.0 and b3 < 0.0))
+    if c0 > 0.0:
+        return not (b3 < 0.0 or (b1 > 0.0 and b2 > 0.0 and b3 > 0.0))
+    return not (c0 < 0.0 and b1 < 0.0 and b2 < 0.0 and b3 < 0.0)
 
 
 # -- one piece: Q(u) = q + w u + h u^2 in the ellipse's scaled frame --------------------------------
@@ -137,29 +133,29 @@ def _sq_norm(qx, qy, wx, wy, hx, hy, u):
 
 @numba.njit(inline="always")
 def quartic_piece_min(qx, qy, wx, wy, hx, hy, length):
-    """``min_{u in [0, length]} |q + w u + h u^2|^2`` (all 2-vectors; ``length >= 0``).
+    """``min |q + w u + h u^2|^2`` over ``u`` in ``(0, length]`` (2-vectors; ``length >= 0``); the
+    start ``u = 0`` is the caller's (it ends the previous piece).
 
     The derivative of the square norm is ``2 (q + w u + h u^2) . (w + 2 h u)``, a cubic with
-    leading coefficient ``2 |h|^2 >= 0``; its coefficients are taken on the unit interval
+    leading coefficient ``4 |h|^2 >= 0``; its coefficients are taken on the unit interval
     (``u = length z``) so that they are comparable in size.
     """
-    best = min(_sq_norm(qx, qy, wx, wy, hx, hy, 0.0), _sq_norm(qx, qy, wx, wy, hx, hy, length))
-    if length > 0.0:
-        # (q + w u + h u^2) . (w + 2 h u) = 2|h|^2 u^3 + 3 (w.h) u^2 + (|w|^2 + 2 q.h) u + q.w
-        c3 = 2.0 * (hx * hx + hy * hy) * length * length * length
-        c2 = 3.0 * (wx * hx + wy * hy) * length * length
-        c1 = (wx * wx + wy * wy + 2.0 * (qx * hx + qy * hy)) * length
-        c0 = qx * wx + qy * wy
-        if _may_change_sign(c3, c2, c1, c0):
-            z0, z1 = cubic_min_candidates(c3, c2, c1, c0)
-            best = min(best, _sq_norm(qx, qy, wx, wy, hx, hy, z0 * length))
-            best = min(best, _sq_norm(qx, qy, wx, wy, hx, hy, z1 * length))
+    best = _sq_norm(qx, qy, wx, wy, hx, hy, length)
+    # (q + w u + h u^2) . (w + 2 h u) = 2|h|^2 u^3 + 3 (w.h) u^2 + (|w|^2 + 2 q.h) u + q.w
+    c3 = 2.0 * (hx * hx + hy * hy) * length * length * length
+    c2 = 3.0 * (wx * hx + wy * hy) * length * length
+    c1 = (wx * wx + wy * wy + 2.0 * (qx * hx + qy * hy)) * length
+    c0 = qx * wx + qy * wy
+    if length > 0.0 and _may_have_interior_min(c3, c2, c1, c0):
+        z0, z1 = cubic_min_candidates(c3, c2, c1, c0)
+        best = min(best, _sq_norm(qx, qy, wx, wy, hx, hy, min(max(z0, 0.0), 1.0) * length))
+        best = min(best, _sq_norm(qx, qy, wx, wy, hx, hy, min(max(z1, 0.0), 1.0) * length))
     return best
 
 
 @numba.njit(inline="always")
 def quadratic_piece_min(qx, qy, wx, wy, length):
-    """``min_{u in [0, length]} |q + w u|^2``: the clipped vertex of a convex quadratic."""
+    """``min |q + w u|^2`` over ``u`` in ``[0, length]``: the clipped vertex of a convex quadratic."""
     ww = wx * wx + wy * wy
     u = min(max(-(qx * wx + qy * wy) / ww, 0.0), length) if ww > 0.0 else 0.0
     return _sq_norm(qx, qy, wx, wy, 0.0, 0.0, u)
@@ -173,53 +169,58 @@ def _finite(dx, dy, th_a, v_a, th_b, v_b):
 
 
 @numba.njit(inline="always")
-def _constant(dx, dy, ca, sa, v_a, cb, sb, v_b, a, b, horizon):
-    wx = (v_b * cb - v_a * ca) / a
-    wy = (v_b * sb - v_a * sa) / b
-    return quadratic_piece_min(dx / a, dy / b, wx, wy, horizon) - 1.0
+def _constant(dx, dy, ca, sa, v_a, cb, sb, v_b, ia, ib, horizon):
+    """Constant at one state; ``ia, ib`` are the reciprocal semi-axes (1/m)."""
+    wx = (v_b * cb - v_a * ca) * ia
+    wy = (v_b * sb - v_a * sa) * ib
+    return quadratic_piece_min(dx * ia, dy * ib, wx, wy, horizon) - 1.0
 
 
 @numba.njit(inline="always")
 def _car_at(v0, stop, v_end, decel, t):
-    """(distance travelled in m, speed in m/s) of a braking car at time ``t``; it brakes until
-    ``stop`` (s) and then rolls at ``v_end``."""
+    """(distance travelled in m, speed in m/s) at time ``t`` of a car that brakes at ``decel`` from
+    ``v0`` until ``stop`` (s) and then rolls at ``v_end``."""
     if t <= stop:
         return t * (v0 - 0.5 * decel * t), v0 - decel * t
     return stop * (v0 - 0.5 * decel * stop) + v_end * (t - stop), v_end
 
 
 @numba.njit(inline="always")
-def _brake_piece(t0, t1, dx, dy, ca, sa, v_a, cb, sb, v_b, stop_a, stop_b, end_a, end_b, a, b, decel):
-    """``min |Q|^2`` over the piece [t0, t1] of the braking trajectory (Q = (x/a, y/b))."""
-    s_a, w_a = _car_at(v_a, stop_a, end_a, decel, t0)
-    s_b, w_b = _car_at(v_b, stop_b, end_b, decel, t0)
-    # A car decelerates on the piece when it stops at or after the piece's end.
-    h_a = -0.5 * decel if stop_a >= t1 else 0.0
-    h_b = -0.5 * decel if stop_b >= t1 else 0.0
-    qx = (dx + s_b * cb - s_a * ca) / a
-    qy = (dy + s_b * sb - s_a * sa) / b
-    wx = (w_b * cb - w_a * ca) / a
-    wy = (w_b * sb - w_a * sa) / b
-    if h_a == 0.0 and h_b == 0.0:
-        return quadratic_piece_min(qx, qy, wx, wy, t1 - t0)
-    hx = (h_b * cb - h_a * ca) / a
-    hy = (h_b * sb - h_a * sa) / b
-    return quartic_piece_min(qx, qy, wx, wy, hx, hy, t1 - t0)
-
-
-@numba.njit(inline="always")
-def _brake(dx, dy, ca, sa, v_a, cb, sb, v_b, a, b, decel, v_min, horizon):
+def _brake(dx, dy, ca, sa, v_a, cb, sb, v_b, ia, ib, decel, v_min, horizon):
+    """Brake at one state: the pieces [0, t1], [t1, t2], [t2, horizon] between the stopping times
+    (empty ones skipped), each a quartic in time, or a quadratic once neither car decelerates."""
     stop_a, stop_b = max(v_a - v_min, 0.0) / decel, max(v_b - v_min, 0.0) / decel
     end_a, end_b = min(v_a, v_min), min(v_b, v_min)
-    # The pieces [0, t1], [t1, t2], [t2, horizon]; the first is never skipped (it holds t = 0).
     t1 = min(min(stop_a, stop_b), horizon)
     t2 = min(max(stop_a, stop_b), horizon)
-    best, start = np.inf, 0.0
+    qx, qy = dx * ia, dy * ib
+    best, start = qx * qx + qy * qy, 0.0  # t = 0; each piece adds its interior and its end
     for piece in range(3):
         end = t1 if piece == 0 else (t2 if piece == 1 else horizon)
-        if piece == 0 or end > start:
-            best = min(best, _brake_piece(start, end, dx, dy, ca, sa, v_a, cb, sb, v_b, stop_a, stop_b, end_a, end_b,
-                                          a, b, decel))
+        if end > start:
+            s_a, w_a = _car_at(v_a, stop_a, end_a, decel, start)
+            s_b, w_b = _car_at(v_b, stop_b, end_b, decel, start)
+            qx = (dx + s_b * cb - s_a * ca) * ia
+            qy = (dy + s_b * sb - s_a * sa) * ib
+            wx = (w_b * cb - w_a * ca) * ia
+            wy = (w_b * sb - w_a * sa) * ib
+            # a car decelerates on the piece when it stops at or after the piece's end
+            h_a = -0.5 * decel if stop_a >= end else 0.0
+            h_b = -0.5 * decel if stop_b >= end else 0.0
+            if h_a == 0.0 and h_b == 0.0:
+                best = min(best, quadratic_piece_min(qx, qy, wx, wy, end - start))
+            elif w_a == 0.0 or w_b == 0.0:
+                # one car at rest, the other braking (it stops at or after the piece's end): a straight
+                # path along the braking car's heading, its distance travelled increasing, so |Q|^2 is
+                # a quadratic in that distance
+                sign, c, s, w = (1.0, cb, sb, w_b) if w_a == 0.0 else (-1.0, ca, sa, w_a)
+                length = end - start
+                best = min(best, quadratic_piece_min(qx, qy, sign * c * ia, sign * s * ib,
+                                                     length * (w - 0.5 * decel * length)))
+            else:
+                hx = (h_b * cb - h_a * ca) * ia
+                hy = (h_b * sb - h_a * sa) * ib
+                best = min(best, quartic_piece_min(qx, qy, wx, wy, hx, hy, end - start))
         start = end
     return best - 1.0
 
@@ -231,7 +232,7 @@ def constant_min_l(dx, dy, th_a, v_a, th_b, v_b, a, b, horizon):
     if not _finite(dx, dy, th_a, v_a, th_b, v_b):
         return np.nan
     return _constant(dx, dy, math.cos(th_a), math.sin(th_a), v_a, math.cos(th_b), math.sin(th_b), v_b,
-                     a, b, horizon)
+                     1.0 / a, 1.0 / b, horizon)
 
 
 @numba.njit(inline="always")
@@ -241,7 +242,7 @@ def brake_min_l(dx, dy, th_a, v_a, th_b, v_b, a, b, decel, v_min, horizon):
     if not _finite(dx, dy, th_a, v_a, th_b, v_b):
         return np.nan
     return _brake(dx, dy, math.cos(th_a), math.sin(th_a), v_a, math.cos(th_b), math.sin(th_b), v_b,
-                  a, b, decel, v_min, horizon)
+                  1.0 / a, 1.0 / b, decel, v_min, horizon)
 
 
 @numba.njit(inline="always")
@@ -251,8 +252,9 @@ def fixed_control_min_l(dx, dy, th_a, v_a, th_b, v_b, a, b, decel, v_min, horizo
     if not _finite(dx, dy, th_a, v_a, th_b, v_b):
         return np.nan, np.nan
     ca, sa, cb, sb = math.cos(th_a), math.sin(th_a), math.cos(th_b), math.sin(th_b)
-    return (_brake(dx, dy, ca, sa, v_a, cb, sb, v_b, a, b, decel, v_min, horizon),
-            _constant(dx, dy, ca, sa, v_a, cb, sb, v_b, a, b, horizon))
+    ia, ib = 1.0 / a, 1.0 / b
+    return (_brake(dx, dy, ca, sa, v_a, cb, sb, v_b, ia, ib, decel, v_min, horizon),
+            _constant(dx, dy, ca, sa, v_a, cb, sb, v_b, ia, ib, horizon))
 
 
 # -- the parallel kernel -------------------------------------------------------------------------------
