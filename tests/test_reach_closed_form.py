@@ -90,6 +90,42 @@ def test_references_resolve_the_error_the_polish_removes():
     assert rel_err(cf.brake_value(s, SPEC), ref).max() <= RTOL
 
 
+# --------------------------------------------------------------------------- the cubic alone
+def random_cubics(rng, n):
+    """(n, 4) coefficients c3 >= 0, c2, c1, c0 of mixed magnitudes (1e-9 .. 1e2), a tenth with c3 = 0,
+    a tenth with c3 = c2 = 0, and double and triple roots inside [0, 1]."""
+    c = rng.choice([-1, 1], (n, 4)) * 10.0 ** rng.uniform(-9, 2, (n, 4))
+    c[:, 0] = np.abs(c[:, 0])
+    c[: n // 10, 0] = 0.0
+    c[n // 10: n // 5, :2] = 0.0
+    r, k = rng.uniform(0, 1, (n // 10, 2)), slice(n // 5, n // 5 + n // 10)  # c3 (z - r0)^2 (z - r1)
+    c[k] = np.stack([np.ones(n // 10), -(2 * r[:, 0] + r[:, 1]), r[:, 0] ** 2 + 2 * r[:, 0] * r[:, 1],
+                     -r[:, 0] ** 2 * r[:, 1]], 1)
+    c[k.stop: k.stop + 20] = [1.0, -1.5, 0.75, -0.125]  # (z - 1/2)^3
+    return c
+
+
+def quartic(c, z):
+    """The antiderivative of the cubic: its minima over [0, 1] are what the candidates must find."""
+    return ((c[0] / 4 * z + c[1] / 3) * z + c[2] / 2) * z * z + c[3] * z
+
+
+def test_cubic_candidates_find_the_quartic_minimum():
+    rng = np.random.default_rng(13)
+    for c in random_cubics(rng, 4000):
+        roots = np.roots(c) if np.any(c != 0) else np.array([])
+        real = roots.real[np.abs(roots.imag) <= 1e-6 * (1 + np.abs(roots))]
+        ref = min(quartic(c, z) for z in [0.0, 1.0, *np.clip(real, 0, 1)])
+        scale = np.abs(c).sum()
+        ends = min(quartic(c, 0.0), quartic(c, 1.0))
+        if cf._may_have_interior_min(*c):
+            z0, z1 = cf.cubic_min_candidates(*c)
+            got = min(ends, quartic(c, np.clip(z0, 0, 1)), quartic(c, np.clip(z1, 0, 1)))
+        else:  # excluded: the minimum must be at an end
+            got = ends
+        assert got - ref <= 1e-12 * scale, c
+
+
 # --------------------------------------------------------------------------- exact special cases
 def row(dx, dy, th_a, v_a, th_b, v_b):
     return np.array([[dx, dy, th_a, v_a, th_b, v_b]], np.float64)

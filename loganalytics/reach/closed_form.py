@@ -36,37 +36,43 @@ import numpy as np
 
 from loganalytics.spec import ConceptSpec, as_spec
 
-# The cubic formula divides by the leading coefficient. Below this fraction of the largest coefficient
-# (on the unit interval) the cubic term is dropped and one Newton step on the full cubic restores it.
-CUBIC_RTOL = 1e-6
+# The cubic formula divides by the leading coefficient; below this fraction of the largest coefficient
+# (on the unit interval) the cubic term is dropped, and the Newton steps restore it. Above it the
+# trigonometric form can still lose digits when two roots are close on the scale of the third; the
+# Newton steps restore those too (tests/test_reach_closed_form.py::test_cubic_candidates_*).
+CUBIC_RTOL = 1e-3
+NEWTON_STEPS = 2
 _COS_2PI_3 = -0.5
 _SIN_2PI_3 = math.sqrt(3.0) / 2.0
 
 
 # -- the cubic -----------------------------------------------------------------------------------
 @numba.njit(inline="always")
-def _newton_step(c3, c2, c1, c0, z):
-    """One Newton step on the cubic from ``z``."""
-    slope = (3.0 * c3 * z + 2.0 * c2) * z + c1
-    return z - (((c3 * z + c2) * z + c1) * z + c0) / slope if slope != 0.0 else z
+def _polish(c3, c2, c1, c0, z):
+    """``z`` after :data:`NEWTON_STEPS` Newton steps on the cubic."""
+    for _ in range(NEWTON_STEPS):
+        slope = (3.0 * c3 * z + 2.0 * c2) * z + c1
+        if slope != 0.0:
+            z -= (((c3 * z + c2) * z + c1) * z + c0) / slope
+    return z
 
 
 @numba.njit(inline="always")
 def cubic_min_candidates(c3, c2, c1, c0):
     """Two points near which ``p(z) = c3 z^3 + c2 z^2 + c1 z + c0`` (``c3 >= 0``) changes sign from -
-    to +, i.e. where the quartic whose derivative is ``p`` has its local minima; unclipped.
+    to +, i.e. where the quartic whose derivative is ``p`` has its local minima; not clipped to [0, 1].
 
     - ``c3`` significant (> :data:`CUBIC_RTOL` of the largest coefficient): the depressed cubic
       ``y^3 + P y + Q``. Three real roots (trigonometric form): the smallest and the largest
       (the middle one is a maximum of the quartic). One real root (Cardano, the cube root taken
-      of a sum without cancellation): that root and the real part of the complex pair, which is
-      where a near-double root lies if rounding has pushed the discriminant past zero.
+      of a sum without cancellation): that root and the real part of the complex pair, where a
+      near-double root lies if rounding has pushed the discriminant past zero (a safeguard: what
+      it can recover is third order in the pair's split).
     - otherwise the cubic term is dropped: the two roots of the quadratic (the cancellation-free
-      form), or its vertex when they are complex, or the root of the linear part when ``c2 = 0``
-      too; then one Newton step on the full cubic each.
+      form), or its vertex when they are complex, or the root of the linear part when ``c2 = 0``.
 
-    A candidate is only ever evaluated, never trusted, so a poor one costs accuracy nowhere. Both
-    are 0 when ``p`` is identically 0.
+    Then :data:`NEWTON_STEPS` Newton steps on the full cubic each. A candidate is only ever
+    evaluated, never trusted, so a poor one costs accuracy nowhere. Both are 0 when ``p`` is 0.
     """
     m = max(max(abs(c3), abs(c2)), max(abs(c1), abs(c0)))
     if m == 0.0:
@@ -81,17 +87,18 @@ def cubic_min_candidates(c3, c2, c1, c0):
         if disc <= 0.0:  # three real roots (p <= 0)
             r = math.sqrt(-p * (1.0 / 3.0))
             if r == 0.0:
-                return -shift, -shift  # a triple root
-            phi = math.acos(min(max(-0.5 * q / (r * r * r), -1.0), 1.0)) * (1.0 / 3.0)
-            cos_phi, sin_phi = math.cos(phi), math.sin(phi)
-            largest = 2.0 * r * cos_phi - shift
-            smallest = 2.0 * r * (cos_phi * _COS_2PI_3 - sin_phi * _SIN_2PI_3) - shift
-            return smallest, largest
-        w = -0.5 * q - math.copysign(math.sqrt(disc), q)  # |w| = |q|/2 + sqrt(disc): no cancellation
-        u = np.cbrt(w)
-        y = u - p / (3.0 * u)
-        return y - shift, -0.5 * y - shift
-    if c2 != 0.0:
+                z0 = z1 = -shift  # a triple root
+            else:
+                phi = math.acos(min(max(-0.5 * q / (r * r * r), -1.0), 1.0)) * (1.0 / 3.0)
+                cos_phi, sin_phi = math.cos(phi), math.sin(phi)
+                z0 = 2.0 * r * (cos_phi * _COS_2PI_3 - sin_phi * _SIN_2PI_3) - shift  # the smallest
+                z1 = 2.0 * r * cos_phi - shift  # the largest
+        else:  # one real root
+            w = -0.5 * q - math.copysign(math.sqrt(disc), q)  # |w| = |q|/2 + sqrt(disc): no cancellation
+            u = np.cbrt(w)
+            y = u - p / (3.0 * u)
+            z0, z1 = y - shift, -0.5 * y - shift
+    elif c2 != 0.0:
         disc = c1 * c1 - 4.0 * c2 * c0
         if disc >= 0.0:
             k = -0.5 * (c1 + math.copysign(math.sqrt(disc), c1))
@@ -103,7 +110,7 @@ def cubic_min_candidates(c3, c2, c1, c0):
         z0 = z1 = -c0 / c1
     else:
         return 0.0, 0.0
-    return _newton_step(c3, c2, c1, c0, z0), _newton_step(c3, c2, c1, c0, z1)
+    return _polish(c3, c2, c1, c0, z0), _polish(c3, c2, c1, c0, z1)
 
 
 @numba.njit(inline="always")
