@@ -69,9 +69,9 @@ def test_large_seeded_sweep_against_both_references():
             assert sampled.max() <= RTOL and poly.max() <= RTOL
 
 
-def test_references_resolve_the_error_the_polish_removes():
-    """Drop the cubic term and skip the Newton polish (the fallback's raw roots, in numpy): errors of
-    ~1e-6 on near-parallel braking pairs, which the references see far above RTOL."""
+def test_references_see_a_dropped_cubic_term():
+    """Minimize with the cubic term of dl/dt dropped and no Newton step (the quadratic's raw roots, in
+    numpy) on near-parallel braking pairs: the references see errors far above RTOL."""
     rng = np.random.default_rng(3)
     s = uniform_states(rng, 3000)
     s[:, 4] = s[:, 2] + rng.normal(0, 0.02, len(s))  # small relative headings: a small cubic term
@@ -86,6 +86,8 @@ def test_references_resolve_the_error_the_polish_removes():
     roots = np.stack([(-c1 + sign * np.sqrt(np.maximum(c1**2 - 4 * c2 * c0, 0))) / (2 * c2) for sign in (-1, 1)])
     z = np.concatenate([np.zeros((1, len(s))), np.ones((1, len(s))), np.clip(np.nan_to_num(roots), 0, 1)])
     rough = np.min([((q + w * T * zi + hh * (T * zi) ** 2) ** 2).sum(0) for zi in z], axis=0) - 1
+    print(f"cubic term dropped, no polish: max rel. error {rel_err(rough, ref).max():.1e}; "
+          f"closed form: {rel_err(cf.brake_value(s, SPEC), ref).max():.1e}")
     assert rel_err(rough, ref).max() > 1e3 * RTOL
     assert rel_err(cf.brake_value(s, SPEC), ref).max() <= RTOL
 
@@ -112,6 +114,7 @@ def quartic(c, z):
 
 def test_cubic_candidates_find_the_quartic_minimum():
     rng = np.random.default_rng(13)
+    worst = 0.0
     for c in random_cubics(rng, 4000):
         roots = np.roots(c) if np.any(c != 0) else np.array([])
         real = roots.real[np.abs(roots.imag) <= 1e-6 * (1 + np.abs(roots))]
@@ -124,6 +127,9 @@ def test_cubic_candidates_find_the_quartic_minimum():
         else:  # excluded: the minimum must be at an end
             got = ends
         assert got - ref <= 1e-12 * scale, c
+        worst = max(worst, (got - ref) / scale)
+    print(f"4,000 random cubics: candidates' quartic minimum above the numpy-roots one by at most {worst:.1e} "
+          "of the coefficient scale")
 
 
 # --------------------------------------------------------------------------- exact special cases

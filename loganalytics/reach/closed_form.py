@@ -12,7 +12,9 @@ exactly, without sampling time (docs/closed_forms.md has the derivation and the 
   which the relative position is a quadratic in time, so ``l`` is a quartic there. Its minimum
   over a piece is at a piece end or at a real root of ``dl/dt``, a cubic with a non-negative
   leading coefficient, found in closed form (:func:`cubic_min_candidates`) and polished by Newton
-  steps.
+  steps; exact sign tests skip the (many) pieces without an interior minimum, and pieces whose
+  path is a straight line (neither car decelerating, or one braking while the other is at rest)
+  are quadratics, like Constant.
 
 Layers, from the inside out:
 
