@@ -271,21 +271,30 @@ def test_rows_columns_and_scalar_functions_agree():
     bad = ~np.all(np.isfinite(s), axis=1)
     assert np.isnan(brake[bad]).all() and np.isnan(constant[bad]).all() and np.isfinite(brake[~bad]).all()
 
-    got = scalar_caller(cols, *cf.kernel_params(SPEC_VMIN))
-    np.testing.assert_array_equal(got[0], brake)
-    np.testing.assert_array_equal(got[1], constant)
+    params = cf.kernel_params(SPEC_VMIN)
+    got = scalar_caller(cols, *params)
+    for k, want in enumerate((brake, constant, brake, constant)):
+        np.testing.assert_array_equal(got[k], want)
+    # fill_range over uneven ranges (a caller's own chunks), rows and columns
+    for states, by_rows in ((cols, False), (np.ascontiguousarray(s), True)):
+        out_b, out_c = np.full(len(s), 7.0), np.full(len(s), 7.0)
+        for first, stop in ((0, 1), (1, 700), (700, 701), (701, 3000)):
+            cf.fill_range(states, by_rows, first, stop, *params, out_b, out_c)
+        np.testing.assert_array_equal(out_b, brake)
+        np.testing.assert_array_equal(out_c, constant)
 
 
 @numba.njit  # not cache=True: numba's cache would not see a change in the inlined closed_form functions
 def scalar_caller(columns, a, b, decel, v_min, horizon):
     """The integration contract: the scalar functions called inside another numba kernel's loop."""
     n = columns.shape[1]
-    out = np.empty((2, n))
+    out = np.empty((4, n))
     for k in range(n):
         dx, dy, th_a, v_a, th_b, v_b = columns[0, k], columns[1, k], columns[2, k], columns[3, k], columns[4, k], \
             columns[5, k]
         out[0, k] = cf.brake_min_l(dx, dy, th_a, v_a, th_b, v_b, a, b, decel, v_min, horizon)
         out[1, k] = cf.constant_min_l(dx, dy, th_a, v_a, th_b, v_b, a, b, horizon)
+        out[2, k], out[3, k] = cf.fixed_control_min_l(dx, dy, th_a, v_a, th_b, v_b, a, b, decel, v_min, horizon)
     return out
 
 

@@ -127,12 +127,14 @@ def _may_have_interior_min(c3, c2, c1, c0):
     b1 = c0 + c1 * (1.0 / 3.0)
     b2 = b1 + (c1 + c2) * (1.0 / 3.0)
     b3 = c0 + c1 + c2 + c3
-    if c0 > 0.0:
-        return not (b3 < 0.0 or (b1 > 0.0 and b2 > 0.0 and b3 > 0.0))
-    return not (c0 < 0.0 and b1 < 0.0 and b2 < 0.0 and b3 < 0.0)
+    positive = (c0 > 0.0) & (b1 > 0.0) & (b2 > 0.0) & (b3 > 0.0)
+    negative = (c0 < 0.0) & (b1 < 0.0) & (b2 < 0.0) & (b3 < 0.0)
+    return not (positive | negative | ((c0 > 0.0) & (b3 < 0.0)))
 
 
 # -- one piece: Q(u) = q + w u + h u^2 in the ellipse's scaled frame --------------------------------
+# The functions below up to the kernel are branch-free (selects, guarded divisions), so that the
+# kernel's per-state pass vectorizes; only the cubic solve branches, and it runs on few pieces.
 @numba.njit(inline="always")
 def _sq_norm(qx, qy, wx, wy, hx, hy, u):
     x = qx + u * (wx + u * hx)
@@ -141,40 +143,45 @@ def _sq_norm(qx, qy, wx, wy, hx, hy, u):
 
 
 @numba.njit(inline="always")
-def quartic_piece_min(qx, qy, wx, wy, hx, hy, length):
-    """``min |q + w u + h u^2|^2`` over ``u`` in ``(0, length]`` (2-vectors; ``length >= 0``); the
-    start ``u = 0`` is the caller's (it ends the previous piece).
+def _piece_cubic(qx, qy, wx, wy, hx, hy, length):
+    """Coefficients (c3, c2, c1, c0) of ``(q + w u + h u^2) . (w + 2 h u)``, half the derivative of
+    ``|Q|^2``, in the piece's unit time ``u = length z`` (so that they are comparable in size)."""
+    # = 2|h|^2 u^3 + 3 (w.h) u^2 + (|w|^2 + 2 q.h) u + q.w
+    return (2.0 * (hx * hx + hy * hy) * length * length * length, 3.0 * (wx * hx + wy * hy) * length * length,
+            (wx * wx + wy * wy + 2.0 * (qx * hx + qy * hy)) * length, qx * wx + qy * wy)
 
-    The derivative of the square norm is ``2 (q + w u + h u^2) . (w + 2 h u)``, a cubic with
-    leading coefficient ``4 |h|^2 >= 0``; its coefficients are taken on the unit interval
-    (``u = length z``) so that they are comparable in size.
-    """
-    best = _sq_norm(qx, qy, wx, wy, hx, hy, length)
-    # (q + w u + h u^2) . (w + 2 h u) = 2|h|^2 u^3 + 3 (w.h) u^2 + (|w|^2 + 2 q.h) u + q.w
-    c3 = 2.0 * (hx * hx + hy * hy) * length * length * length
-    c2 = 3.0 * (wx * hx + wy * hy) * length * length
-    c1 = (wx * wx + wy * wy + 2.0 * (qx * hx + qy * hy)) * length
-    c0 = qx * wx + qy * wy
-    if length > 0.0 and _may_have_interior_min(c3, c2, c1, c0):
-        z0, z1 = cubic_min_candidates(c3, c2, c1, c0)
-        best = min(best, _sq_norm(qx, qy, wx, wy, hx, hy, min(max(z0, 0.0), 1.0) * length))
-        best = min(best, _sq_norm(qx, qy, wx, wy, hx, hy, min(max(z1, 0.0), 1.0) * length))
-    return best
+
+@numba.njit(cache=True, nogil=True)  # a real call, not inlined: it is needed on few pieces, and compiles once
+def quartic_interior_min(qx, qy, wx, wy, hx, hy, length):
+    """``min |q + w u + h u^2|^2`` over the cubic's candidates in ``[0, length]`` (2-vectors): with the
+    piece's two ends, its minimum (:func:`cubic_min_candidates` on :func:`_piece_cubic`)."""
+    c3, c2, c1, c0 = _piece_cubic(qx, qy, wx, wy, hx, hy, length)
+    z0, z1 = cubic_min_candidates(c3, c2, c1, c0)
+    return min(_sq_norm(qx, qy, wx, wy, hx, hy, min(max(z0, 0.0), 1.0) * length),
+               _sq_norm(qx, qy, wx, wy, hx, hy, min(max(z1, 0.0), 1.0) * length))
+
+
+@numba.njit(inline="always")
+def _needs_solve(qx, qy, wx, wy, hx, hy, length):
+    """Whether the quartic piece may have a minimum strictly inside (else its ends hold it)."""
+    c3, c2, c1, c0 = _piece_cubic(qx, qy, wx, wy, hx, hy, length)
+    return (length > 0.0) & _may_have_interior_min(c3, c2, c1, c0)
 
 
 @numba.njit(inline="always")
 def quadratic_piece_min(qx, qy, wx, wy, length):
     """``min |q + w u|^2`` over ``u`` in ``[0, length]``: the clipped vertex of a convex quadratic."""
     ww = wx * wx + wy * wy
-    u = min(max(-(qx * wx + qy * wy) / ww, 0.0), length) if ww > 0.0 else 0.0
+    u = -(qx * wx + qy * wy) / (ww if ww > 0.0 else 1.0)
+    u = min(max(u, 0.0), length) if ww > 0.0 else 0.0
     return _sq_norm(qx, qy, wx, wy, 0.0, 0.0, u)
 
 
 # -- the concepts, per state -------------------------------------------------------------------------
 @numba.njit(inline="always")
 def _finite(dx, dy, th_a, v_a, th_b, v_b):
-    return (math.isfinite(dx) and math.isfinite(dy) and math.isfinite(th_a) and math.isfinite(v_a)
-            and math.isfinite(th_b) and math.isfinite(v_b))
+    return (math.isfinite(dx) & math.isfinite(dy) & math.isfinite(th_a) & math.isfinite(v_a)
+            & math.isfinite(th_b) & math.isfinite(v_b))
 
 
 @numba.njit(inline="always")
@@ -186,51 +193,67 @@ def _constant(dx, dy, ca, sa, v_a, cb, sb, v_b, ia, ib, horizon):
 
 
 @numba.njit(inline="always")
-def _car_at(v0, stop, v_end, decel, t):
-    """(distance travelled in m, speed in m/s) at time ``t`` of a car that brakes at ``decel`` from
-    ``v0`` until ``stop`` (s) and then rolls at ``v_end``."""
-    if t <= stop:
-        return t * (v0 - 0.5 * decel * t), v0 - decel * t
-    return stop * (v0 - 0.5 * decel * stop) + v_end * (t - stop), v_end
+def _brake_pieces(dx, dy, ca, sa, v_a, cb, sb, v_b, ia, ib, decel, v_min, horizon):
+    """Brake at one state, all but the cubic solves: ``(best, piece1, solve1, piece2, solve2)``.
 
-
-@numba.njit(inline="always")
-def _brake(dx, dy, ca, sa, v_a, cb, sb, v_b, ia, ib, decel, v_min, horizon):
-    """Brake at one state: the pieces [0, t1], [t1, t2], [t2, horizon] between the stopping times
-    (empty ones skipped), each a quartic in time, or a quadratic once neither car decelerates."""
+    The stopping times cut ``[0, horizon]`` into ``[0, t1]`` (both cars braking), ``[t1, t2]``
+    (the later one braking, the other rolling at its end speed) and ``[t2, horizon]`` (both
+    rolling); an empty piece has length 0. ``best`` is ``|Q|^2`` minimized over everything that
+    needs no root: t = 0, every piece end, the last piece (a quadratic) and the second piece when
+    its rolling car is at rest (a straight path along the braking car, on which the distance it
+    covers only grows: a quadratic in that distance). ``piece1``/``piece2`` are ``(q, w, h, length)``
+    of the two quartic pieces (7 floats); ``solveK`` says whether :func:`quartic_interior_min` may
+    find a lower value inside piece K.
+    """
+    half = 0.5 * decel
     stop_a, stop_b = max(v_a - v_min, 0.0) / decel, max(v_b - v_min, 0.0) / decel
     end_a, end_b = min(v_a, v_min), min(v_b, v_min)
     t1 = min(min(stop_a, stop_b), horizon)
     t2 = min(max(stop_a, stop_b), horizon)
-    qx, qy = dx * ia, dy * ib
-    best, start = qx * qx + qy * qy, 0.0  # t = 0; each piece adds its interior and its end
-    for piece in range(3):
-        end = t1 if piece == 0 else (t2 if piece == 1 else horizon)
-        if end > start:
-            s_a, w_a = _car_at(v_a, stop_a, end_a, decel, start)
-            s_b, w_b = _car_at(v_b, stop_b, end_b, decel, start)
-            qx = (dx + s_b * cb - s_a * ca) * ia
-            qy = (dy + s_b * sb - s_a * sa) * ib
-            wx = (w_b * cb - w_a * ca) * ia
-            wy = (w_b * sb - w_a * sa) * ib
-            # a car decelerates on the piece when it stops at or after the piece's end
-            h_a = -0.5 * decel if stop_a >= end else 0.0
-            h_b = -0.5 * decel if stop_b >= end else 0.0
-            if h_a == 0.0 and h_b == 0.0:
-                best = min(best, quadratic_piece_min(qx, qy, wx, wy, end - start))
-            elif w_a == 0.0 or w_b == 0.0:
-                # one car at rest, the other braking (it stops at or after the piece's end): a straight
-                # path along the braking car's heading, its distance travelled increasing, so |Q|^2 is
-                # a quadratic in that distance
-                sign, c, s, w = (1.0, cb, sb, w_b) if w_a == 0.0 else (-1.0, ca, sa, w_a)
-                length = end - start
-                best = min(best, quadratic_piece_min(qx, qy, sign * c * ia, sign * s * ib,
-                                                     length * (w - 0.5 * decel * length)))
-            else:
-                hx = (h_b * cb - h_a * ca) * ia
-                hy = (h_b * sb - h_a * sa) * ib
-                best = min(best, quartic_piece_min(qx, qy, wx, wy, hx, hy, end - start))
-        start = end
+    # piece 1: both brake; at t = 0 the relative position is (dx, dy), the velocity v_B e_B - v_A e_A
+    q1x, q1y = dx * ia, dy * ib
+    w1x, w1y = (v_b * cb - v_a * ca) * ia, (v_b * sb - v_a * sa) * ib
+    h1x, h1y = half * (ca - cb) * ia, half * (sa - sb) * ib
+    len1 = t1
+    best = min(q1x * q1x + q1y * q1y, _sq_norm(q1x, q1y, w1x, w1y, h1x, h1y, len1))
+    solve1 = _needs_solve(q1x, q1y, w1x, w1y, h1x, h1y, len1)
+    # piece 2: from Q(t1); the car stopping later keeps braking, the other rolls at its end speed
+    q2x = q1x + len1 * (w1x + len1 * h1x)
+    q2y = q1y + len1 * (w1y + len1 * h1y)
+    a_later = stop_a > stop_b
+    vel_a = v_a - decel * t1 if a_later else end_a
+    vel_b = end_b if a_later else v_b - decel * t1
+    w2x, w2y = (vel_b * cb - vel_a * ca) * ia, (vel_b * sb - vel_a * sa) * ib
+    h2x = (half * ca if a_later else -half * cb) * ia
+    h2y = (half * sa if a_later else -half * sb) * ib
+    len2 = t2 - t1
+    best = min(best, _sq_norm(q2x, q2y, w2x, w2y, h2x, h2y, len2))
+    # straight when the rolling car is at rest: Q = Q(t1) + g s, s in [0, reach] the braking car's distance
+    at_rest = (end_b if a_later else end_a) == 0.0
+    g = -1.0 if a_later else 1.0
+    reach = max(len2 * ((vel_a if a_later else vel_b) - half * len2), 0.0)
+    straight = quadratic_piece_min(q2x, q2y, g * (ca if a_later else cb) * ia, g * (sa if a_later else sb) * ib,
+                                   reach)
+    best = min(best, straight if at_rest else np.inf)
+    solve2 = (not at_rest) & _needs_solve(q2x, q2y, w2x, w2y, h2x, h2y, len2)
+    # piece 3: both roll at their end speeds: a quadratic
+    q3x = q2x + len2 * (w2x + len2 * h2x)
+    q3y = q2y + len2 * (w2y + len2 * h2y)
+    w3x, w3y = (end_b * cb - end_a * ca) * ia, (end_b * sb - end_a * sa) * ib
+    best = min(best, quadratic_piece_min(q3x, q3y, w3x, w3y, horizon - t2))
+    return (best, (q1x, q1y, w1x, w1y, h1x, h1y, len1), solve1, (q2x, q2y, w2x, w2y, h2x, h2y, len2), solve2)
+
+
+@numba.njit(inline="always")
+def _brake(dx, dy, ca, sa, v_a, cb, sb, v_b, ia, ib, decel, v_min, horizon):
+    best, piece1, solve1, piece2, solve2 = _brake_pieces(dx, dy, ca, sa, v_a, cb, sb, v_b, ia, ib, decel, v_min,
+                                                         horizon)
+    if solve1:
+        q1x, q1y, w1x, w1y, h1x, h1y, len1 = piece1
+        best = min(best, quartic_interior_min(q1x, q1y, w1x, w1y, h1x, h1y, len1))
+    if solve2:
+        q2x, q2y, w2x, w2y, h2x, h2y, len2 = piece2
+        best = min(best, quartic_interior_min(q2x, q2y, w2x, w2y, h2x, h2y, len2))
     return best - 1.0
 
 
@@ -267,18 +290,84 @@ def fixed_control_min_l(dx, dy, th_a, v_a, th_b, v_b, a, b, decel, v_min, horizo
 
 
 # -- the parallel kernel -------------------------------------------------------------------------------
+# States per chunk of fill_range. The buffers (27 CHUNK floats, 54 KiB) stay in L2 and come from the
+# heap: at 1024 they went past glibc's mmap threshold, and the fresh pages of every chunk cost ~30 ns
+# per state.
+CHUNK = 256
+_RANGE = 8 * CHUNK  # states per parallel task of the kernel
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy")
+def fill_range(states, by_rows, first, stop, a, b, decel, v_min, horizon, out_brake, out_constant):
+    """Brake and Constant of the states ``first .. stop - 1`` of ``states`` ((N, 6) when ``by_rows``
+    else (6, N); the caller keeps the range inside it) into ``out_brake[first:stop]`` and
+    ``out_constant[first:stop]`` (float64), in chunks of :data:`CHUNK` states.
+
+    The values are those of :func:`fixed_control_min_l`, computed in three passes per chunk:
+    (1) gather the coordinates and the heading cosines and sines; (2) one branch-free pass, which
+    the compiler vectorizes, of :func:`_brake_pieces` and Constant, keeping the pieces that need a
+    cubic; (3) solve those. A parallel caller gives each thread its own ranges.
+    """
+    col = np.empty(9 * CHUNK)
+    work = np.empty(18 * CHUNK)
+    for start in range(first, stop, CHUNK):
+        _fill_chunk(states, by_rows, start, min(stop, start + CHUNK) - start, a, b, decel, v_min, horizon, col, work,
+                    out_brake, out_constant)
+
+
+@numba.njit(inline="always")
+def _fill_chunk(states, by_rows, first, m, a, b, decel, v_min, horizon, col, work, out_brake, out_constant):
+    """:func:`fill_range` on ``m <= CHUNK`` states, with the buffers ``col`` (9 CHUNK) and ``work`` (18 CHUNK)."""
+    ia, ib = 1.0 / a, 1.0 / b
+    # Buffers of rows of CHUNK floats, indexed row * CHUNK + j: with a compile-time row stride the
+    # vectorizer can tell that the rows do not overlap. col: dx, dy, v_a, v_b, cos and sin of theta_a
+    # and of theta_b, finite (1 / 0).
+    for j in range(m):
+        k = first + j
+        if by_rows:
+            dx, dy, th_a, v_a, th_b, v_b = states[k, 0], states[k, 1], states[k, 2], states[k, 3], states[k, 4], \
+                states[k, 5]
+        else:
+            dx, dy, th_a, v_a, th_b, v_b = states[0, k], states[1, k], states[2, k], states[3, k], states[4, k], \
+                states[5, k]
+        col[j], col[CHUNK + j], col[2 * CHUNK + j], col[3 * CHUNK + j] = dx, dy, v_a, v_b
+        col[4 * CHUNK + j], col[5 * CHUNK + j] = math.cos(th_a), math.sin(th_a)
+        col[6 * CHUNK + j], col[7 * CHUNK + j] = math.cos(th_b), math.sin(th_b)
+        col[8 * CHUNK + j] = 1.0 if _finite(dx, dy, th_a, v_a, th_b, v_b) else 0.0
+    # work: rows 0-6 and 7-13 the two quartic pieces (q, w, h, length), 14 the best value without
+    # roots, 15-16 whether each piece needs the cubic (1 / 0), 17 Constant
+    for j in range(m):
+        ok = col[8 * CHUNK + j] != 0.0
+        dx, dy, v_a, v_b = col[j], col[CHUNK + j], col[2 * CHUNK + j], col[3 * CHUNK + j]
+        ca, sa, cb, sb = col[4 * CHUNK + j], col[5 * CHUNK + j], col[6 * CHUNK + j], col[7 * CHUNK + j]
+        value, p1, s1, p2, s2 = _brake_pieces(dx, dy, ca, sa, v_a, cb, sb, v_b, ia, ib, decel, v_min, horizon)
+        work[j], work[CHUNK + j], work[2 * CHUNK + j], work[3 * CHUNK + j] = p1[0], p1[1], p1[2], p1[3]
+        work[4 * CHUNK + j], work[5 * CHUNK + j], work[6 * CHUNK + j] = p1[4], p1[5], p1[6]
+        work[7 * CHUNK + j], work[8 * CHUNK + j], work[9 * CHUNK + j], work[10 * CHUNK + j] = p2[0], p2[1], p2[2], p2[3]
+        work[11 * CHUNK + j], work[12 * CHUNK + j], work[13 * CHUNK + j] = p2[4], p2[5], p2[6]
+        work[14 * CHUNK + j] = value if ok else np.nan
+        work[15 * CHUNK + j] = 1.0 if s1 & ok else 0.0
+        work[16 * CHUNK + j] = 1.0 if s2 & ok else 0.0
+        work[17 * CHUNK + j] = _constant(dx, dy, ca, sa, v_a, cb, sb, v_b, ia, ib, horizon) if ok else np.nan
+    for j in range(m):
+        v = work[14 * CHUNK + j]
+        for i in range(2):
+            if work[(15 + i) * CHUNK + j] != 0.0:
+                o = 7 * i * CHUNK + j
+                v = min(v, quartic_interior_min(work[o], work[o + CHUNK], work[o + 2 * CHUNK], work[o + 3 * CHUNK],
+                                                work[o + 4 * CHUNK], work[o + 5 * CHUNK], work[o + 6 * CHUNK]))
+        out_brake[first + j] = v - 1.0
+        out_constant[first + j] = work[17 * CHUNK + j]
+
+
 @numba.njit(parallel=True, cache=True, nogil=True)
 def _closed_form_kernel(states, by_rows, a, b, decel, v_min, horizon, out_brake, out_constant):
-    """Fill ``out_brake`` and ``out_constant`` (N,) from ``states``, (N, 6) when ``by_rows`` else (6, N)."""
+    """:func:`fill_range` over all of ``states`` ((N, 6) when ``by_rows`` else (6, N)), in parallel."""
     n = states.shape[0] if by_rows else states.shape[1]
-    for k in numba.prange(n):
-        if by_rows:
-            dx, dy, th_a, v_a = float(states[k, 0]), float(states[k, 1]), float(states[k, 2]), float(states[k, 3])
-            th_b, v_b = float(states[k, 4]), float(states[k, 5])
-        else:
-            dx, dy, th_a, v_a = float(states[0, k]), float(states[1, k]), float(states[2, k]), float(states[3, k])
-            th_b, v_b = float(states[4, k]), float(states[5, k])
-        out_brake[k], out_constant[k] = fixed_control_min_l(dx, dy, th_a, v_a, th_b, v_b, a, b, decel, v_min, horizon)
+    for c in numba.prange((n + _RANGE - 1) // _RANGE):
+        first = c * _RANGE
+        fill_range(states, by_rows, first, min(n, first + _RANGE), a, b, decel, v_min, horizon, out_brake,
+                   out_constant)
 
 
 # -- numpy API -----------------------------------------------------------------------------------------
