@@ -34,6 +34,7 @@ import numba
 import numpy as np
 
 from loganalytics import io, pairs, score
+from loganalytics.reach import closed_form
 from loganalytics.reach.closed_form import closed_form_columns
 from loganalytics.spec import ConceptSpec, as_spec
 
@@ -97,6 +98,18 @@ def sampled_constant_value(s: np.ndarray, spec: ConceptSpec) -> np.ndarray:
     return ((dx + rx * t) / a) ** 2 + ((dy + ry * t) / b) ** 2 - 1.0
 
 
+@numba.njit
+def cubic_solves_per_state(states, a, b, decel, v_min, horizon) -> float:
+    """How many of the two quartic pieces per state need the cubic (the rest are settled without roots)."""
+    count = 0
+    for k in range(states.shape[0]):
+        dx, dy, th_a, v_a, th_b, v_b = states[k]
+        _, _, s1, _, s2 = closed_form._brake_pieces(dx, dy, np.cos(th_a), np.sin(th_a), v_a, np.cos(th_b),
+                                                    np.sin(th_b), v_b, 1.0 / a, 1.0 / b, decel, v_min, horizon)
+        count += int(s1) + int(s2)
+    return count / max(1, states.shape[0])
+
+
 # -- timing ----------------------------------------------------------------------------------------------------
 def best_of(fn, runs: int = 3) -> tuple[float, float, object]:
     """(best wall s, CPU s of that run, last result) of ``runs`` calls."""
@@ -157,6 +170,7 @@ def measure(args, rows: int, n_sample: int, tables, tables_kind: str, blocks: li
     old_brake, old_constant = sampled_brake_value(states, spec), sampled_constant_value(states, spec)
     old_s, old_cpu = time.perf_counter() - t0, time.process_time() - c0
     load = os.getloadavg()[0]
+    solves = cubic_solves_per_state(states, *closed_form.kernel_params(spec))
 
     brake = np.concatenate([e[0] for e in exact])
     constant = np.concatenate([e[1] for e in exact])
@@ -189,6 +203,7 @@ def measure(args, rows: int, n_sample: int, tables, tables_kind: str, blocks: li
     for concept, e in table_err.items():
         print(f"table {concept} vs exact at {e['inside']:,} in-grid states: mean |diff| {e['mean']:.3f}, "
               f"max {e['max']:.3f}")
+    print(f"cubic solves per state (first {n_sample:,} states): {solves:.3f}")
     print(f"{numba.get_num_threads()} numba threads, load average {load:.1f}")
     return {
         "benchmark": "closed_form",
@@ -209,6 +224,7 @@ def measure(args, rows: int, n_sample: int, tables, tables_kind: str, blocks: li
         "metrics": {"states_per_s": rate, "ours_cpu_s": ours_cpu, "lookup4_s": look4_s, "lookup4_cpu_s": look4_cpu,
                     "lookup2_s": look2_s, "lookup2_cpu_s": look2_cpu, "sampling_s": old_s, "sampling_cpu_s": old_cpu,
                     "sampling_above_exact_max": sampled_above, "table_vs_exact": table_err,
+                    "cubic_solves_per_state": solves,
                     "numba_threads": numba.get_num_threads(), "load_average_1min": load},
     }
 

@@ -38,6 +38,8 @@ import numpy as np
 
 from loganalytics.spec import ConceptSpec, as_spec
 
+CONCEPTS = ("brake", "constant")  # the concepts with a closed form
+
 # The cubic formula divides by the leading coefficient; below this fraction of the largest coefficient
 # (on the unit interval) the cubic term is dropped, and the Newton steps restore it. Above it the
 # trigonometric form can still lose digits when two roots are close on the scale of the third; the
@@ -430,6 +432,7 @@ def closed_form_value(concept: str, states, spec: ConceptSpec | None = None) -> 
 
 
 __all__ = [
-    "brake_min_l", "brake_value", "closed_form_columns", "closed_form_rows", "closed_form_value", "constant_min_l",
-    "constant_value", "cubic_min_candidates", "fixed_control_min_l", "kernel_params",
+    "CHUNK", "CONCEPTS", "brake_min_l", "brake_value", "closed_form_columns", "closed_form_rows", "closed_form_value",
+    "constant_min_l", "constant_value", "cubic_min_candidates", "fill_range", "fixed_control_min_l", "kernel_params",
+    "quartic_interior_min",
 ]
