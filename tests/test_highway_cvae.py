@@ -29,7 +29,7 @@ def trained(frame, tmp_path_factory):
 
     out = tmp_path_factory.mktemp("cvae") / "model"
     code = main(["learn", "cvae", str(JLD_DIR), "--out", str(out), "--steps", "150", "--lr", "0.01", "--batch-size", "128",
-                 "--kl-warmup", "20", "--samples", "8", "--quiet"])
+                 "--kl-warmup", "20", "--samples", "8", "--no-progress"])
     assert code == 0
     return cvae.build_windows(frame, CFG), cvae.load(out)
 

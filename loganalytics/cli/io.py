@@ -7,6 +7,18 @@ from pathlib import Path
 import typer
 
 
+def _status(text: str | None):
+    """A transient spinner on stderr while ``text`` is done (nothing when ``text`` is None or stderr is no terminal)."""
+    import contextlib
+    import sys
+
+    if text is None or not sys.stderr.isatty():
+        return contextlib.nullcontext()
+    from rich.console import Console
+
+    return Console(stderr=True).status(text)
+
+
 def register(app: typer.Typer) -> None:
     @app.command("import")
     def import_command(
@@ -15,11 +27,14 @@ def register(app: typer.Typer) -> None:
         format: str = typer.Option("auto", "--format", "-f", help="Input layout, or 'auto' to detect it from the content."),
         site: str = typer.Option(None, "--site", help="NGSIM site for lane meanings (us-101, i-80, lankershim, peachtree)."),
         window: int = typer.Option(None, "--smooth-window", help="Savitzky-Golay window in samples (odd; default 15 = 1.5 s)."),
-        quiet: bool = typer.Option(False, "--quiet", "-q", help="Print only warnings and errors."),
+        progress: bool = typer.Option(True, "--progress/--no-progress",
+                                      help="Show what is being done (stderr) and what was read and written (stdout); "
+                                           "--no-progress prints only warnings and errors."),
+        quiet: bool = typer.Option(False, "--quiet", "-q", hidden=True, help="Same as --no-progress (older scripts)."),
     ) -> None:
         """Import a driving log into the normalized agent-state frame (SI units, road frame)."""
         from loganalytics import io
-        from loganalytics.errors import InputError
+        from loganalytics.errors import InputError, printable
         from loganalytics.io.kinematics import Smoothing
 
         if out.suffix.lower() not in (".parquet", ".mcap"):
@@ -39,14 +54,16 @@ def register(app: typer.Typer) -> None:
                 options["smoothing"] = Smoothing(window=window)
             except ValueError as exc:
                 raise InputError(None, f"--smooth-window: {exc}") from None
+        progress = progress and not quiet
         detected = io.detect_format(path) if format == "auto" else format
-        log = io.import_log(path, detected, **options)
-        io.write_frame(log.frame, log.meta, out)
+        with _status(f"importing {printable(path.name)} ({detected})" if progress else None):
+            log = io.import_log(path, detected, **options)
+            io.write_frame(log.frame, log.meta, out)
         # stdout: what was read and written; stderr: one line per kind of recoverable problem
         # (and, on failure, only the one error line)
         for line in log.warnings:
             typer.echo(f"warning: {line}", err=True)
-        if not quiet:
+        if progress:
             m = log.meta
             how = "detected" if format == "auto" else "given"
             typer.echo(f"{path}: format {detected} ({how}; {io.FORMATS[detected].description})")

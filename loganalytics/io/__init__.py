@@ -1,7 +1,7 @@
 """Driving logs in, normalized agent-state frames out (DESIGN.md §8).
 
 >>> from loganalytics import io
->>> log = io.import_log("examples/data/i80_0400-0415_emd_reconstructed_cf_pairs_metric_excerpt.csv")
+>>> log = io.import_log("examples/data/ngsim/i80_0400-0415_emd_reconstructed_cf_pairs_metric_excerpt.csv")
 >>> log.meta["format"], log.frame.columns[:4]
 ('ngsim-tidy', ['log_id', 'agent_id', 'frame', 't'])
 

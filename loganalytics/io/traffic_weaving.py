@@ -27,7 +27,6 @@ accel and steer from :func:`_fill_low_speed` (heading held, steer 0), counted in
 
 from __future__ import annotations
 
-import hashlib
 import math
 import zipfile
 import zlib
@@ -38,6 +37,7 @@ from typing import Any
 
 import numpy as np
 
+from loganalytics.digest import content_sha256
 from loganalytics.errors import InputError
 from loganalytics.inputs import check_input_file, check_text_lines
 from loganalytics.npz import open_npz
@@ -395,14 +395,6 @@ def trials_to_frame(trials: Sequence[Trial], wheelbase: float, centre_offset: fl
     return frame, counts
 
 
-def _content_hash(path: Path) -> str:
-    digest = hashlib.sha256()
-    files = sorted(path.glob("*.jld")) if path.is_dir() else [path]
-    for f in files:
-        digest.update(f.read_bytes())
-    return digest.hexdigest()
-
-
 def read_traffic_weaving(path: str | Path, layout: str = "auto", spec=None, centre_offset: float = REF_TO_CENTRE,
                          min_steps: int = 1):
     """Read traffic-weaving trials into ``(frame, meta)``, checked by :mod:`.plausibility` (its
@@ -439,7 +431,7 @@ def _import(path: str | Path, layout: str = "auto", spec=None, centre_offset: fl
     meta = {
         "source": str(path),
         "format": FORMAT_NAMES["jld" if layout == "jld-dir" else layout],
-        "content_sha256": _content_hash(path),
+        "content_sha256": content_sha256(path, "*.jld"),
         "n_logs": len(trials),
         "units": {"x": "m", "y": "m", "t": "s", "heading": "rad", "speed": "m/s", "accel": "m/s^2",
                   "steer": "tan(delta)", "length": "m", "width": "m"},
