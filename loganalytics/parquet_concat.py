@@ -16,6 +16,10 @@ is a Thrift compact-protocol ``FileMetaData``. The small codec here reads it int
 ``ColumnMetaData``), the row groups' ordinals, and extra key-value metadata. Every part must
 have the same schema (compared as encoded bytes); parts with page indexes are refused (their
 offsets live outside the footer).
+
+Given a ``chunk_digest`` function, a :class:`Concatenator` also digests every column chunk's
+bytes as it copies them (:attr:`Concatenator.chunk_digests`), so a writer can record what a
+reader must find without reading the output again.
 """
 
 from __future__ import annotations
@@ -23,7 +27,7 @@ from __future__ import annotations
 import io
 import os
 import struct
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from typing import Any, BinaryIO
 
 MAGIC = b"PAR1"
@@ -34,8 +38,11 @@ _TRUE, _FALSE, _BYTE, _I16, _I32, _I64, _DOUBLE, _BINARY, _LIST, _SET, _MAP, _ST
 # Field ids (parquet.thrift).
 _FMD_SCHEMA, _FMD_NUM_ROWS, _FMD_ROW_GROUPS, _FMD_KV = 2, 3, 4, 5
 _RG_COLUMNS, _RG_FILE_OFFSET, _RG_ORDINAL = 1, 5, 7
+_RG_NUM_ROWS = 3
 _CC_FILE_OFFSET, _CC_META, _CC_OFFSET_INDEX, _CC_COLUMN_INDEX = 2, 3, 4, 6
+_CMD_PATH, _CMD_COMPRESSED_SIZE, _CMD_DATA_PAGE, _CMD_DICTIONARY_PAGE = 3, 7, 9, 11
 _CMD_OFFSETS = (9, 10, 11, 14)  # data_page, index_page, dictionary_page, bloom_filter offsets
+_FMD_KV_KEY, _FMD_KV_VALUE = 1, 2
 
 
 class ParquetPartError(ValueError):
@@ -239,15 +246,36 @@ def _shift_row_group(group: list[list], delta: int, ordinal: int) -> None:
                     entry[2] += delta
 
 
+def column_chunk_ranges(group: list[list]) -> list[tuple[str, int, int]]:
+    """``(column path, first byte, length)`` of each column chunk of a decoded ``RowGroup``, in schema
+    order: the chunk's pages from its dictionary page (if any) on, as a reader finds them."""
+    out = []
+    for chunk in _field(group, _RG_COLUMNS)[2][1]:
+        meta = _field(chunk, _CC_META)
+        if meta is None:
+            raise ParquetPartError("a column chunk has no metadata")
+        fields = {f[0]: f[2] for f in meta[2]}
+        start = fields.get(_CMD_DICTIONARY_PAGE) or fields[_CMD_DATA_PAGE]  # the dictionary page comes first
+        path = ".".join(bytes(p).decode("utf-8") for p in fields[_CMD_PATH][1])
+        out.append((path, start, fields[_CMD_COMPRESSED_SIZE]))
+    return out
+
+
 class Concatenator:
     """Write ``PAR1``, then each appended part's column chunks, then one merged footer.
 
     ``out`` is a binary file object opened for writing at position 0. Parts are appended in
     the order of the rows they hold; :meth:`finish` adds key-value metadata and the footer.
+    With ``chunk_digest`` (bytes -> str), :attr:`chunk_digests` holds, per output row group,
+    its row count and the digest of each column chunk's bytes (schema order), and
+    :attr:`columns` the column paths.
     """
 
-    def __init__(self, out: BinaryIO):
+    def __init__(self, out: BinaryIO, chunk_digest: Callable[[Any], str] | None = None):
         self._out = out
+        self._chunk_digest = chunk_digest
+        self.chunk_digests: list[tuple[int, list[str]]] = []
+        self.columns: list[str] = []
         self._out.write(MAGIC)
         self._pos = len(MAGIC)
         self._head: list[list] | None = None
@@ -275,12 +303,35 @@ class Concatenator:
         delta = self._pos - len(MAGIC)  # the part's offsets count from its own PAR1
         groups = _field(footer, _FMD_ROW_GROUPS)
         for group in (groups[2][1] if groups else []):
+            if self._chunk_digest is not None:
+                self._digest_group(body, group)
             _shift_row_group(group, delta, len(self._groups))
             self._groups.append(group)
         rows = _field(footer, _FMD_NUM_ROWS)
         self._rows += rows[2] if rows else 0
         self._out.write(body)
         self._pos += len(body)
+
+    def _digest_group(self, body, group: list[list]) -> None:
+        """Digest the column chunks of one of a part's row groups (offsets still the part's own)."""
+        ranges = column_chunk_ranges(group)
+        digests = []
+        for _, start, length in ranges:
+            lo = start - len(MAGIC) if length else 0  # an empty chunk (no rows) has no pages, offset 0
+            if lo < 0 or lo + length > len(body):
+                raise ParquetPartError("a column chunk lies outside its part")
+            digests.append(self._chunk_digest(body[lo:lo + length]))
+        names = [path for path, _, _ in ranges]
+        if not self.columns:
+            self.columns = names
+        rows = _field(group, _RG_NUM_ROWS)
+        self.chunk_digests.append((rows[2] if rows else 0, digests))
+
+    def key_value(self) -> dict[bytes, bytes]:
+        """The key-value metadata of the first part (e.g. pyarrow's ``ARROW:schema``)."""
+        kv = _field(self._head or [], _FMD_KV)
+        return {} if kv is None else {bytes(_field(item, _FMD_KV_KEY)[2]): bytes(_field(item, _FMD_KV_VALUE)[2])
+                                      for item in kv[2][1]}
 
     def copy_parts(self, source: BinaryIO, layout: list[tuple[int, int, bytes]]) -> None:
         """Append parts already written by another Concatenator to ``source`` (its :attr:`layout` entries)."""
@@ -301,8 +352,9 @@ class Concatenator:
         if key_value:
             kv = _field(footer, _FMD_KV)
             items = [] if kv is None else [item for item in kv[2][1]
-                                            if _field(item, 1)[2] not in set(key_value)]
-            items += [[[1, _BINARY, bytes(k)], [2, _BINARY, bytes(v)]] for k, v in key_value.items()]
+                                            if _field(item, _FMD_KV_KEY)[2] not in set(key_value)]
+            items += [[[_FMD_KV_KEY, _BINARY, bytes(k)], [_FMD_KV_VALUE, _BINARY, bytes(v)]]
+                      for k, v in key_value.items()]
             _set_field(footer, _FMD_KV, _LIST, (_STRUCT, items))
         raw = encode_footer(footer)
         self._out.write(raw)
@@ -334,4 +386,5 @@ def concatenate(parts, path: str | os.PathLike, key_value: Mapping[bytes, bytes]
         cat.finish(key_value)
 
 
-__all__ = ["Concatenator", "ParquetPartError", "concatenate", "decode_footer", "encode", "encode_footer", "split"]
+__all__ = ["Concatenator", "ParquetPartError", "column_chunk_ranges", "concatenate", "decode_footer", "encode",
+           "encode_footer", "split"]

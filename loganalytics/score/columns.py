@@ -9,8 +9,9 @@ from __future__ import annotations
 from collections.abc import Iterable
 
 SCORED_FORMAT = "loganalytics.scored"
-SCORED_FORMAT_VERSION = 1
+SCORED_FORMAT_VERSION = 2  # 2: row digests under DIGEST_KEY (score/writer.py, score/reader.py)
 METADATA_KEY = b"loganalytics"
+DIGEST_KEY = b"loganalytics.digest"
 
 STATE_COLUMNS = ("dx", "dy", "theta_a", "v_a", "theta_b", "v_b")
 KEY_COLUMNS = ("log_id", "frame", "ego_id", "other_id")

@@ -3,6 +3,10 @@
 Each scored chunk becomes one row group. Chunks are encoded on their own (:func:`encode_chunk`,
 on a thread or a dask worker) and concatenated as bytes (:mod:`loganalytics.parquet_concat`),
 so encoding overlaps scoring and runs on every core.
+
+The footer carries two key-value entries: the metadata JSON (:data:`METADATA_KEY`) and the row
+digests (:data:`DIGEST_KEY`, :func:`digest_record`), which
+:class:`loganalytics.score.reader.ScoredFile` verifies on every read.
 """
 
 from __future__ import annotations
@@ -19,13 +23,17 @@ from typing import Any
 import polars as pl
 
 from loganalytics.atomic import atomic_path
-from loganalytics.score.columns import KEY_COLUMNS, METADATA_KEY
+from loganalytics.digest import CHUNK_DIGEST, chunk_digest, sha256_of
+from loganalytics.score.columns import DIGEST_KEY, KEY_COLUMNS, METADATA_KEY
+
+#: The pyarrow key-value entry holding the Arrow schema (how pyarrow restores column types).
+ARROW_SCHEMA_KEY = b"ARROW:schema"
 
 
 @dataclasses.dataclass(frozen=True)
 class EncodedChunk:
     """A scored chunk already encoded as a one-row-group parquet file (:func:`encode_chunk`), as
-    dask workers return it: ``key`` is ``(log_id, first frame)``, ``ego_safety`` the encoded
+    dask workers return it: ``key`` is :func:`chunk_key`, ``ego_safety`` the encoded
     :func:`ego_safety` of the chunk when it was asked for."""
 
     key: tuple[str, int]
@@ -40,8 +48,32 @@ class EncodedChunk:
 
 
 def chunk_key(chunk: pl.DataFrame) -> tuple[str, int]:
-    """``(log_id, first frame)`` of a non-empty scored chunk: the order of row groups in a scored file."""
+    """``(log_id, first frame)`` of a non-empty scored chunk: the order of row groups in a scored file.
+
+    The parts of a frame too dense for one chunk (cut between egos) share a key; they arrive in
+    order and the reordering is stable, so they stay in order.
+    """
     return str(chunk["log_id"][0]), int(chunk["frame"][0])
+
+
+def digest_record(cat, metadata: bytes) -> dict[str, Any]:
+    """The row digests of a scored file whose parts ``cat`` (a digesting
+    :class:`~loganalytics.parquet_concat.Concatenator`) holds and whose metadata JSON is ``metadata``.
+
+    ``{"algorithm": "sha256-128", "metadata": sha256 of the metadata JSON bytes, "arrow_schema":
+    sha256 of pyarrow's ARROW:schema entry, "columns": [column names, schema order],
+    "row_groups": [[rows, digest of each column chunk's bytes, ...], ...]}``. Column chunks are
+    hashed as stored (compressed pages with their headers), so the record does not depend on the
+    platform, and a reader verifies exactly the chunks it decodes.
+    """
+    schema = cat.key_value().get(ARROW_SCHEMA_KEY)
+    return {
+        "algorithm": CHUNK_DIGEST,
+        "metadata": sha256_of(metadata),
+        "arrow_schema": None if schema is None else sha256_of(schema),
+        "columns": list(cat.columns),
+        "row_groups": [[rows, *digests] for rows, digests in cat.chunk_digests],
+    }
 
 
 def encode_chunk(chunk: pl.DataFrame) -> bytes:
@@ -115,7 +147,7 @@ class ChunkWriter:
 
         self.path, self._pool = Path(path), pool
         self._fh = open(self.path, "wb")
-        self._cat = Concatenator(self._fh)
+        self._cat = Concatenator(self._fh, chunk_digest)
         self._pending: list[tuple[tuple[str, int], Any]] = []  # (key, future or bytes), arrival order
         self._keys: list[tuple[str, int]] = []
 
@@ -146,23 +178,28 @@ class ChunkWriter:
         self._drain(0)
         if not self._keys:
             self._cat.append(encode_chunk(empty))
-        raw = {METADATA_KEY: json.dumps(meta, sort_keys=True).encode("utf-8")}
+        metadata = json.dumps(meta, sort_keys=True).encode("utf-8")
         if self._keys == sorted(self._keys):
-            self._cat.finish(raw)
+            self._finish(self._cat, metadata)
             self._fh.close()
             return
         self._fh.close()
-        self._rewrite_in_key_order(raw)
+        self._rewrite_in_key_order(metadata)
 
-    def _rewrite_in_key_order(self, raw: Mapping[bytes, bytes]) -> None:
+    @staticmethod
+    def _finish(cat, metadata: bytes) -> None:
+        record = json.dumps(digest_record(cat, metadata), sort_keys=True, separators=(",", ":")).encode("utf-8")
+        cat.finish({METADATA_KEY: metadata, DIGEST_KEY: record})
+
+    def _rewrite_in_key_order(self, metadata: bytes) -> None:
         from loganalytics.parquet_concat import Concatenator
 
         layout = self._cat.layout
         order = sorted(range(len(self._keys)), key=self._keys.__getitem__)
         with atomic_path(self.path) as tmp, open(self.path, "rb") as source, open(tmp, "wb") as fh:
-            cat = Concatenator(fh)
+            cat = Concatenator(fh, chunk_digest)
             cat.copy_parts(source, [layout[i] for i in order])
-            cat.finish(raw)
+            self._finish(cat, metadata)
 
     def abort(self) -> None:
         for _, job in self._pending:
