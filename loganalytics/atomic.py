@@ -104,16 +104,26 @@ def _same_or_inside(a: Path, b: Path) -> bool:
     return False
 
 
-def check_outputs(outputs: Iterable[str | Path | None], inputs: Iterable[str | Path | None] = ()) -> None:
+def check_outputs(outputs: Iterable[str | Path | None], inputs: Iterable[str | Path | None] = (), *,
+                  suffix: str | tuple[str, ...] | None = None) -> None:
     """Refuse, before any work, an output that is an input or holds one (an output directory is
     replaced whole), and two outputs that are the same path: :class:`InputError` naming both.
 
-    ``None`` entries (options not given) are skipped.
+    ``suffix`` (one, or a tuple of choices): the outputs are files, so each must end in it and
+    must not be an existing directory. ``None`` entries (options not given) are skipped. Every
+    command that writes calls this once, with all its outputs and inputs.
     """
     from loganalytics.errors import InputError
 
     outs = [Path(p) for p in outputs if p is not None]
     ins = [Path(p) for p in inputs if p is not None]
+    if suffix is not None:
+        choices = (suffix,) if isinstance(suffix, str) else tuple(suffix)
+        for out in outs:
+            if out.suffix not in choices:
+                raise InputError(out, f"the output must be a {' or '.join(choices)} file")
+            if out.is_dir():
+                raise InputError(out, f"is a directory; give a {' or '.join(choices)} file name")
     for i, out in enumerate(outs):
         for src in ins:
             if _same_or_inside(src, out):

@@ -29,6 +29,10 @@ def content_sha256(path: str | os.PathLike, pattern: str = "*") -> str:
     (recursively; each contributes its path relative to the directory, a NUL, then its bytes).
     """
     path = Path(path)
+    if not path.exists():  # not the digest of nothing: a record would claim content it never read
+        from loganalytics.errors import InputError
+
+        raise InputError(path, "no such file")
     digest = hashlib.sha256()
     files = [path] if path.is_file() else sorted(p for p in path.rglob(pattern) if p.is_file())
     for file in files:

@@ -162,3 +162,39 @@ def test_cli_cluster_input_error_is_one_line(tmp_path, capfd):
     code = main(["score", str(tmp_path / "missing.csv"), "--cluster", "local:1", "--out", str(tmp_path / "o.parquet")])
     err = capfd.readouterr().err.strip().splitlines()
     assert code == 2 and err == [f"error: {tmp_path / 'missing.csv'}: no such file"], err
+
+
+def test_relative_paths_give_the_same_bytes_as_a_local_run(client, tables_dir, logs, tmp_path, monkeypatch, capsys):
+    """Regression (issue 14): workers read absolute paths, and the import source was recorded as that
+    absolute path, while a local run recorded the path as given: the same inputs gave other bytes."""
+    from loganalytics.cli import main
+
+    monkeypatch.chdir(logs[0].parent)
+    rel = [p.name for p in logs]
+    base = ["score", *rel, "--tables", str(tables_dir), "--no-progress"]
+    assert main([*base, "--out", str(tmp_path / "local.parquet")]) == 0
+    assert main([*base, "--cluster", client.scheduler.address, "--out", str(tmp_path / "cluster.parquet")]) == 0
+    capsys.readouterr()
+    meta = score.read_scored_metadata(tmp_path / "cluster.parquet")
+    assert [r["source"] for r in meta["logs"]] == rel and [r["import"]["source"] for r in meta["logs"]] == rel
+    assert _sha(tmp_path / "cluster.parquet") == _sha(tmp_path / "local.parquet")
+
+
+def test_a_dense_frame_is_split_the_same_way_on_the_cluster(client, tables_dir, tmp_path):
+    """800 vehicles at one spot (639,200 pairs) exceed one part (DEFAULT_MAX_PAIRS): the workers cut its egos
+    into the same parts as a local run, and the files are byte-identical."""
+    from loganalytics import io
+    from loganalytics.score.chunks import DEFAULT_MAX_PAIRS
+
+    n = 800
+    frame = pl.DataFrame({"log_id": "jam", "agent_id": list(range(1, n + 1)), "frame": 0, "t": 0.0, "x": 0.0,
+                          "y": 0.0, "heading": 0.0, "speed": 10.0, "accel": 0.0, "steer": 0.0, "lane": 1,
+                          "length": 4.5, "width": 1.8})
+    log = io.write_frame(frame, {"source": "dense"}, tmp_path / "jam.parquet")
+    local, dist = tmp_path / "local.parquet", tmp_path / "dist.parquet"
+    notes: list[str] = []
+    meta = score.write_scored([log], local, tables_dir=tables_dir)
+    distributed.score_distributed([log], tables_dir, None, client, out=dist, notify=notes.append)
+    assert meta["pair_states"] == n * (n - 1) > DEFAULT_MAX_PAIRS and score.ScoredFile(local).num_row_groups == 2
+    assert len(notes) == 1 and notes[0].startswith("warning:") and "639,200" in notes[0]
+    assert _sha(dist) == _sha(local)

@@ -1,8 +1,9 @@
 """Degenerate but valid inputs, each with its documented outcome (docs/reliability.md).
 
 - thousands of vehicles in one frame: every in-window pair is scored (checked against a brute
-  force count); a frame is never split, so peak memory follows that frame's in-window pairs, and
-  the chunk planner gives such a frame a chunk of its own;
+  force count); the chunk planner gives such a frame a chunk of its own, and a frame whose
+  x-band pair bound (checked against a brute force) exceeds the part size has its egos scored in
+  parts of bounded size, every pair once (peak memory: tests/test_reliability_memory.py);
 - stopped traffic (speed 0 everywhere): imports and scores; values finite, inside the grid;
 - single-frame vehicles: kept, counted in the import metadata and warned about, scored;
 - states outside every table's grid: value and unsafe null, inside false, rows kept;
@@ -59,6 +60,59 @@ def test_thousands_of_vehicles_in_one_frame(tables):
     two = pl.concat([frame, frame.with_columns(pl.lit(1, pl.Int64).alias("frame"), pl.lit(0.1).alias("t"))])
     plan = score.plan_chunks(score.order_for_chunks(two), chunk_frames=600, max_candidates=1_000_000)
     assert [(c.first_frame, c.last_frame) for c in plan] == [(0, 0), (1, 1)]
+
+
+def test_frame_pair_bounds_are_the_brute_force_dx_band_counts():
+    """The planner's bound per frame: ordered pairs i != j with both x finite and dx_lo <= x_j - x_i <= dx_hi
+    (ties, NaN positions, a window not containing 0), counted here the slow way."""
+    from loganalytics.score.chunks import frame_pair_bounds
+
+    rng = np.random.default_rng(7)
+    frames = []
+    for f, n in enumerate([0, 1, 2, 7, 40, 300]):
+        x = np.round(rng.uniform(0, 120, n), 1)  # rounding makes ties
+        x[rng.random(n) < 0.1] = np.nan
+        frames.append(agents(x, rng.uniform(-8, 8, n), 10.0, frame=f) if n else None)
+    frame = score.order_for_chunks(pl.concat([f for f in frames if f is not None]))
+    for window in (((-20.0, 20.0), (-8.0, 8.0)), ((-5.0, 12.5), (-1.0, 1.0)), ((2.0, 30.0), (-8.0, 8.0))):
+        (lo, hi), _ = window
+        want = []
+        for _, rows in frame.group_by("frame", maintain_order=True):
+            x = rows["x"].to_numpy()
+            d = x[None, :] - x[:, None]
+            ok = (d >= lo) & (d <= hi) & np.isfinite(d)
+            np.fill_diagonal(ok, False)
+            want.append(int(ok.sum()))
+        got = frame_pair_bounds(frame, window)
+        assert got.tolist() == want
+        in_window = [brute_force_pairs(rows.filter(pl.col("x").is_not_nan()), window)
+                     for _, rows in frame.group_by("frame", maintain_order=True)]
+        assert all(g >= w for g, w in zip(got, in_window)) and sum(in_window) > 0  # an upper bound
+    n = frame.group_by("frame", maintain_order=True).agg(pl.len())["len"].to_numpy()
+    assert frame_pair_bounds(frame, None).tolist() == (n * (n - 1)).tolist()
+
+
+def test_a_dense_frame_is_scored_in_bounded_parts_with_every_pair_once(tables):
+    """100 vehicles at one spot (9,900 pairs), parts of at most 500: cut between egos, nothing lost or doubled,
+    the same rows (and per-ego minima) as scoring the frame whole."""
+    from loganalytics.score.chunks import dense_frames, frame_pair_bounds
+    from loganalytics.score.run import score_parts
+
+    frame = score.order_for_chunks(pl.concat([agents(np.full(100, 50.0), np.zeros(100), 10.0),
+                                              agents([0.0, 8.0], [0.0, 0.0], 10.0, frame=1)]))
+    window = score.pair_window(tables)
+    bounds = frame_pair_bounds(frame, window)
+    assert bounds.tolist() == [9900, 2]
+    assert dense_frames(frame, bounds, 500) == {"count": 1, "max_pairs": 500,
+                                                "examples": [{"log_id": "deg", "frame": 0, "pair_bound": 9900}]}
+    plan = score.plan_chunks(frame, window=window, max_pairs=500)  # beyond its first frame a chunk stays < 500
+    assert [(c.first_frame, c.last_frame, c.pair_bound) for c in plan] == [(0, 1, 9902)]
+    parts = [p for c in plan for p in score_parts(score.chunk_rows(frame, c), tables, window, max_pairs=500)]
+    assert len(parts) == 21 and max(p.height for p in parts) <= 500  # 20 parts of 5 egos, and frame 1
+    whole = score.score_chunk(frame, tables, window)
+    assert whole.height == 9900 + 2 and pl.concat(parts).equals(whole)
+    assert all(p["ego_id"].n_unique() * 99 == p.height for p in parts[:-1])  # whole egos only
+    assert pl.concat([score.ego_safety(p) for p in parts]).equals(score.ego_safety(whole))
 
 
 def test_dense_frame_all_pairs_in_window(tables):

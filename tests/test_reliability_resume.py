@@ -36,9 +36,9 @@ def _imports(monkeypatch) -> list[str]:
     calls: list[str] = []
     real = run.prepare_log
 
-    def counting(path, *args):
+    def counting(path, *args, **kwargs):
         calls.append(path.name)
-        return real(path, *args)
+        return real(path, *args, **kwargs)
 
     monkeypatch.setattr(run, "prepare_log", counting)
     return calls

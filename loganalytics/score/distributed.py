@@ -27,11 +27,11 @@ from typing import TYPE_CHECKING, Any
 
 from loganalytics import __version__
 from loganalytics.errors import InputError
-from loganalytics.score.chunks import DEFAULT_CHUNK_FRAMES, Chunk
+from loganalytics.score.chunks import DEFAULT_CHUNK_FRAMES, DEFAULT_MAX_PAIRS, Chunk
 from loganalytics.score.ego import ego_safety
 from loganalytics.score.kernel import pair_window, score_chunk
 from loganalytics.score.prepare import LogIds, PreparedLog, prepare_log
-from loganalytics.score.run import collect_stream, select_tables, write_stream
+from loganalytics.score.run import collect_stream, dense_frames_warning, score_parts, select_tables, write_stream
 from loganalytics.score.writer import EncodedChunk, chunk_key, encode_chunk
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -125,9 +125,10 @@ def _worker_tables(tables_dir: str, concepts: tuple[str, ...], checksums: tuple[
     return tables
 
 
-def _import_task(path: str, fmt: str, chunk_frames: int) -> PreparedLog:
-    """Import one log on a worker (it stays in that worker's memory for the chunk tasks)."""
-    return prepare_log(path, fmt, chunk_frames)
+def _import_task(path: str, source: str, fmt: str, chunk_frames: int, window, max_pairs: int) -> PreparedLog:
+    """Import one log (``path``, absolute; recorded as ``source``, the name the client was given) on a
+    worker (it stays in that worker's memory for the chunk tasks)."""
+    return prepare_log(path, fmt, chunk_frames, window=window, max_pairs=max_pairs, source=source)
 
 
 def _warm_task(tables_dir: str, concepts: tuple[str, ...], checksums: tuple[str, ...]) -> dict[str, Any]:
@@ -150,14 +151,15 @@ def _plan_of(log: PreparedLog) -> tuple[dict[str, Any], list[Chunk]]:
 
 
 def _score_task(log: PreparedLog, chunk: Chunk, tables_dir: str, concepts: tuple[str, ...],
-                checksums: tuple[str, ...], window, per_ego: bool) -> EncodedChunk | int:
-    """Score and encode one chunk on a worker: its row group(s) as parquet bytes, or 0 when it has no pairs."""
+                checksums: tuple[str, ...], window, per_ego: bool) -> list[EncodedChunk]:
+    """Score and encode one chunk on a worker: its non-empty parts (:func:`~loganalytics.score.run.score_parts`),
+    each as one row group's parquet bytes."""
     tables = _worker_tables(tables_dir, concepts, checksums)
-    scored = score_chunk(log.rows(chunk), tables, window, log.adjacency)
-    if scored.height == 0:
-        return 0
-    ego = encode_chunk(ego_safety(scored)) if per_ego else None
-    return EncodedChunk(chunk_key(scored), scored.height, encode_chunk(scored), ego)
+    out = []
+    for scored in score_parts(log.rows(chunk), tables, window, log.adjacency, log.max_pairs):
+        ego = encode_chunk(ego_safety(scored)) if per_ego else None
+        out.append(EncodedChunk(chunk_key(scored), scored.height, encode_chunk(scored), ego))
+    return out
 
 
 # -- client side -------------------------------------------------------------------------------
@@ -186,8 +188,8 @@ def warm_up(client: "Client", tables: Mapping[str, "ValueTable"], tables_dir: st
 def iter_scored_distributed(paths: Sequence[str | os.PathLike], tables: Mapping[str, "ValueTable"], client: "Client", *,
                             tables_dir: str | os.PathLike, format: str = "auto", chunk_frames: int | None = None,
                             window=None, progress=None, in_flight: int | None = None,
-                            logs_ahead: int | None = None,
-                            per_ego: bool = False) -> Iterator[tuple[dict[str, Any], EncodedChunk | None]]:
+                            logs_ahead: int | None = None, per_ego: bool = False, notify=None,
+                            max_pairs: int = DEFAULT_MAX_PAIRS) -> Iterator[tuple[dict[str, Any], EncodedChunk | None]]:
     """:func:`loganalytics.score.run.iter_scored` over a dask cluster: the same ``(record, chunk)`` sequence,
     with each chunk as an :class:`~loganalytics.score.writer.EncodedChunk` (``per_ego``: with its
     :func:`~loganalytics.score.ego.ego_safety` encoded too).
@@ -195,7 +197,8 @@ def iter_scored_distributed(paths: Sequence[str | os.PathLike], tables: Mapping[
     Workers import the logs (``logs_ahead`` at a time, default workers + 1) and keep each
     imported frame in their memory; the client receives only each log's chunk plan, then keeps
     ``in_flight`` chunk tasks running (default 2 per worker + 1) and yields their results strictly
-    in plan order. Memory on the client is bounded by the in-flight chunks' encoded parts.
+    in plan order. Memory on the client is bounded by the in-flight chunks' encoded parts. Paths
+    are read as absolute paths and recorded as given, as a local run records them.
     """
     chunk_frames = DEFAULT_CHUNK_FRAMES if chunk_frames is None else chunk_frames
     window = pair_window(tables) if window is None else window
@@ -205,13 +208,15 @@ def iter_scored_distributed(paths: Sequence[str | os.PathLike], tables: Mapping[
     names = tuple(tables)
     checksums = tuple(t.checksum for t in tables.values())
     directory = str(Path(tables_dir).resolve())
+    given = [str(p) for p in paths]
     paths = [os.path.abspath(p) for p in paths]  # workers may not share the client's working directory
 
     imports: dict[int, Any] = {}
 
     def submit_import(i: int) -> None:
         if i < len(paths) and i not in imports:
-            prepared = client.submit(_import_task, paths[i], format, chunk_frames, pure=False)
+            prepared = client.submit(_import_task, paths[i], given[i], format, chunk_frames, window, max_pairs,
+                                     pure=False)
             imports[i] = (prepared, client.submit(_plan_of, prepared, pure=False))
 
     def tasks():
@@ -221,12 +226,15 @@ def iter_scored_distributed(paths: Sequence[str | os.PathLike], tables: Mapping[
             for j in range(i, i + logs_ahead):
                 submit_import(j)
             if progress:
-                progress("log", {"index": i, "n_logs": len(paths), "path": paths[i]})
+                progress("log", {"index": i, "n_logs": len(paths), "path": given[i]})
             prepared, plan_future = imports.pop(i)
             record, plan = plan_future.result()
-            log_ids.claim(paths[i], record["log_ids"])
+            log_ids.claim(given[i], record["log_ids"])
+            warning = dense_frames_warning(given[i], record.get("dense_frames"))
+            if warning and notify:
+                notify(warning)
             if progress:
-                progress("plan", {"index": i, "n_chunks": len(plan), "path": paths[i]})
+                progress("plan", {"index": i, "n_chunks": len(plan), "path": given[i]})
             for chunk in plan:
                 yield i, record, chunk, client.submit(_score_task, prepared, chunk, directory, names, checksums, window,
                                                       per_ego, pure=False)
@@ -248,14 +256,14 @@ def iter_scored_distributed(paths: Sequence[str | os.PathLike], tables: Mapping[
             if future is None:
                 yield record, None
                 continue
-            encoded = future.result()
+            parts = future.result()
             future.release()
-            n_rows = encoded.n_rows if encoded else 0
+            n_rows = sum(part.n_rows for part in parts)
             record["pair_states"] += n_rows
             if progress:
                 progress("chunk", {"index": i, "chunk": chunk, "pairs": n_rows})
-            if n_rows:
-                yield record, encoded
+            for part in parts:
+                yield record, part
     finally:
         for _, _, _, future in window_q:
             if future is not None:
@@ -269,7 +277,7 @@ def score_distributed(paths: Sequence[str | os.PathLike], tables_dir: str | os.P
                       concepts: Sequence[str] | None = None, client: "Client | None" = None, *,
                       out: str | os.PathLike | None = None, format: str = "auto", chunk_frames: int | None = None,
                       window=None, per_ego: str | os.PathLike | None = None, progress=None,
-                      in_flight: int | None = None):
+                      in_flight: int | None = None, notify=None):
     """Score logs on a dask cluster; the same result as :func:`loganalytics.score.score_logs` / ``write_scored``.
 
     Without ``out``: returns ``(scored frame, metadata)`` like ``score_logs``. With ``out``: writes
@@ -284,7 +292,7 @@ def score_distributed(paths: Sequence[str | os.PathLike], tables_dir: str | os.P
     warm_up(client, tables, directory)
     stream = iter_scored_distributed(paths, tables, client, tables_dir=directory, format=format,
                                      chunk_frames=chunk_frames, window=window, progress=progress, in_flight=in_flight,
-                                     per_ego=per_ego is not None and out is not None)
+                                     per_ego=per_ego is not None and out is not None, notify=notify)
     if out is None:
         return collect_stream(stream, tables, window, directory)
     return write_stream(stream, out, tables, window, directory, per_ego=per_ego)
@@ -293,13 +301,14 @@ def score_distributed(paths: Sequence[str | os.PathLike], tables_dir: str | os.P
 def write_scored(paths: Sequence[str | os.PathLike], out: str | os.PathLike, tables_dir=None,
                  concepts: Sequence[str] | None = None, format: str = "auto", chunk_frames: int | None = None,
                  window=None, per_ego: str | os.PathLike | None = None, progress=None, *,
-                 cluster: "str | Client") -> dict[str, Any]:
+                 cluster: "str | Client", notify=None) -> dict[str, Any]:
     """:func:`loganalytics.score.run.write_scored` on a cluster (an address for :func:`connect`, or a client).
 
     What ``write_scored(..., cluster=ADDRESS)`` (``loganalytics score --cluster``) calls; returns the metadata
     written.
     """
-    kwargs = dict(out=out, format=format, chunk_frames=chunk_frames, window=window, per_ego=per_ego, progress=progress)
+    kwargs = dict(out=out, format=format, chunk_frames=chunk_frames, window=window, per_ego=per_ego, progress=progress,
+                  notify=notify)
     if not isinstance(cluster, str):
         return score_distributed(paths, tables_dir, concepts, cluster, **kwargs)
     with connect(cluster) as client:

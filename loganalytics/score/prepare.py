@@ -19,7 +19,8 @@ import polars as pl
 
 from loganalytics.digest import content_sha256
 from loganalytics.errors import InputError
-from loganalytics.score.chunks import DEFAULT_CHUNK_FRAMES, Chunk, chunk_rows, order_for_chunks, plan_chunks
+from loganalytics.score.chunks import (DEFAULT_CHUNK_FRAMES, DEFAULT_MAX_PAIRS, Chunk, chunk_rows, dense_frames,
+                                       frame_pair_bounds, order_for_chunks, plan_chunks)
 from loganalytics.score.kernel import AGENT_COLUMNS, lane_adjacency
 
 
@@ -30,13 +31,15 @@ class PreparedLog:
     ``agents``: its agent rows in chunk order (:func:`order_for_chunks`), only the columns the
     kernel reads (:data:`~loganalytics.score.kernel.AGENT_COLUMNS`); ``record``: what the scored
     file records about it (:func:`log_record`; ``pair_states`` is counted while scoring);
-    ``plan``: its chunks; ``adjacency``: the lane layout of its site(s), for ``lane_relation``.
+    ``plan``: its chunks; ``adjacency``: the lane layout of its site(s), for ``lane_relation``;
+    ``max_pairs``: the most pair states scored at once (a dense frame's egos are cut into parts).
     """
 
     agents: pl.DataFrame
     record: dict[str, Any]
     plan: list[Chunk]
     adjacency: dict[str, str] | None
+    max_pairs: int = DEFAULT_MAX_PAIRS
 
     def rows(self, chunk: Chunk) -> pl.DataFrame:
         """The agent rows of one chunk of the plan."""
@@ -44,8 +47,11 @@ class PreparedLog:
 
 
 def prepare_log(path: str | os.PathLike, format: str = "auto", chunk_frames: int = DEFAULT_CHUNK_FRAMES,
-                sha256: str | None = None) -> PreparedLog:
-    """Import ``path`` and plan its chunks; ``sha256``: its content hash when already computed.
+                sha256: str | None = None, *, window=None, max_pairs: int = DEFAULT_MAX_PAIRS,
+                source: str | os.PathLike | None = None) -> PreparedLog:
+    """Import ``path`` and plan its chunks for the pair ``window``; ``sha256``: its content hash when
+    already computed; ``source``: the name to record for it (default ``path``: the name as given,
+    which a cluster worker, reading an absolute path, must be told).
 
     Only the sorted copy of the columns the kernel reads stays in memory, not the imported frame.
     """
@@ -53,9 +59,13 @@ def prepare_log(path: str | os.PathLike, format: str = "auto", chunk_frames: int
     imported = import_log_file(path, format)
     frame = imported.frame
     log_ids = sorted(str(x) for x in frame.get_column("log_id").unique().to_list()) if frame.height else []
-    record = log_record(path, imported, format, log_ids, sha256)
     agents = order_for_chunks(frame).select(AGENT_COLUMNS)
-    return PreparedLog(agents, record, plan_chunks(agents, chunk_frames), lane_adjacency(imported.meta))
+    bounds = frame_pair_bounds(agents, window)
+    record = log_record(path if source is None else Path(source), imported, format, log_ids,
+                        sha256 or content_sha256(path))  # the bytes read, whatever name is recorded
+    record["dense_frames"] = dense_frames(agents, bounds, max_pairs)
+    plan = plan_chunks(agents, chunk_frames, window=window, max_pairs=max_pairs, bounds=bounds)
+    return PreparedLog(agents, record, plan, lane_adjacency(imported.meta), max_pairs)
 
 
 def import_log_file(path: Path, fmt: str):
@@ -68,10 +78,15 @@ def import_log_file(path: Path, fmt: str):
 
 
 def log_record(path: Path, imported, format: str, log_ids: Sequence[str], sha256: str | None = None) -> dict[str, Any]:
-    """What the scored file records about one input file (``pair_states`` is filled in while scoring)."""
-    meta = dict(imported.meta or {})
+    """What the scored file records about one input file (``pair_states`` is filled in while scoring).
+
+    ``path`` is recorded as given (here and as the importer's ``source``), never resolved: the
+    record, and so the scored file, then does not depend on the directory it was made in or on
+    where a cluster worker found the file.
+    """
+    meta = {**(imported.meta or {}), "source": str(path)}
     return {
-        "source": str(Path(path).resolve()),
+        "source": str(path),
         "format": meta.get("format", meta.get("detected_format", format)),
         "sha256": sha256 or content_sha256(path),
         "log_ids": list(log_ids),

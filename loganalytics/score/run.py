@@ -18,13 +18,14 @@ from typing import TYPE_CHECKING, Any
 
 import polars as pl
 
-from loganalytics.atomic import atomic_path
-from loganalytics.errors import InputError
-from loganalytics.score.chunks import DEFAULT_CHUNK_FRAMES, chunk_rows, order_for_chunks, plan_chunks
+from loganalytics import pairs as pairs_mod
+from loganalytics.atomic import atomic_path, check_outputs
+from loganalytics.digest import content_sha256
+from loganalytics.errors import InputError, printable
+from loganalytics.score.chunks import DEFAULT_CHUNK_FRAMES, DEFAULT_MAX_PAIRS, chunk_rows, order_for_chunks, plan_chunks
 from loganalytics.score.columns import KEY_COLUMNS, SCORED_FORMAT, SCORED_FORMAT_VERSION, suffix
 from loganalytics.score.ego import ego_safety
-from loganalytics.score.kernel import empty_scored, pair_window, score_chunk
-from loganalytics.digest import content_sha256
+from loganalytics.score.kernel import as_table_set, empty_scored, pair_window, score_block, score_chunk
 from loganalytics.score.prepare import LogIds, prepare_log
 from loganalytics.score.resume import PreviousScores
 from loganalytics.score.writer import ChunkWriter, EncodedChunk, encode_chunk, encoder_pool
@@ -37,14 +38,39 @@ if TYPE_CHECKING:  # pragma: no cover
 Progress = Callable[[str, Mapping[str, Any]], None]
 
 
+def score_parts(rows: pl.DataFrame, tables: Mapping[str, "ValueTable"], window,
+                adjacency: Mapping[str, str] | None = None, max_pairs: int = DEFAULT_MAX_PAIRS) -> Iterator[pl.DataFrame]:
+    """The scored rows of a chunk's agent rows (whole frames), in key order, in parts of at most
+    ``max_pairs`` pair states: :func:`~loganalytics.score.kernel.score_chunk` cut between egos
+    (an ego's contenders stay in one part), so a frame of thousands of vehicles at one spot is
+    scored in bounded memory. Empty parts are not yielded; concatenated, the parts are ``score_chunk``'s rows.
+    """
+    tables = as_table_set(tables)
+    for block in pairs_mod.pair_blocks(rows, window=window, adjacency=adjacency, chunk_pairs=max_pairs):
+        yield score_block(block, tables)
+
+
+def dense_frames_warning(path: str | os.PathLike, dense: Mapping[str, Any]) -> str | None:
+    """The ``warning:`` line for a log whose record names dense frames (see :func:`~loganalytics.score.chunks.dense_frames`),
+    or None when it has none."""
+    if not dense or not dense.get("count"):
+        return None
+    top = dense["examples"][0]
+    return (f"warning: {printable(path)}: {dense['count']:,} frame(s) may hold more than {dense['max_pairs']:,} pair "
+            f"states each (the densest, log {printable(top['log_id'])!r} frame {top['frame']}: up to "
+            f"{top['pair_bound']:,}); their egos are scored in parts of at most {dense['max_pairs']:,}, so memory "
+            "stays bounded (recorded as dense_frames)")
+
+
 def score_frame(frame: pl.DataFrame, tables: Mapping[str, "ValueTable"], window=None,
                 chunk_frames: int = DEFAULT_CHUNK_FRAMES, adjacency: Mapping[str, str] | None = None) -> pl.DataFrame:
     """Score a whole agent-state frame in memory (all its logs); see the module docstring for columns."""
     if window is None:
         window = pair_window(tables)
     ordered = order_for_chunks(frame)
-    parts = [score_chunk(chunk_rows(ordered, c), tables, window, adjacency) for c in plan_chunks(ordered, chunk_frames)]
-    if not parts:  # no agent rows: the schema of an empty pair frame
+    parts = [part for c in plan_chunks(ordered, chunk_frames, window=window)
+             for part in score_parts(chunk_rows(ordered, c), tables, window, adjacency)]
+    if not parts:  # no agent rows or no pairs: the schema of an empty pair frame
         return score_chunk(frame.head(0), tables, window, adjacency)
     return pl.concat(parts, how="vertical")
 
@@ -82,14 +108,16 @@ def table_record(table: "ValueTable") -> dict[str, Any]:
 
 def iter_scored(paths: Sequence[str | os.PathLike], tables: Mapping[str, "ValueTable"], *, format: str = "auto",
                 chunk_frames: int = DEFAULT_CHUNK_FRAMES, window=None, progress: Progress | None = None,
-                previous: PreviousScores | None = None) -> Iterator[tuple[dict[str, Any], pl.DataFrame | None]]:
+                previous: PreviousScores | None = None, notify: Callable[[str], None] | None = None,
+                max_pairs: int = DEFAULT_MAX_PAIRS) -> Iterator[tuple[dict[str, Any], pl.DataFrame | None]]:
     """Import, chunk and score each log in turn.
 
-    Yields ``(log_record, scored_chunk)`` for every non-empty chunk and, once a log is done,
-    ``(log_record, None)`` with the record complete (source, detected format, sha256, log ids,
-    row and pair counts, the importer's metadata). With ``previous``, a file whose content hash
-    was already scored there (same tables, tool version, concepts and window) is not imported:
-    its stored chunks are yielded instead.
+    Yields ``(log_record, scored_part)`` for every non-empty part of a chunk (:func:`score_parts`:
+    at most ``max_pairs`` pair states) and, once a log is done, ``(log_record, None)`` with the
+    record complete (source, detected format, sha256, log ids, row and pair counts, dense frames,
+    the importer's metadata). With ``previous``, a file whose content hash was already scored
+    there (same tables, tool version, concepts and window) is not imported: its stored chunks are
+    yielded instead. ``notify`` gets the ``warning:`` line of a log with dense frames.
     """
     if window is None:
         window = pair_window(tables)
@@ -104,8 +132,8 @@ def iter_scored(paths: Sequence[str | os.PathLike], tables: Mapping[str, "ValueT
                 raise InputError(path, "no such file")
             sha = content_sha256(path)
             stored = previous.record(sha)
-            if stored is not None:
-                record = {**stored, "source": str(path.resolve())}
+            if stored is not None:  # named as given now, as a fresh run would
+                record = {**stored, "source": str(path), "import": {**stored.get("import", {}), "source": str(path)}}
                 log_ids.claim(path, record["log_ids"])
                 if progress:
                     progress("reuse", {"index": index, "path": str(path), "pairs": record["pair_states"]})
@@ -113,18 +141,22 @@ def iter_scored(paths: Sequence[str | os.PathLike], tables: Mapping[str, "ValueT
                     yield record, chunk
                 yield record, None
                 continue
-        log = prepare_log(path, format, chunk_frames, sha)
+        log = prepare_log(path, format, chunk_frames, sha, window=window, max_pairs=max_pairs)
         record = log.record
         log_ids.claim(path, record["log_ids"])
+        warning = dense_frames_warning(path, record["dense_frames"])
+        if warning and notify:
+            notify(warning)
         if progress:
             progress("plan", {"index": index, "n_chunks": len(log.plan), "path": str(path)})
         for chunk in log.plan:
-            scored = score_chunk(log.rows(chunk), tables, window, log.adjacency)
-            record["pair_states"] += scored.height
-            if progress:
-                progress("chunk", {"index": index, "chunk": chunk, "pairs": scored.height})
-            if scored.height:
+            n_pairs = 0
+            for scored in score_parts(log.rows(chunk), tables, window, log.adjacency, log.max_pairs):
+                n_pairs += scored.height
+                record["pair_states"] += scored.height
                 yield record, scored
+            if progress:
+                progress("chunk", {"index": index, "chunk": chunk, "pairs": n_pairs})
         yield record, None
 
 
@@ -141,7 +173,7 @@ def scored_metadata(tables: Mapping[str, "ValueTable"], logs: list[dict[str, Any
         "tool_version": __version__,
         "concepts": list(tables),
         "columns": {c: suffix(c) for c in tables},
-        "tables_dir": None if tables_dir is None else str(Path(tables_dir).resolve()),
+        "tables_dir": None if tables_dir is None else str(tables_dir),  # as given, like the logs' sources
         "tables": {c: table_record(t) for c, t in tables.items()},
         "window": {"dx": [dx_lo, dx_hi], "dy": [dy_lo, dy_hi]},
         "logs": logs,
@@ -195,29 +227,21 @@ def write_scored(paths: Sequence[str | os.PathLike], out: str | os.PathLike, tab
     :func:`loganalytics.score.distributed.connect`, or a client); the same file results.
     """
     out = Path(out)
-    check_outputs([out] + ([Path(per_ego)] if per_ego is not None else []))
+    check_outputs([out, per_ego], [*paths, tables_dir], suffix=".parquet")
     if cluster is not None:
         if resume:
             raise InputError(None, "--resume is not available with --cluster yet; score locally to resume")
         from loganalytics.score import distributed
 
         return distributed.write_scored(paths, out, tables_dir, concepts, format=format, chunk_frames=chunk_frames,
-                                        window=window, per_ego=per_ego, progress=progress, cluster=cluster)
+                                        window=window, per_ego=per_ego, progress=progress, cluster=cluster,
+                                        notify=notify)
     directory, tables = select_tables(tables_dir, concepts)
     window = pair_window(tables) if window is None else window
     previous = PreviousScores.open(out, tables, window, notify) if resume and out.exists() else None
     stream = iter_scored(paths, tables, format=format, chunk_frames=chunk_frames, window=window,
-                         progress=progress, previous=previous)
+                         progress=progress, previous=previous, notify=notify)
     return write_stream(stream, out, tables, window, directory, per_ego=per_ego)
-
-
-def check_outputs(outputs: Sequence[Path]) -> None:
-    """Refuse output paths that are not ``.parquet`` files (before any work is done)."""
-    for target in outputs:
-        if target.suffix != ".parquet":
-            raise InputError(target, "the output must be a .parquet file")
-        if target.is_dir():
-            raise InputError(target, "is a directory; give a .parquet file name")
 
 
 def write_stream(stream, out: str | os.PathLike, tables, window, directory, *,
