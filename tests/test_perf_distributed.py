@@ -130,8 +130,9 @@ def test_cli_score_on_a_running_scheduler_matches_local_cli(client, tables_dir, 
     assert main([*base, "--cluster", client.scheduler.address, "--out", str(tmp_path / "cluster.parquet")]) == 0
     assert _sha(tmp_path / "cluster.parquet") == _sha(tmp_path / "local.parquet")
     assert main([*base, "--cluster", "nonsense", "--out", str(tmp_path / "x.parquet")]) == 2
-    err = [ln for ln in capsys.readouterr().err.splitlines() if ln.strip()]
-    assert err[-1].startswith("error: --cluster 'nonsense'") and not (tmp_path / "x.parquet").exists()
+    err = capsys.readouterr().err.splitlines()
+    assert err == [err[-1]] and err[-1].startswith("error: --cluster 'nonsense'")
+    assert not (tmp_path / "x.parquet").exists()
 
 
 def test_cluster_uses_the_logs_site_lane_layout_like_a_local_run(client, tables_dir, tmp_path):
@@ -198,3 +199,79 @@ def test_a_dense_frame_is_split_the_same_way_on_the_cluster(client, tables_dir, 
     assert meta["pair_states"] == n * (n - 1) > DEFAULT_MAX_PAIRS and score.ScoredFile(local).num_row_groups == 2
     assert len(notes) == 1 and notes[0].startswith("warning:") and "639,200" in notes[0]
     assert _sha(dist) == _sha(local)
+
+
+class _Listener:
+    """A plain TCP listener on loopback that accepts connections and then says nothing, or sends ``reply``."""
+
+    def __init__(self, reply: bytes | None = None):
+        import socket
+        import threading
+
+        self.sock = socket.create_server(("127.0.0.1", 0))
+        self.address = f"tcp://127.0.0.1:{self.sock.getsockname()[1]}"
+        self._reply, self._conns = reply, []
+        threading.Thread(target=self._serve, daemon=True).start()
+
+    def _serve(self):
+        while True:
+            try:
+                conn, _ = self.sock.accept()
+            except OSError:
+                return
+            self._conns.append(conn)
+            if self._reply is not None:
+                conn.sendall(self._reply)
+
+    def close(self):
+        for conn in self._conns:
+            conn.close()
+        self.sock.close()
+
+
+GARBAGE = b"HTTP/1.1 400 Bad Request\r\nContent-Length: 0\r\n\r\n" + bytes(range(256))
+
+
+@pytest.mark.parametrize("reply, message", [(None, "nothing answered as a dask scheduler"),
+                                            (GARBAGE, "not a dask scheduler"),
+                                            (b"\x08" + b"\0" * 7 + b"\xff" * 8, "nothing answered|not a dask")])
+def test_a_listener_that_is_not_dask_is_refused_in_bounded_time(reply, message):
+    """Regression (issue 14): `Client()` waited for the handshake with no deadline (a silent listener hung it
+    for minutes) and read garbage as a frame length (MemoryError, "out of memory")."""
+    import time
+
+    listener = _Listener(reply)
+    try:
+        start = time.monotonic()
+        with pytest.raises(InputError, match=message):
+            with distributed.connect(listener.address, timeout_s=2):
+                pass
+        assert time.monotonic() - start < 6
+    finally:
+        listener.close()
+
+
+def test_a_worker_address_is_not_a_scheduler(client):
+    worker = next(iter(client.scheduler_info(n_workers=-1)["workers"]))
+    with pytest.raises(InputError, match="not a dask scheduler .it says it is Worker"):
+        distributed.probe_scheduler(worker, timeout_s=5)
+
+
+@pytest.mark.parametrize("reply", [None, GARBAGE])
+def test_cli_cluster_at_a_non_dask_listener_fails_within_30_s_with_one_line(reply, tmp_path):
+    """Through the console script, with the default timeout: status 2, one line, in under 30 s."""
+    import subprocess
+    import sys
+    import time
+
+    listener = _Listener(reply)
+    try:
+        start = time.monotonic()
+        done = subprocess.run([sys.executable, "-m", "loganalytics", "score", str(TIDY), "--cluster", listener.address,
+                               "--out", str(tmp_path / "o.parquet")], capture_output=True, text=True, timeout=120)
+        took = time.monotonic() - start
+    finally:
+        listener.close()
+    assert done.returncode == 2 and done.stderr.count("\n") == 1 and done.stderr.startswith("error: --cluster tcp://")
+    assert took < 30, took
+    assert not (tmp_path / "o.parquet").exists() and list(tmp_path.iterdir()) == []

@@ -105,3 +105,133 @@ def test_check_outputs_refuses_an_output_that_is_or_holds_an_input(tmp_path):
     with pytest.raises(InputError, match="given twice"):
         check_outputs([tmp_path / "p.parquet", tmp_path / "q" / ".." / "p.parquet"])
     check_outputs([tmp_path / "scored.parquet", None, tmp_path / "report"], [log, None])  # distinct: fine
+
+
+# -- exactly one line (issue 14) ---------------------------------------------------------------
+def _raw(capfd, argv) -> tuple[int, str, str]:
+    """``main(argv)``: status, stdout and stderr exactly as written (file-descriptor level, nothing stripped)."""
+    capfd.readouterr()
+    code = main([str(a) for a in argv])
+    out, err = capfd.readouterr()
+    return code, out, err
+
+
+@pytest.mark.parametrize("argv", [
+    ["score", "/nonexistent.csv", "--out", "x.parquet"],  # the progress bar is on by default
+    ["report", "/nonexistent.parquet", "--out", "rep"],
+    ["timeline", "/nonexistent.parquet", "--save", "t.rrd"],
+    ["import", "/nonexistent.csv", "--out", "x.parquet"],
+])
+def test_a_failing_command_writes_exactly_its_error_line(capfd, tmp_path, monkeypatch, argv):
+    """Regression: `score` wrote a blank line before its error (rich's Progress.stop prints one on a console
+    that is not a terminal). stderr is now exactly one line, byte for byte."""
+    monkeypatch.chdir(tmp_path)
+    code, out, err = _raw(capfd, argv)
+    assert code == 2 and out == "" and err.startswith("error: /nonexistent.") and err.count("\n") == 1, repr(err)
+    assert list(tmp_path.iterdir()) == []
+
+
+# -- outputs against inputs (issue 14) ---------------------------------------------------------
+@pytest.fixture(scope="module")
+def frame_log(tmp_path_factory):
+    from _score_fixtures import agent_frame, frame_file, tables_dir
+
+    root = tmp_path_factory.mktemp("outputs")
+    return frame_file(root / "log.parquet", agent_frame(seed=3)), tables_dir(root / "tables")
+
+
+def _unchanged(path: Path, before: bytes) -> bool:
+    return path.read_bytes() == before
+
+
+@pytest.mark.parametrize("case", ["out is the log", "per-ego is the log", "per-ego is out", "out is the tables dir"])
+def test_score_refuses_outputs_that_are_inputs_or_each_other(capfd, tmp_path, frame_log, case):
+    """Regression: `score X --out X` replaced the input with its scores; `--per-ego P --out P` lost one output."""
+    import shutil
+
+    log = Path(shutil.copy(frame_log[0], tmp_path / "log.parquet"))
+    tables = frame_log[1]
+    before = log.read_bytes()
+    out, per_ego = {"out is the log": (log, None), "per-ego is the log": (tmp_path / "s.parquet", log),
+                    "per-ego is out": (tmp_path / "s.parquet", tmp_path / "s.parquet"),
+                    "out is the tables dir": (tables, None)}[case]
+    argv = ["score", log, "--tables", tables, "--out", out] + (["--per-ego", per_ego] if per_ego else [])
+    code, _, err = _raw(capfd, argv)
+    assert code == 2 and err.count("\n") == 1 and err.startswith("error: "), err
+    assert ("overwrite the input" in err or "given twice" in err or "must be a .parquet" in err), err
+    assert _unchanged(log, before) and sorted(p.name for p in tmp_path.iterdir()) == ["log.parquet"]
+
+
+def test_report_import_timeline_and_confusion_refuse_their_input_as_output(capfd, tmp_path, frame_log):
+    from loganalytics import score
+
+    log, tables = frame_log
+    scored = tmp_path / "scored.parquet"
+    score.write_scored([log], scored, tables_dir=tables)
+    frame = tmp_path / "frame.parquet"
+    frame.write_bytes(log.read_bytes())
+    tidy = tmp_path / "tidy.csv"
+    tidy.write_bytes(TIDY.read_bytes())
+    (tmp_path / "tidy.parquet").symlink_to(tidy)  # a link with the right suffix to an input
+    (tmp_path / "scored.rrd").symlink_to(scored)
+    snapshot = {p: p.read_bytes() for p in (scored, frame, tidy)}
+    for argv in (["report", scored, "--out", tmp_path],  # the report directory would hold (and replace) the input
+                 ["report", scored, "--tables", tables, "--out", tables],
+                 ["import", frame, "--out", frame],
+                 ["import", tidy, "--out", tmp_path / "tidy.parquet"],
+                 ["timeline", scored, "--save", tmp_path / "scored.rrd"],
+                 ["timeline", scored, "--log", frame, "--save", tmp_path / "scored.rrd"],
+                 ["confusion", "--tables", tables, "--out", tables / "wc-hj.npz"]):
+        code, _, err = _raw(capfd, argv)
+        assert code == 2 and err.count("\n") == 1 and err.startswith("error: "), (argv, err)
+        assert "overwrite the input" in err, (argv, err)
+    assert all(p.read_bytes() == data for p, data in snapshot.items())
+    assert (tables / "wc-hj.npz").stat().st_size > 0
+
+
+# -- a file name holding a newline never adds a line (issue 14) --------------------------------
+def _commands(root: Path, name) -> list[list]:
+    """Every command that prints a path, with inputs and outputs named by ``name(stem, suffix)``, in run order."""
+    import shutil
+
+    from fuzz import corpus
+
+    root.mkdir()
+    tables = corpus.tables_dir(root / name("tables", ""))
+    tidy = Path(shutil.copy(TIDY, root / name("in", ".csv")))
+    table = Path(shutil.copy(tables / "brake.npz", root / name("table", ".npz")))
+    spec = root / name("spec", ".json")
+    spec.write_text(__import__("json").dumps(__import__("loganalytics.spec", fromlist=["x"]).ConceptSpec().to_dict()))
+    tw = Path(shutil.copy(Path(__file__).parents[1] / "examples/data/traffic_weaving/hitl_samples.csv",
+                          root / name("tw", ".csv")))
+    frame, scored = root / name("frame", ".parquet"), root / name("scored", ".parquet")
+    return [
+        ["import", tidy, "--out", frame],
+        ["score", frame, "--tables", tables, "--out", scored, "--per-ego", root / name("ego", ".parquet")],
+        ["report", scored, "--out", root / name("report", "")],
+        ["timeline", scored, "--log", frame, "--save", root / name("timeline", ".rrd")],
+        ["tables", "info", table],
+        ["confusion", "--tables", tables, "--out", root / name("confusion", ".csv")],
+        ["spec", spec],
+        ["tables", "build", "--concept", "brake", "--method", "closed-form", "--grid", "5,5,3,3,3,3", "--out",
+         root / name("built", ""), "--no-progress"],
+        ["learn", "hocbf", tw, "--family", "linear", "--steps", "5", "--out", root / name("params", ".json"),
+         "--no-progress"],
+        ["predict", tw, "--samples", "2", "--out", root / name("pred", ".parquet")],
+    ]
+
+
+def test_a_file_name_with_a_newline_adds_no_line_to_any_command(capfd, tmp_path):
+    """Each command is run twice, with plain names and with names holding a newline (and a forged
+    ``error:`` after it): stdout and stderr must have the same number of lines, and no line may start
+    with the forged text. Regression: `import` printed "PATH: N rows" with the newline raw."""
+    plain = _commands(tmp_path / "plain", lambda stem, suffix: f"{stem}{suffix}")
+    odd = _commands(tmp_path / "odd", lambda stem, suffix: f"{stem}\nerror: forged {stem}{suffix}")
+    for a, b in zip(plain, odd):
+        runs = [_raw(capfd, argv) for argv in (a, b)]
+        assert [r[0] for r in runs] == [0, 0], (a[0], runs)
+        (_, out_a, err_a), (_, out_b, err_b) = runs
+        assert (out_b.count("\n"), err_b.count("\n")) == (out_a.count("\n"), err_a.count("\n")), (a[:2], out_b, err_b)
+        lines = (out_b + err_b).splitlines()
+        assert not any(line.lstrip().startswith("error: forged") for line in lines), (a[:2], lines)
+        assert "\\n" in out_b + err_b or a[0] == "spec", (a[:2], out_b, err_b)  # the name is shown, escaped

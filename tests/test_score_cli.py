@@ -19,8 +19,8 @@ def setup(tmp_path_factory):
 
 
 def _err_lines(capsys):
-    err = capsys.readouterr().err
-    return [line for line in err.splitlines() if line.strip()]
+    """stderr's lines, blank ones included (a blank line before the error used to be filtered out here)."""
+    return capsys.readouterr().err.splitlines()
 
 
 def test_score_report_timeline_end_to_end(setup, tmp_path, capsys):

@@ -24,8 +24,10 @@ def bench_command(
     from rich.console import Console
 
     from loganalytics import bench
-    from loganalytics.atomic import atomic_write_text
+    from loganalytics.atomic import atomic_write_text, check_outputs
+    from loganalytics.errors import printable
 
+    check_outputs([out], [bench_dir])
     names = bench.select(only)
     console = Console(stderr=True)
     status = {"spinner": None}
@@ -49,7 +51,7 @@ def bench_command(
     stdout.print(render(report["benchmarks"]))
     if out is not None:
         atomic_write_text(out, json.dumps(report, indent=2, sort_keys=True) + "\n")
-        console.print(f"wrote {out}", markup=False)
+        console.print(f"wrote {printable(out)}", markup=False, highlight=False)
     bad = [r["name"] for r in report["benchmarks"] if r["status"] != "ok"]
     if bad:
         console.print(f"[red]not measured:[/red] {', '.join(bad)}")

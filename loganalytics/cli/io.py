@@ -19,11 +19,13 @@ def register(app: typer.Typer) -> None:
     ) -> None:
         """Import a driving log into the normalized agent-state frame (SI units, road frame)."""
         from loganalytics import io
-        from loganalytics.errors import InputError
+        from loganalytics.atomic import check_outputs
+        from loganalytics.errors import InputError, printable
         from loganalytics.io.kinematics import Smoothing
 
         if out.suffix.lower() not in (".parquet", ".mcap"):
             raise InputError(out, "output must end in .parquet or .mcap")
+        check_outputs([out], [path])
         if format != "auto" and format not in io.FORMATS:
             raise InputError(path, f"unknown --format {format!r} (known: auto, {', '.join(io.FORMATS)})")
         options = {}
@@ -45,10 +47,10 @@ def register(app: typer.Typer) -> None:
         # stdout: what was read and written; stderr: one line per kind of recoverable problem
         # (and, on failure, only the one error line)
         for line in log.warnings:
-            typer.echo(f"warning: {line}", err=True)
+            typer.echo(f"warning: {printable(line)}", err=True)
         if not quiet:
             m = log.meta
             how = "detected" if format == "auto" else "given"
-            typer.echo(f"{path}: format {detected} ({how}; {io.FORMATS[detected].description})")
-            typer.echo(f"{out}: {m['rows']} rows, {m['agents']} agents, {m['n_logs']} log(s), {m['frames']} frames, "
-                       f"{sum(m.get('warnings', {}).values())} warning(s)")
+            typer.echo(printable(f"{path}: format {detected} ({how}; {io.FORMATS[detected].description})"))
+            typer.echo(printable(f"{out}: {m['rows']} rows, {m['agents']} agents, {m['n_logs']} log(s), "
+                                 f"{m['frames']} frames, {sum(m.get('warnings', {}).values())} warning(s)"))

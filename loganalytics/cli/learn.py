@@ -65,11 +65,14 @@ def hocbf_command(
     --contender. The barrier is the spec's collision ellipse. See docs/learn.md.
     """
     from loganalytics import hocbf
+    from loganalytics.atomic import check_outputs
     from loganalytics.cli import fail
+    from loganalytics.errors import printable
     from loganalytics.learn import demos as demo_mod
     from loganalytics.learn.from_logs import hocbf_from_logs
     from loganalytics.spec import load_spec
 
+    check_outputs([out], [*demos, predictions, spec_path])
     if family not in hocbf.FAMILIES:
         raise fail(f"--family {family!r}: choose one of {', '.join(sorted(hocbf.FAMILIES))}")
     if contender not in demo_mod.CONTENDER_MODES:
@@ -88,10 +91,10 @@ def hocbf_command(
                               spec=None if spec_path is None else load_spec(spec_path), format=fmt,
                               progress=progress)
     p, m = learned.result.params, learned.metrics
-    typer.echo(f"{family}: alpha1 {p['alpha1']} alpha2 {p['alpha2']} after {learned.result.steps} steps "
-               f"({learned.result.provenance['status']}), loss {learned.result.final_loss:.5g}; {m['n']} samples, "
-               f"constraint satisfied {m['frac_constraint_satisfied']:.3f}, psi1 >= 0 {m['frac_psi_nonneg']:.3f}; "
-               f"wrote {out}")
+    typer.echo(printable(f"{family}: alpha1 {p['alpha1']} alpha2 {p['alpha2']} after {learned.result.steps} steps "
+                         f"({learned.result.provenance['status']}), loss {learned.result.final_loss:.5g}; {m['n']} "
+                         f"samples, constraint satisfied {m['frac_constraint_satisfied']:.3f}, psi1 >= 0 "
+                         f"{m['frac_psi_nonneg']:.3f}; wrote {out}"))
 
 
 def register(app: typer.Typer) -> None:

@@ -30,14 +30,18 @@ def cvae_command(
     Each trial is used twice (each car as the contender). Prints and records the held-out
     coverage of the true control by D_pred = mean +- 3 std and the interval width.
     """
+    from loganalytics.atomic import check_outputs
+    from loganalytics.errors import printable
     from loganalytics.learn import highway
 
+    check_outputs([out], demos)
     summary = highway.train_cvae_model(demos, out, steps=steps, lr=lr, batch_size=batch_size, kl_warmup=kl_warmup,
                                        test_fraction=test_fraction, seed=seed, samples=samples,
                                        progress=progress and not quiet)
     t, h = summary["training"], summary["held_out"]
-    typer.echo(f"trained on {t['windows']} windows of {len(summary['split']['train'])} trials (each car as "
-               f"contender); -ELBO {t['loss_first_last'][0]:.3f} -> {t['loss_first_last'][1]:.3f}; wrote {out}")
+    typer.echo(printable(f"trained on {t['windows']} windows of {len(summary['split']['train'])} trials (each car as "
+                         f"contender); -ELBO {t['loss_first_last'][0]:.3f} -> {t['loss_first_last'][1]:.3f}; "
+                         f"wrote {out}"))
     if h:
         typer.echo(f"held-out ({len(summary['split']['test'])} trials, {h['n']} windows): coverage steer "
                    f"{h['coverage_steer']:.3f}, accel {h['coverage_accel']:.3f}, both {h['coverage_both']:.3f}; "
@@ -78,8 +82,11 @@ def sweep_command(
     """
     from rich.console import Console
 
+    from loganalytics.atomic import check_outputs
+    from loganalytics.errors import printable
     from loganalytics.learn import highway, sweep
 
+    check_outputs([out], [*demos, model])
     if mode not in highway.MODES:
         raise typer.BadParameter(f"--mode must be one of {', '.join(highway.MODES)}")
     grid = sweep.table1_grid(floats(b2, "--b2"), floats(b3, "--b3"), floats(b5, "--b5"),
@@ -89,15 +96,17 @@ def sweep_command(
     console = Console(stderr=False)
     run = sweep.learn_sweep(demos, out, grid, model=model, mode=mode, steps=steps, min_sat=min_sat,
                             region_samples=region_samples, seed=seed, compare=compare, progress=progress and not quiet,
-                            command=command, notify=lambda line: console.print(line, markup=False))
+                            command=command, notify=lambda line: console.print(printable(line), markup=False,
+                                                                               highlight=False))
     console.print(_results_table(run.result.table, mode, min_sat))
     if run.comparison is not None:
         console.print(run.comparison)
     win = run.winner
     flag = "" if run.result.eligible_found else f" (no candidate reached sat >= {min_sat}: largest J overall)"
-    typer.echo(f"selected {win['candidate']} ({win['family']}, b2={win['b2']:g}, b3={win['b3']:g}, "
-               f"b5={win['b5']:g}): held-out sat {win['test_sat']:.3f}, median slack {win['test_median_slack']:.3g}, "
-               f"admitted {win['admitted']:.3f}, J {win['J']:.3f}{flag}; wrote {out}")
+    typer.echo(printable(f"selected {win['candidate']} ({win['family']}, b2={win['b2']:g}, b3={win['b3']:g}, "
+                         f"b5={win['b5']:g}): held-out sat {win['test_sat']:.3f}, median slack "
+                         f"{win['test_median_slack']:.3g}, admitted {win['admitted']:.3f}, J {win['J']:.3f}{flag}; "
+                         f"wrote {out}"))
 
 
 def _results_table(table, mode: str, min_sat: float):

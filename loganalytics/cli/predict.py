@@ -23,13 +23,16 @@ def predict_command(
     without a full history (the first 10 of each agent) are omitted; the count is printed and
     stored in the parquet metadata.
     """
+    from loganalytics.atomic import check_outputs
+    from loganalytics.errors import printable
     from loganalytics.learn import highway
 
+    check_outputs([out], [log, model])
     meta = highway.predict_file(log, out, model=model, samples=samples, seed=seed)
     counts = meta["counts"]
-    typer.echo(f"{counts['predicted']} predictions for {meta['n_logs']} logs -> {out}; omitted "
-               f"{counts['no_history']} agent-frames without a {meta['history']}-frame history"
-               + (f" and {counts['null_feature']} with a null feature" if counts["null_feature"] else ""))
+    typer.echo(printable(f"{counts['predicted']} predictions for {meta['n_logs']} logs -> {out}; omitted "
+                         f"{counts['no_history']} agent-frames without a {meta['history']}-frame history"
+                         + (f" and {counts['null_feature']} with a null feature" if counts["null_feature"] else "")))
 
 
 def register(app: typer.Typer) -> None:

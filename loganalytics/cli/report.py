@@ -20,16 +20,23 @@ def report_command(
                                                   "Chromium; skipped with a message otherwise)."),
 ) -> None:
     """Write percentiles.csv/.md (paper Table III form), confusion.csv, log_confusion.csv and dashboard.html."""
+    import contextlib
+
     from rich.console import Console
 
     import loganalytics
+    from loganalytics.atomic import check_outputs
+    from loganalytics.errors import printable
 
+    check_outputs([out], [scored, tables, dashboard])
     console = Console(stderr=True)
-    with console.status("building the report"):
+    spinner = console.status("building the report") if console.is_terminal else contextlib.nullcontext()
+    with spinner:
         files = loganalytics.report(scored, out, tables, dashboard=dashboard, png=png, reference=reference,
-                                    notify=lambda msg: typer.echo(msg, err=True))
-    typer.echo(f"report -> {out}/: " + ", ".join(str(p.relative_to(out)) for p in files))
-    typer.echo((out / "percentiles.md").read_text(encoding="utf-8").rstrip())
+                                    notify=lambda msg: typer.echo(printable(msg), err=True))
+    typer.echo(printable(f"report -> {out}/: " + ", ".join(str(p.relative_to(out)) for p in files)))
+    for line in (out / "percentiles.md").read_text(encoding="utf-8").rstrip().splitlines():
+        typer.echo(printable(line))
 
 
 def register(app: typer.Typer) -> None:

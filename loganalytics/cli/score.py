@@ -7,6 +7,8 @@ from pathlib import Path
 
 import typer
 
+from loganalytics.errors import printable
+
 
 def _concept_list(text: str | None) -> list[str] | None:
     if text is None:
@@ -16,25 +18,32 @@ def _concept_list(text: str | None) -> list[str] | None:
 
 
 def _progress_reporter(console):
-    """A rich progress bar over logs and their chunks, as a :data:`loganalytics.score.Progress` callback."""
+    """A rich progress bar over logs and their chunks, as a :data:`loganalytics.score.Progress` callback.
+
+    Shown only on a terminal: on a pipe or file rich prints a blank line when the bar stops
+    (``Progress.stop`` on a non-interactive console), which came before the one ``error:`` line.
+    File names are shown escaped (:func:`~loganalytics.errors.printable`) and never read as markup.
+    """
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
-    bar = Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(),
+    bar = Progress(TextColumn("{task.description}", markup=False), BarColumn(), MofNCompleteColumn(),
                    TextColumn("{task.fields[pairs]:,} pair states"), TimeElapsedColumn(),
-                   console=console, transient=True)
+                   console=console, transient=True, disable=not console.is_terminal)
     state = {"task": None}
+
+    def name(info) -> str:
+        return printable(Path(info["path"]).name)
 
     def report(event: str, info) -> None:
         if event == "log":
-            name = Path(info["path"]).name
-            state["task"] = bar.add_task(f"log {info['index'] + 1}/{info['n_logs']} {name}: importing",
+            state["task"] = bar.add_task(f"log {info['index'] + 1}/{info['n_logs']} {name(info)}: importing",
                                          total=None, pairs=0)
         elif event == "plan":
             bar.update(state["task"], total=max(1, info["n_chunks"]),
-                       description=f"log {info['index'] + 1} {Path(info['path']).name}: scoring")
+                       description=f"log {info['index'] + 1} {name(info)}: scoring")
         elif event == "reuse":
             bar.update(state["task"], total=1, completed=1, pairs=info["pairs"],
-                       description=f"log {info['index'] + 1} {Path(info['path']).name}: unchanged, reused")
+                       description=f"log {info['index'] + 1} {name(info)}: unchanged, reused")
         elif event == "chunk":
             task = state["task"]
             pairs = bar.tasks[task].fields["pairs"] + info["pairs"]
@@ -68,14 +77,15 @@ def score_command(
 
     console = Console(stderr=True)
     bar, report = _progress_reporter(console) if progress else (contextlib.nullcontext(), None)
-    notify = lambda msg: console.print(msg, markup=False, highlight=False, soft_wrap=True)  # noqa: E731
+    notify = lambda msg: console.print(printable(msg), markup=False, highlight=False, soft_wrap=True)  # noqa: E731
     with bar:
         meta = score.write_scored(logs, out, tables_dir=tables, concepts=_concept_list(concepts), format=format,
                                   chunk_frames=chunk_frames, per_ego=per_ego, progress=report, resume=resume,
                                   notify=notify, cluster=cluster)
     n_logs = sum(len(r["log_ids"]) for r in meta["logs"])
-    typer.echo(f"scored {meta['pair_states']:,} pair states from {n_logs} log(s) in {len(meta['logs'])} file(s) "
-               f"under {', '.join(meta['concepts'])} -> {out}" + (f" (per ego: {per_ego})" if per_ego else ""))
+    typer.echo(printable(f"scored {meta['pair_states']:,} pair states from {n_logs} log(s) in {len(meta['logs'])} "
+                         f"file(s) under {', '.join(meta['concepts'])} -> {out}"
+                         + (f" (per ego: {per_ego})" if per_ego else "")))
 
 
 def register(app: typer.Typer) -> None:

@@ -32,12 +32,14 @@ def _human_size(n: int) -> str:
 
 
 def _print_info(console, path: Path, table) -> None:
+    from rich.markup import escape
     from rich.table import Table
 
+    from loganalytics.errors import printable
     from loganalytics.tables import AXIS_UNITS, FORMAT_NAME, FORMAT_VERSION
 
     grid = "x".join(str(n) for n in table.shape)
-    console.print(f"[bold]{path}[/bold]  ({_human_size(path.stat().st_size)} on disk)")
+    console.print(f"[bold]{escape(printable(path))}[/bold]  ({_human_size(path.stat().st_size)} on disk)")
     console.print(f"concept:  {table.concept}")
     console.print(f"format:   {FORMAT_NAME} v{FORMAT_VERSION}")
     console.print(f"checksum: {table.checksum}")
@@ -101,11 +103,15 @@ def register(app: typer.Typer) -> None:
         from rich.console import Console
         from rich.table import Table
 
-        from loganalytics.atomic import atomic_path
-        from loganalytics.errors import InputError
+        from rich.markup import escape
+
+        from loganalytics.atomic import atomic_path, check_outputs
+        from loganalytics.errors import InputError, printable
         from loganalytics.tables import confusion, default_dir, load_dir
+        from loganalytics.tables.format import table_files
 
         directory = default_dir() if tables_dir is None else tables_dir
+        check_outputs([out], [directory, *table_files(Path(directory))])
         tabs = load_dir(directory)
         try:
             frame = confusion(tabs, reference=reference)
@@ -114,10 +120,11 @@ def register(app: typer.Typer) -> None:
         frame = frame.with_columns(pl.col(pl.Float64).round(4))
         with atomic_path(out) as tmp:
             frame.write_csv(tmp)
-        view = Table(title=f"percent of region points, {reference} class / concept class ({directory})")
+        view = Table(title=f"percent of region points, {reference} class / concept class "
+                           f"({escape(printable(directory))})")
         for col in frame.columns:
             view.add_column(_HEADERS.get(col, col), justify="left" if col == "concept" else "right")
         for row in frame.iter_rows():
             view.add_row(*(f"{v:.2f}" if isinstance(v, float) else str(v) for v in row))
         Console().print(view)
-        typer.echo(f"wrote {out}")
+        typer.echo(f"wrote {printable(out)}")

@@ -27,8 +27,9 @@ def register(app: typer.Typer) -> None:
         progress: bool = typer.Option(True, "--progress/--no-progress", help="Show a progress bar per time step."),
     ) -> None:
         """Solve the backward reachable tube of one safety concept and write its value table."""
+        from loganalytics.atomic import check_outputs
         from loganalytics.cli import fail
-        from loganalytics.errors import InputError
+        from loganalytics.errors import InputError, printable
         from loganalytics.spec import load_spec
 
         from loganalytics import reach, tables
@@ -47,6 +48,7 @@ def register(app: typer.Typer) -> None:
             reach.parse_grid(grid)
         except ValueError as exc:
             raise fail(f"--grid: {exc}") from None
+        check_outputs([out if out.suffix == ".npz" else out / f"{concept}.npz"], [params, spec_path])
         spec = None if spec_path is None else load_spec(spec_path)
         if concept == "hocbf-hj" and params is None:
             params = reach.synthesize_module.default_params_path()
@@ -63,5 +65,5 @@ def register(app: typer.Typer) -> None:
         meta = table.metadata
         extra = f", fallback states {meta['fallback_states']}" if "fallback_states" in meta else ""
         extra += ", closed form" if meta.get("method") == "closed-form" else ""
-        typer.echo(f"wrote {path}: {table.concept} on {'x'.join(map(str, table.shape))}, unsafe "
+        typer.echo(f"wrote {printable(path)}: {table.concept} on {'x'.join(map(str, table.shape))}, unsafe "
                    f"{100 * float((table.values < 0).mean()):.2f}% of points, {meta['wall_time_s']:.1f} s{extra}")

@@ -31,7 +31,8 @@ def register(app: typer.Typer) -> None:
                                            help="Decimate the road view (every k-th frame) above this many boxes."),
     ) -> None:
         """Write or show a rerun timeline: world/ vehicles, scores/<concept>/ series, events/unsafe onsets."""
-        from loganalytics.errors import InputError
+        from loganalytics.atomic import check_outputs
+        from loganalytics.errors import InputError, printable
         from loganalytics.viz import timeline
 
         chosen = [m for m, on in (("save", save is not None), ("spawn", spawn), ("serve", serve)) if on]
@@ -42,10 +43,11 @@ def register(app: typer.Typer) -> None:
             save = scored.with_suffix(".rrd")
         if save is not None and save.suffix != ".rrd":
             raise InputError(save, "the recording must be a .rrd file")
+        check_outputs([save], [scored, log])
         result = timeline.write_timeline(scored, log=log, log_id=log_id, concept=concept, format=format, mode=mode,
                                   out=save, max_world_rows=max_world_rows,
-                                  notify=lambda msg: typer.echo(msg, err=True))
+                                  notify=lambda msg: typer.echo(printable(msg), err=True))
         where = {"save": f"-> {save}", "spawn": "-> viewer", "serve": "served"}[mode]
         decim = "" if result["stride"] == 1 else f", road view every {result['stride']}th frame"
-        typer.echo(f"timeline of log {result['log_id']}: {result['frames']:,} frames, {result['boxes']:,} boxes, "
-                   f"{result['onsets']:,} unsafe onsets under {concept}{decim} {where}")
+        typer.echo(printable(f"timeline of log {result['log_id']}: {result['frames']:,} frames, {result['boxes']:,} "
+                             f"boxes, {result['onsets']:,} unsafe onsets under {concept}{decim} {where}"))

@@ -67,18 +67,87 @@ def parse_address(address: str) -> tuple[str, int | str]:
     raise InputError(None, f"--cluster {address!r}: expected local:N or a scheduler address like tcp://host:8786")
 
 
+#: Seconds a scheduler address has to answer (TCP connect, dask handshake, identity) before it is refused.
+CONNECT_TIMEOUT_S = 20.0
+
+
+def probe_scheduler(address: str, timeout_s: float = CONNECT_TIMEOUT_S) -> dict[str, Any]:
+    """The identity of the dask scheduler at ``address`` (``tcp://host:port``); :class:`InputError`
+    within ``timeout_s`` when nothing listens there, when what listens does not speak dask's
+    protocol (a listener that accepts and says nothing, or sends anything else), or when it is not
+    a scheduler (e.g. a worker's address).
+
+    ``distributed.Client`` waits for the handshake without a deadline, so a silent listener hung
+    it for minutes, and garbage was read as a frame length (a MemoryError). The probe runs dask's
+    own connect, handshake and ``identity`` call on a private event loop in a daemon thread,
+    bounded by ``timeout_s`` (plus a second, so that dask's own connect timeout, which says
+    "nothing listens", comes first when nothing does).
+    """
+    import asyncio
+    import threading
+
+    from distributed.comm import connect as comm_connect
+
+    async def ask() -> Any:
+        comm = await comm_connect(address, timeout=timeout_s)
+        try:
+            await comm.write({"op": "identity", "reply": True})
+            return await comm.read()
+        finally:
+            comm.abort()
+
+    outcome: dict[str, Any] = {}
+
+    def run() -> None:
+        try:
+            outcome["reply"] = asyncio.run(asyncio.wait_for(ask(), timeout_s + 1.0))
+        except BaseException as exc:  # reported below, in the caller's thread
+            outcome["error"] = exc
+
+    thread = threading.Thread(target=run, name="loganalytics-probe-scheduler", daemon=True)
+    thread.start()
+    thread.join(timeout_s + 6.0)
+    error = outcome.get("error")
+    if thread.is_alive() or isinstance(error, (asyncio.TimeoutError, TimeoutError)):
+        raise InputError(None, f"--cluster {address}: nothing answered as a dask scheduler in {timeout_s:g} s "
+                               "(a listener that is not dask, or a scheduler too busy to answer)")
+    if isinstance(error, OSError) and "reply" not in outcome and not _is_comm_error(error):
+        raise InputError(None, f"--cluster {address}: cannot reach the dask scheduler: "
+                               f"{' '.join(str(error).split()) or type(error).__name__}")
+    if error is not None:
+        raise InputError(None, f"--cluster {address}: not a dask scheduler (what answered does not speak dask's "
+                               f"protocol: {type(error).__name__})")
+    reply = outcome.get("reply")
+    kind = reply.get("type") if isinstance(reply, dict) else None
+    if kind != "Scheduler":
+        raise InputError(None, f"--cluster {address}: not a dask scheduler (it says it is {kind or 'nothing'})")
+    return reply
+
+
+def _is_comm_error(error: BaseException) -> bool:
+    """Whether ``error`` is dask's "the connection broke mid-message" (an OSError subclass), i.e. the peer
+    accepted and then spoke something other than dask, rather than "could not connect"."""
+    from distributed.comm.core import CommClosedError
+
+    return isinstance(error, CommClosedError) and "Timed out trying to connect" not in str(error)
+
+
 @contextlib.contextmanager
-def connect(address: str, *, timeout_s: float = 30.0) -> Iterator["Client"]:
+def connect(address: str, *, timeout_s: float = CONNECT_TIMEOUT_S) -> Iterator["Client"]:
     """A dask ``Client`` for ``address``, closed (with its local cluster, if one was started) on exit.
 
     ``local:N`` starts N worker processes with one thread each, scheduler and workers bound to
     127.0.0.1 only, no dashboard, and dask's logging silenced to errors. Anything else is the
-    address of a running scheduler; an unreachable one is an :class:`InputError`, not a hang.
+    address of a running scheduler, checked first by :func:`probe_scheduler` (``tcp://``): an
+    unreachable address, or one where something other than a dask scheduler listens, is an
+    :class:`InputError` within ``timeout_s``, not a hang.
     """
     from distributed import Client, LocalCluster
 
     kind, arg = parse_address(address)
     if kind == "remote":
+        if str(arg).startswith("tcp://"):
+            probe_scheduler(arg, timeout_s)
         try:
             client = Client(arg, timeout=timeout_s)
         except (OSError, TimeoutError) as exc:

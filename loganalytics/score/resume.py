@@ -12,7 +12,7 @@ from typing import TYPE_CHECKING, Any
 
 import polars as pl
 
-from loganalytics.errors import InputError
+from loganalytics.errors import InputError, printable
 from loganalytics.score.reader import ScoredFile
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -44,7 +44,7 @@ class PreviousScores:
         except InputError as exc:
             reasons = [exc.message]
         if notify:
-            notify(f"note: --resume cannot reuse {path.name}: {'; '.join(reasons)}; scoring every log")
+            notify(f"note: --resume cannot reuse {printable(path.name)}: {'; '.join(reasons)}; scoring every log")
         return None
 
     def record(self, sha256: str) -> dict[str, Any] | None:

@@ -39,7 +39,8 @@ Progress = Callable[[str, Mapping[str, Any]], None]
 
 
 def score_parts(rows: pl.DataFrame, tables: Mapping[str, "ValueTable"], window,
-                adjacency: Mapping[str, str] | None = None, max_pairs: int = DEFAULT_MAX_PAIRS) -> Iterator[pl.DataFrame]:
+                adjacency: Mapping[str, str] | None = None,
+                max_pairs: int = DEFAULT_MAX_PAIRS) -> Iterator[pl.DataFrame]:
     """The scored rows of a chunk's agent rows (whole frames), in key order, in parts of at most
     ``max_pairs`` pair states: :func:`~loganalytics.score.kernel.score_chunk` cut between egos
     (an ego's contenders stay in one part), so a frame of thousands of vehicles at one spot is
@@ -51,8 +52,8 @@ def score_parts(rows: pl.DataFrame, tables: Mapping[str, "ValueTable"], window,
 
 
 def dense_frames_warning(path: str | os.PathLike, dense: Mapping[str, Any]) -> str | None:
-    """The ``warning:`` line for a log whose record names dense frames (see :func:`~loganalytics.score.chunks.dense_frames`),
-    or None when it has none."""
+    """The ``warning:`` line for a log whose record names dense frames
+    (:func:`~loganalytics.score.chunks.dense_frames`), or None when it has none."""
     if not dense or not dense.get("count"):
         return None
     top = dense["examples"][0]
