@@ -9,7 +9,6 @@ average around it and its JSON object. ``loganalytics bench`` prints it (:mod:`l
 
 from __future__ import annotations
 
-import json
 import os
 import platform
 import subprocess
@@ -51,12 +50,15 @@ def machine_info() -> dict:
 
 
 def _last_json_line(text: str) -> dict | None:
+    from loganalytics import jsonfile
+    from loganalytics.errors import InputError
+
     for line in reversed(text.splitlines()):
         line = line.strip()
         if line.startswith("{"):
             try:
-                obj = json.loads(line)
-            except ValueError:
+                obj = jsonfile.loads(None, line)
+            except InputError:  # not JSON (or nested too deeply to read): not the result line
                 continue
             if isinstance(obj, dict):
                 return obj
@@ -98,9 +100,12 @@ def run_benchmark(name: str, bench_dir: Path, *, quick: bool, timeout_s: float) 
                    "loadavg_before": load_before, "loadavg_after": os.getloadavg()}
         result = None
         if out_json.is_file():
+            from loganalytics import jsonfile
+            from loganalytics.errors import InputError
+
             try:
-                result = json.loads(out_json.read_text(encoding="utf-8"))
-            except ValueError:
+                result = jsonfile.loads(out_json, out_json.read_bytes())
+            except InputError:  # unreadable (or nested too deeply): fall back to the last JSON line of stdout
                 result = None
         if result is None:
             result = _last_json_line(proc.stdout)

@@ -235,3 +235,37 @@ def test_a_file_name_with_a_newline_adds_no_line_to_any_command(capfd, tmp_path)
         lines = (out_b + err_b).splitlines()
         assert not any(line.lstrip().startswith("error: forged") for line in lines), (a[:2], lines)
         assert "\\n" in out_b + err_b or a[0] == "spec", (a[:2], out_b, err_b)  # the name is shown, escaped
+
+
+# -- JSON from files (issue 14) ----------------------------------------------------------------
+DEEP = "[" * 100_000 + "]" * 100_000
+
+
+def test_deeply_nested_scored_metadata_is_one_error_line_naming_the_file(capfd, tmp_path, frame_log):
+    """The scored file's metadata JSON, 100,000 levels deep: one `error:` line with the path, status 2."""
+    import pyarrow.parquet as pq
+
+    from loganalytics import score
+    from loganalytics.score.columns import METADATA_KEY
+
+    log, tables = frame_log
+    good = tmp_path / "good.parquet"
+    score.write_scored([log], good, tables_dir=tables)
+    deep = tmp_path / "deep.parquet"
+    table = pq.read_table(good)
+    pq.write_table(table.replace_schema_metadata({METADATA_KEY: DEEP.encode()}), deep)
+    code, out, err = _raw(capfd, ["report", deep, "--out", tmp_path / "rep"])
+    assert code == 2 and err.count("\n") == 1, err
+    assert err.startswith(f"error: {deep}: scored file metadata is not valid JSON") and "nested too deeply" in err
+
+
+def test_a_benchmark_result_nested_too_deeply_is_a_result_missing_not_a_crash(tmp_path):
+    from loganalytics import bench
+
+    scripts = tmp_path / "benchmarks"
+    scripts.mkdir()
+    name, (script, _) = next(iter(bench.BENCHMARKS.items()))
+    (scripts / script).write_text("import sys\npath = sys.argv[sys.argv.index('--json') + 1]\n"
+                                  f"open(path, 'w').write({DEEP!r})\nprint({DEEP!r})\n")
+    record = bench.run_benchmark(name, scripts, quick=True, timeout_s=60)
+    assert record["status"] == "no-result", record.get("status")

@@ -2,7 +2,8 @@
 seeded learning (HOCBF fit, CVAE training) reproduces and records its seed.
 
 The scored parquet carries no timestamps (metadata: tool version, tables' checksums, logs'
-content hashes and resolved paths), so two runs are compared byte for byte.
+content hashes and paths as given), so two runs, local or on a dask cluster, are compared byte
+for byte.
 """
 
 from __future__ import annotations
@@ -43,6 +44,24 @@ def test_scoring_and_report_are_byte_identical(tmp_path, inputs, capsys):
     assert {"percentiles.csv", "confusion.csv", "log_confusion.csv"} <= set(csvs)
     for name in csvs:
         assert _sha(outs[0] / "report" / name) == _sha(outs[1] / "report" / name), name
+
+
+def test_cluster_scoring_and_its_report_are_byte_identical_to_local(tmp_path, inputs, capsys, monkeypatch):
+    """`score --cluster local:2` with the inputs named relative to the working directory (workers read
+    absolute paths): the same scored bytes and report CSVs as a local run."""
+    from loganalytics.cli import main
+
+    logs, tables = inputs
+    monkeypatch.chdir(logs[0].parents[1])
+    rel = [str(p.relative_to(logs[0].parents[1])) for p in logs]
+    for run, extra in (("local", []), ("cluster", ["--cluster", "local:2"])):
+        scored = tmp_path / run / "scored.parquet"
+        assert main(["score", *rel, "--tables", str(tables), "--out", str(scored), *extra]) == 0
+        assert main(["report", str(scored), "--tables", str(tables), "--out", str(tmp_path / run / "report")]) == 0
+    capsys.readouterr()
+    assert _sha(tmp_path / "local" / "scored.parquet") == _sha(tmp_path / "cluster" / "scored.parquet")
+    for name in ("percentiles.csv", "confusion.csv", "log_confusion.csv"):
+        assert _sha(tmp_path / "local" / "report" / name) == _sha(tmp_path / "cluster" / "report" / name), name
 
 
 def test_input_order_does_not_change_the_scored_file(tmp_path, inputs):
