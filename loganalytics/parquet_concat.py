@@ -288,11 +288,15 @@ class Concatenator:
     def n_row_groups(self) -> int:
         return len(self._groups)
 
-    def append(self, part: bytes) -> None:
-        """Copy the row groups of ``part`` (a standalone parquet file's bytes) to the output."""
-        self._append(*split(part))
+    def append(self, part: bytes, digests: list[tuple[int, list[str]]] | None = None) -> None:
+        """Copy the row groups of ``part`` (a standalone parquet file's bytes) to the output.
 
-    def _append(self, body, footer: list[list], raw_footer: bytes) -> None:
+        ``digests``: the part's :attr:`chunk_digests`, when they were computed elsewhere (e.g. on
+        the thread that encoded it), instead of hashing here.
+        """
+        self._append(*split(part), digests=digests)
+
+    def _append(self, body, footer: list[list], raw_footer: bytes, digests=None) -> None:
         schema = _field(footer, _FMD_SCHEMA)
         schema_bytes = encode_footer([schema]) if schema else b""
         if self._head is None:
@@ -302,8 +306,13 @@ class Concatenator:
         self.layout.append((self._pos, len(body), raw_footer))
         delta = self._pos - len(MAGIC)  # the part's offsets count from its own PAR1
         groups = _field(footer, _FMD_ROW_GROUPS)
-        for group in (groups[2][1] if groups else []):
-            if self._chunk_digest is not None:
+        groups = groups[2][1] if groups else []
+        if digests is not None and len(digests) != len(groups):
+            raise ParquetPartError("digests given for another number of row groups than the part has")
+        for k, group in enumerate(groups):
+            if digests is not None:
+                self._record_digests(group, *digests[k])
+            elif self._chunk_digest is not None:
                 self._digest_group(body, group)
             _shift_row_group(group, delta, len(self._groups))
             self._groups.append(group)
@@ -321,11 +330,15 @@ class Concatenator:
             if lo < 0 or lo + length > len(body):
                 raise ParquetPartError("a column chunk lies outside its part")
             digests.append(self._chunk_digest(body[lo:lo + length]))
-        names = [path for path, _, _ in ranges]
-        if not self.columns:
-            self.columns = names
         rows = _field(group, _RG_NUM_ROWS)
-        self.chunk_digests.append((rows[2] if rows else 0, digests))
+        self._record_digests(group, rows[2] if rows else 0, digests)
+
+    def _record_digests(self, group: list[list], rows: int, digests: list[str]) -> None:
+        if not self.columns:
+            self.columns = [path for path, _, _ in column_chunk_ranges(group)]
+        if len(digests) != len(self.columns):
+            raise ParquetPartError("a row group's digests do not match its columns")
+        self.chunk_digests.append((rows, list(digests)))
 
     def key_value(self) -> dict[bytes, bytes]:
         """The key-value metadata of the first part (e.g. pyarrow's ``ARROW:schema``)."""

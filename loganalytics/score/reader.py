@@ -167,11 +167,16 @@ class ScoredFile:
         The footer's column-chunk records are touched only after pyarrow has decoded the group: a
         corrupt record can abort the process with an untranslated C++ exception if read first.
         """
+        from concurrent.futures import ThreadPoolExecutor
+
         import pyarrow as pa
         import pyarrow.parquet as pq
 
         try:
-            with pa.OSFile(str(self.path)) as source, pq.ParquetFile(source, page_checksum_verification=True) as pf:
+            with (pa.OSFile(str(self.path)) as source,
+                  pq.ParquetFile(source, page_checksum_verification=True) as pf,
+                  ThreadPoolExecutor(max_workers=max(1, min(4, os.cpu_count() or 1)),
+                                     thread_name_prefix="loganalytics-verify") as hashers):
                 if pf.metadata.num_row_groups != self.num_row_groups:
                     raise self._tampered(f"it has {pf.metadata.num_row_groups} row groups, its digests name "
                                          f"{self.num_row_groups}")
@@ -181,19 +186,21 @@ class ScoredFile:
                         table.validate(full=True)
                     except (pa.ArrowException, ValueError) as exc:
                         raise self._corrupt(exc) from None
-                    self._verify_group(source, pf.metadata, i, table)
+                    self._verify_group(source, pf.metadata, i, table, hashers)
                     yield table
         except (pa.ArrowException, OSError) as exc:
             raise self._corrupt(exc) from None
         except ValueError as exc:  # e.g. a mis-decoded (UTF-8) name in a chunk record
             raise InputError(self.path, f"scored file is corrupt ({' '.join(str(exc).split())[:160]})") from None
 
-    def _verify_group(self, source, file_meta, i: int, table: "pa.Table") -> None:
-        """Refuse row group ``i`` unless its rows, types and column chunks' bytes are the ones recorded."""
+    def _verify_group(self, source, file_meta, i: int, table: "pa.Table", hashers) -> None:
+        """Refuse row group ``i`` unless its rows, types and column chunks' bytes are the ones recorded
+        (the chunks are hashed on ``hashers``, a thread pool: hashlib releases the GIL)."""
         digests = self._digests
         if table.num_rows != digests.rows[i] or file_meta.row_group(i).num_rows != digests.rows[i]:
             raise self._tampered(f"row group {i} holds {table.num_rows} rows, {digests.rows[i]} were written")
         group = file_meta.row_group(i)
+        chunks: list[tuple[str, int, Any]] = []
         for name in table.column_names:
             j = digests.index(name)
             want = digests.schema.field(name).type
@@ -205,8 +212,10 @@ class ScoredFile:
                 raise InputError(self.path, f"scored file is corrupt: row group {i}'s column chunks do not match "
                                             "the schema")
             start = chunk.dictionary_page_offset if chunk.has_dictionary_page else chunk.data_page_offset
-            data = source.read_at(chunk.total_compressed_size, start)
-            if chunk_digest(data) != digests.chunks[i][j]:
+            chunks.append((name, j, source.read_at(chunk.total_compressed_size, start)))
+        got = hashers.map(chunk_digest, [data for _, _, data in chunks])
+        for (name, j, _), digest in zip(chunks, got):
+            if digest != digests.chunks[i][j]:
                 raise self._tampered(f"row group {i}, column {name}: the content digest does not match")
 
     def _tampered(self, what: str) -> InputError:

@@ -56,6 +56,32 @@ def chunk_key(chunk: pl.DataFrame) -> tuple[str, int]:
     return str(chunk["log_id"][0]), int(chunk["frame"][0])
 
 
+def part_digests(part: bytes) -> list[tuple[int, list[str]]]:
+    """Per row group of a standalone parquet part: its rows and the :func:`~loganalytics.digest.chunk_digest`
+    of each column chunk's bytes, as a digesting Concatenator would record them; computed from
+    pyarrow's reading of the part's footer, so it can run on the encoder's thread (hashlib and
+    pyarrow release the GIL), off the thread that scores."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    meta = pq.read_metadata(pa.py_buffer(part))
+    view = memoryview(part)
+    out = []
+    for i in range(meta.num_row_groups):
+        group, digests = meta.row_group(i), []
+        for j in range(group.num_columns):
+            chunk = group.column(j)
+            start = chunk.dictionary_page_offset if chunk.has_dictionary_page else chunk.data_page_offset
+            digests.append(chunk_digest(view[start:start + chunk.total_compressed_size]))
+        out.append((group.num_rows, digests))
+    return out
+
+
+def _encode_with_digests(chunk: pl.DataFrame) -> tuple[bytes, list[tuple[int, list[str]]]]:
+    part = encode_chunk(chunk)
+    return part, part_digests(part)
+
+
 def digest_record(cat, metadata: bytes) -> dict[str, Any]:
     """The row digests of a scored file whose parts ``cat`` (a digesting
     :class:`~loganalytics.parquet_concat.Concatenator`) holds and whose metadata JSON is ``metadata``.
@@ -148,29 +174,31 @@ class ChunkWriter:
         self.path, self._pool = Path(path), pool
         self._fh = open(self.path, "wb")
         self._cat = Concatenator(self._fh, chunk_digest)
-        self._pending: list[tuple[tuple[str, int], Any]] = []  # (key, future or bytes), arrival order
+        self._pending: list[tuple[tuple[str, int], Any]] = []  # (key, future or (part, digests)), arrival order
         self._keys: list[tuple[str, int]] = []
 
     def write(self, chunk: pl.DataFrame) -> None:
         if chunk.height == 0:
             return
-        job = self._pool.submit(encode_chunk, chunk) if self._pool is not None else encode_chunk(chunk)
+        job = (self._pool.submit(_encode_with_digests, chunk) if self._pool is not None
+               else _encode_with_digests(chunk))
         self._pending.append((chunk_key(chunk), job))
         self._drain(self.MAX_PENDING)
 
     def write_encoded(self, key: tuple[str, int], part: bytes) -> None:
-        self._pending.append((key, part))
+        """Append a part encoded elsewhere (a dask worker); its chunks are hashed here."""
+        self._pending.append((key, (part, None)))
         self._drain(self.MAX_PENDING)
 
     def _drain(self, keep: int) -> None:
         """Append finished parts in order; wait while more than ``keep`` are pending."""
         while self._pending:
             key, job = self._pending[0]
-            if not isinstance(job, bytes):
+            if not isinstance(job, tuple):  # a future of (part, digests)
                 if len(self._pending) <= keep and not job.done():
                     return
                 job = job.result()
-            self._cat.append(job)
+            self._cat.append(*job)
             self._keys.append(key)
             self._pending.pop(0)
 
@@ -203,7 +231,7 @@ class ChunkWriter:
 
     def abort(self) -> None:
         for _, job in self._pending:
-            if not isinstance(job, bytes):
+            if not isinstance(job, tuple):
                 job.cancel()
         self._pending.clear()
         with contextlib.suppress(Exception):
