@@ -5,7 +5,7 @@ pairs; the scorer held them all at once (1.84 GiB peak RSS, measured before the 
 now bounds each frame's pairs from the x positions alone (``chunks.frame_pair_bounds``) and the
 scorer cuts a dense frame's egos into parts of at most ``DEFAULT_MAX_PAIRS`` pair states, with one
 ``warning:`` line and ``dense_frames`` in the log's record. The score runs in a subprocess whose
-own peak RSS is measured (``os.wait4``).
+own peak RSS is measured (``os.wait4``, from a small wrapper process).
 """
 
 from __future__ import annotations
@@ -13,7 +13,6 @@ from __future__ import annotations
 import os
 import subprocess
 import sys
-import threading
 from pathlib import Path
 
 import polars as pl
@@ -24,18 +23,21 @@ N_VEHICLES = 3000
 PEAK_RSS_LIMIT_GIB = float(os.environ.get("LOGANALYTICS_DENSE_RSS_GIB", "1.0"))
 
 
+# The measured command runs under a small wrapper process: Linux keeps a process's peak RSS across
+# execve, so a child forked straight from this (by now large) pytest process would report pytest's.
+_WRAPPER = """
+import os, subprocess, sys
+child = subprocess.Popen([sys.executable, "-m", "loganalytics", *sys.argv[1:]], stdout=subprocess.DEVNULL)
+_, status, usage = os.wait4(child.pid, 0)
+print(os.waitstatus_to_exitcode(status), usage.ru_maxrss)
+"""
+
+
 def _run(*argv: str) -> tuple[int, float, str]:
-    """Run the CLI in a subprocess; ``(status, its peak RSS in GiB, stderr)``."""
-    proc = subprocess.Popen([sys.executable, "-m", "loganalytics", *argv], stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE)
-    err: list[bytes] = []
-    reader = threading.Thread(target=lambda: err.append(proc.stderr.read()), daemon=True)
-    reader.start()
-    proc.stdout.read()
-    _, status, usage = os.wait4(proc.pid, 0)
-    proc.returncode = os.waitstatus_to_exitcode(status)
-    reader.join(timeout=60)
-    return proc.returncode, usage.ru_maxrss / 2**20, b"".join(err).decode(errors="replace")
+    """Run the CLI in a subprocess; ``(status, its own peak RSS in GiB, stderr)``."""
+    done = subprocess.run([sys.executable, "-c", _WRAPPER, *argv], capture_output=True, text=True, timeout=600)
+    code, kib = (int(x) for x in done.stdout.split())
+    return code, kib / 2**20, done.stderr
 
 
 def _one_frame_at_one_spot(path: Path, n: int) -> Path:
