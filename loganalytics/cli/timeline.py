@@ -35,7 +35,8 @@ def register(app: typer.Typer) -> None:
         web_port: int = typer.Option(9090, "--web-port", min=1, max=65535, help="With --serve: the web viewer's port."),
     ) -> None:
         """Write or show a rerun timeline: world/ vehicles, scores/<concept>/ series, events/unsafe onsets."""
-        from loganalytics.errors import InputError
+        from loganalytics.atomic import check_outputs
+        from loganalytics.errors import InputError, printable
         from loganalytics.viz import timeline
 
         chosen = [m for m, on in (("save", save is not None), ("spawn", spawn), ("serve", serve)) if on]
@@ -52,10 +53,11 @@ def register(app: typer.Typer) -> None:
             ipaddress.ip_address(bind)
         except ValueError:
             raise InputError(None, f"--bind needs an IP address (e.g. 127.0.0.1 or 0.0.0.0), got {bind!r}") from None
+        check_outputs([save], [scored, log])
         result = timeline.write_timeline(scored, log=log, log_id=log_id, concept=concept, format=format, mode=mode,
                                          out=save, max_world_rows=max_world_rows, bind=bind, grpc_port=grpc_port,
-                                         web_port=web_port, notify=lambda msg: typer.echo(msg, err=True))
+                                         web_port=web_port, notify=lambda msg: typer.echo(printable(msg), err=True))
         where = {"save": f"-> {save}", "spawn": "-> viewer", "serve": "served"}[mode]
         decim = "" if result["stride"] == 1 else f", road view every {result['stride']}th frame"
-        typer.echo(f"timeline of log {result['log_id']}: {result['frames']:,} frames, {result['boxes']:,} boxes, "
-                   f"{result['episodes']:,} unsafe episodes under {concept}{decim} {where}")
+        typer.echo(printable(f"timeline of log {result['log_id']}: {result['frames']:,} frames, {result['boxes']:,} "
+                             f"boxes, {result['episodes']:,} unsafe episodes under {concept}{decim} {where}"))
