@@ -11,33 +11,17 @@ own peak RSS is measured (``os.wait4``, from a small wrapper process).
 from __future__ import annotations
 
 import os
-import subprocess
-import sys
 from pathlib import Path
 
 import polars as pl
-
+from _rss import run_cli
 from fuzz import corpus
 
 N_VEHICLES = 3000
 PEAK_RSS_LIMIT_GIB = float(os.environ.get("LOGANALYTICS_DENSE_RSS_GIB", "1.0"))
 
 
-# The measured command runs under a small wrapper process: Linux keeps a process's peak RSS across
-# execve, so a child forked straight from this (by now large) pytest process would report pytest's.
-_WRAPPER = """
-import os, subprocess, sys
-child = subprocess.Popen([sys.executable, "-m", "loganalytics", *sys.argv[1:]], stdout=subprocess.DEVNULL)
-_, status, usage = os.wait4(child.pid, 0)
-print(os.waitstatus_to_exitcode(status), usage.ru_maxrss)
-"""
-
-
-def _run(*argv: str) -> tuple[int, float, str]:
-    """Run the CLI in a subprocess; ``(status, its own peak RSS in GiB, stderr)``."""
-    done = subprocess.run([sys.executable, "-c", _WRAPPER, *argv], capture_output=True, text=True, timeout=600)
-    code, kib = (int(x) for x in done.stdout.split())
-    return code, kib / 2**20, done.stderr
+_run = run_cli
 
 
 def _one_frame_at_one_spot(path: Path, n: int) -> Path:

@@ -20,26 +20,14 @@ import sys
 from pathlib import Path
 
 import pytest
+from _rss import run_cli
 from fuzz import corpus
 
 ROWS = int(os.environ.get("LOGANALYTICS_PERIOD_ROWS", "1000000"))
 PEAK_RSS_LIMIT_GB = float(os.environ.get("LOGANALYTICS_PEAK_RSS_GB", "6"))
 
 
-def _run(*argv: str) -> tuple[int, float, str]:
-    """Run the CLI; ``(status, peak RSS in GB, stderr)``. ru_maxrss includes the parent's RSS shared at
-    fork (see _PEAK_RSS), negligible for this slow test run on its own."""
-    proc = subprocess.Popen([sys.executable, "-m", "loganalytics", *argv], stdout=subprocess.PIPE, stderr=subprocess.PIPE)
-    import threading
-
-    err: list[bytes] = []
-    reader = threading.Thread(target=lambda: err.append(proc.stderr.read()), daemon=True)
-    reader.start()
-    proc.stdout.read()
-    _, status, usage = os.wait4(proc.pid, 0)  # this child's own peak RSS, not the test process's
-    proc.returncode = os.waitstatus_to_exitcode(status)
-    reader.join(timeout=60)
-    return proc.returncode, usage.ru_maxrss / 2**20, b"".join(err).decode(errors="replace")  # KiB -> GiB
+_run = run_cli  # peak RSS in GiB
 
 
 @pytest.mark.slow

@@ -360,11 +360,13 @@ def train(windows: Windows, config: CVAEConfig = CVAEConfig(), *, steps: int = 3
 
     carry = (params, state, jax.random.PRNGKey(seed + 1))
     losses = []
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
+    from rich.progress import BarColumn, MofNCompleteColumn, TextColumn, TimeRemainingColumn
+
+    from loganalytics.progress import bar as progress_bar
 
     columns = (TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeRemainingColumn(),
                TextColumn("{task.fields[loss]}"))
-    with Progress(*columns, disable=not progress, transient=False) as bar:
+    with progress_bar(*columns, enabled=progress, transient=False) as bar:
         task = bar.add_task("training CVAE", total=steps, loss="")
         done = 0
         while done < steps:
