@@ -269,3 +269,25 @@ def test_a_benchmark_result_nested_too_deeply_is_a_result_missing_not_a_crash(tm
                                   f"open(path, 'w').write({DEEP!r})\nprint({DEEP!r})\n")
     record = bench.run_benchmark(name, scripts, quick=True, timeout_s=60)
     assert record["status"] == "no-result", record.get("status")
+
+
+def test_score_prints_the_importers_warnings_and_records_them(capfd, tmp_path):
+    """A log with a 1,000 m jump imports with a warning naming the vehicle; scoring it printed nothing."""
+    import polars as pl
+
+    from loganalytics import io, score
+
+    n = 30
+    frame = pl.DataFrame({
+        "log_id": "jump", "agent_id": [1] * n + [2] * n, "frame": list(range(n)) * 2,
+        "t": [0.1 * k for k in range(n)] * 2,
+        "x": [2.0 * k + (1000.0 if k >= 15 else 0.0) for k in range(n)] + [2.0 * k + 12.0 for k in range(n)],
+        "y": 0.0, "heading": 0.0, "speed": 20.0, "accel": 0.0, "steer": 0.0, "lane": 1, "length": 4.5, "width": 1.8})
+    log = io.write_frame(frame, {"source": "tests/test_reliability_contract"}, tmp_path / "jump.parquet")
+    out = tmp_path / "scored.parquet"
+    code, lines = _run(capfd, ["score", log, "--out", out])
+    assert code == 0, lines
+    warnings = [ln for ln in lines if ln.startswith("warning:")]
+    assert warnings and any("vehicle" in ln or "1 " in ln for ln in warnings), lines
+    record = score.read_scored_metadata(out)["logs"][0]
+    assert record["import_warnings"] and all(w in " ".join(warnings) for w in record["import_warnings"])

@@ -31,7 +31,7 @@ from loganalytics.score.chunks import DEFAULT_CHUNK_FRAMES, DEFAULT_MAX_PAIRS, C
 from loganalytics.score.ego import ego_safety
 from loganalytics.score.kernel import pair_window, score_chunk
 from loganalytics.score.prepare import LogIds, PreparedLog, prepare_log
-from loganalytics.score.run import collect_stream, dense_frames_warning, score_parts, select_tables, write_stream
+from loganalytics.score.run import collect_stream, record_warnings, score_parts, select_tables, write_stream
 from loganalytics.score.writer import EncodedChunk, chunk_key, encode_chunk
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -299,8 +299,7 @@ def iter_scored_distributed(paths: Sequence[str | os.PathLike], tables: Mapping[
             prepared, plan_future = imports.pop(i)
             record, plan = plan_future.result()
             log_ids.claim(given[i], record["log_ids"])
-            warning = dense_frames_warning(given[i], record.get("dense_frames"))
-            if warning and notify:
+            for warning in record_warnings(given[i], record) if notify else ():
                 notify(warning)
             if progress:
                 progress("plan", {"index": i, "n_chunks": len(plan), "path": given[i]})

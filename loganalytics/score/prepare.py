@@ -63,6 +63,8 @@ def prepare_log(path: str | os.PathLike, format: str = "auto", chunk_frames: int
     bounds = frame_pair_bounds(agents, window)
     record = log_record(path if source is None else Path(source), imported, format, log_ids,
                         sha256 or content_sha256(path))  # the bytes read, whatever name is recorded
+    if source is not None:
+        record["import_warnings"] = _renamed(record["import_warnings"], path, Path(source))
     record["dense_frames"] = dense_frames(agents, bounds, max_pairs)
     plan = plan_chunks(agents, chunk_frames, window=window, max_pairs=max_pairs, bounds=bounds)
     return PreparedLog(agents, record, plan, lane_adjacency(imported.meta), max_pairs)
@@ -93,7 +95,13 @@ def log_record(path: Path, imported, format: str, log_ids: Sequence[str], sha256
         "agent_rows": int(imported.frame.height),
         "pair_states": 0,
         "import": _jsonable(meta),
+        "import_warnings": [str(line) for line in getattr(imported, "warnings", ())],
     }
+
+
+def _renamed(lines, read_as: Path, recorded: Path) -> list[str]:
+    """The importer's warning lines naming the file as recorded (a worker reads it by another name)."""
+    return [line.replace(str(read_as), str(recorded)) for line in lines]
 
 
 def _jsonable(obj: Any) -> Any:

@@ -63,6 +63,14 @@ def dense_frames_warning(path: str | os.PathLike, dense: Mapping[str, Any]) -> s
             "stays bounded (recorded as dense_frames)")
 
 
+def record_warnings(path: str | os.PathLike, record: Mapping[str, Any]) -> list[str]:
+    """The ``warning:`` lines of one scored input: its importer's (implausible motion, duplicates,
+    leaders it could not import...; recorded as ``import_warnings``) and dense frames."""
+    lines = [f"warning: {printable(line)}" for line in record.get("import_warnings", ())]
+    dense = dense_frames_warning(path, record.get("dense_frames"))
+    return lines + ([dense] if dense else [])
+
+
 def score_frame(frame: pl.DataFrame, tables: Mapping[str, "ValueTable"], window=None,
                 chunk_frames: int = DEFAULT_CHUNK_FRAMES, adjacency: Mapping[str, str] | None = None) -> pl.DataFrame:
     """Score a whole agent-state frame in memory (all its logs); see the module docstring for columns."""
@@ -145,8 +153,7 @@ def iter_scored(paths: Sequence[str | os.PathLike], tables: Mapping[str, "ValueT
         log = prepare_log(path, format, chunk_frames, sha, window=window, max_pairs=max_pairs)
         record = log.record
         log_ids.claim(path, record["log_ids"])
-        warning = dense_frames_warning(path, record["dense_frames"])
-        if warning and notify:
+        for warning in record_warnings(path, record) if notify else ():
             notify(warning)
         if progress:
             progress("plan", {"index": index, "n_chunks": len(log.plan), "path": str(path)})
