@@ -30,3 +30,16 @@ def test_predict_records_the_model_and_the_source_by_content(tmp_path, capsys):
         assert meta["model"] == "models/cvae"  # repo-relative, not this machine's path
         assert meta["counts"]["predicted"] == pq.read_metadata(out).num_rows > 0 and meta["samples"] == 4
     assert "predictions for 1 logs" in capsys.readouterr().out
+
+
+def test_predict_prints_the_importers_warnings(tmp_path, capsys):
+    """A traffic-weaving log with a 500 m jump: the plausibility warning reaches stderr (it was dropped)."""
+    lines = TW.read_text().splitlines()[:40]
+    cells = lines[10].split(",")
+    cells[3] = str(float(cells[3]) + 500.0)  # x1 jumps 500 m for one step
+    lines[10] = ",".join(cells)
+    log = tmp_path / "tw.csv"
+    log.write_text("\n".join(lines) + "\n")
+    assert main(["predict", str(log), "--out", str(tmp_path / "p.parquet"), "--samples", "4"]) == 0
+    err = capsys.readouterr().err
+    assert any(ln.startswith("warning:") and "vehicle" in ln for ln in err.splitlines()), err

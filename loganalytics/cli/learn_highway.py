@@ -37,7 +37,8 @@ def cvae_command(
     check_outputs([out], demos)
     summary = highway.train_cvae_model(demos, out, steps=steps, lr=lr, batch_size=batch_size, kl_warmup=kl_warmup,
                                        test_fraction=test_fraction, seed=seed, samples=samples,
-                                       progress=progress and not quiet)
+                                       progress=progress and not quiet,
+                                       notify=lambda line: typer.echo(printable(line), err=True))
     t, h = summary["training"], summary["held_out"]
     typer.echo(printable(f"trained on {t['windows']} windows of {len(summary['split']['train'])} trials (each car as "
                          f"contender); -ELBO {t['loss_first_last'][0]:.3f} -> {t['loss_first_last'][1]:.3f}; "
@@ -96,8 +97,9 @@ def sweep_command(
     console = Console(stderr=False)
     run = sweep.learn_sweep(demos, out, grid, model=model, mode=mode, steps=steps, min_sat=min_sat,
                             region_samples=region_samples, seed=seed, compare=compare, progress=progress and not quiet,
-                            command=command, notify=lambda line: console.print(printable(line), markup=False,
-                                                                               highlight=False))
+                            command=command, notify=lambda line: (
+                                typer.echo(printable(line), err=True) if line.startswith("warning:")
+                                else console.print(printable(line), markup=False, highlight=False)))
     console.print(_results_table(run.result.table, mode, min_sat))
     if run.comparison is not None:
         console.print(run.comparison)

@@ -28,7 +28,8 @@ def predict_command(
     from loganalytics.learn import highway
 
     check_outputs([out], [log, model])
-    meta = highway.predict_file(log, out, model=model, samples=samples, seed=seed)
+    meta = highway.predict_file(log, out, model=model, samples=samples, seed=seed,
+                                notify=lambda line: typer.echo(printable(line), err=True))
     counts = meta["counts"]
     typer.echo(printable(f"{counts['predicted']} predictions for {meta['n_logs']} logs -> {out}; omitted "
                          f"{counts['no_history']} agent-frames without a {meta['history']}-frame history"

@@ -404,10 +404,16 @@ def read_traffic_weaving(path: str | Path, layout: str = "auto", spec=None, cent
     ``min_steps``: trials shorter than this are an InputError naming the file and trial
     (the CVAE needs its history length plus one).
     """
+    log = import_traffic_weaving(path, layout, spec, centre_offset, min_steps)
+    return log.frame, log.meta
+
+
+def import_traffic_weaving(path: str | Path, layout: str = "auto", spec=None, centre_offset: float = REF_TO_CENTRE,
+                           min_steps: int = 1):
+    """:func:`read_traffic_weaving` as an :class:`~loganalytics.io.ImportedLog` (its ``warnings``: the lines)."""
     from loganalytics.io import plausibility
 
-    log = plausibility.apply(_import(path, layout, spec, centre_offset, min_steps), path)
-    return log.frame, log.meta
+    return plausibility.apply(_import(path, layout, spec, centre_offset, min_steps), path)
 
 
 def _import(path: str | Path, layout: str = "auto", spec=None, centre_offset: float = REF_TO_CENTRE,

@@ -37,8 +37,9 @@ def default_model_dir() -> Path:
     return resources.path("cvae")
 
 
-def read_demos(paths: Sequence[str | Path], spec=None, min_steps: int = 1):
-    """One agent-state frame from several inputs, plus their metadata list.
+def read_demos(paths: Sequence[str | Path], spec=None, min_steps: int = 1, notify=None):
+    """One agent-state frame from several inputs, plus their metadata list; ``notify`` gets the
+    importers' ``warning:`` lines (implausible motion, duplicates...).
 
     Traffic-weaving layouts (and directories of ``.jld`` files) are read by
     :mod:`loganalytics.io.traffic_weaving`; anything else goes through ``io.import_log``.
@@ -60,12 +61,14 @@ def read_demos(paths: Sequence[str | Path], spec=None, min_steps: int = 1):
             with path.open("rb") as fh:
                 head = fh.read(1024)
         if tw.sniff(path, head) is not None:
-            frame, meta = tw.read_traffic_weaving(path, spec=spec, min_steps=min_steps)
+            log = tw.import_traffic_weaving(path, spec=spec, min_steps=min_steps)
         else:
             from loganalytics import io
 
             log = io.import_log(path)
-            frame, meta = log.frame, log.meta
+        frame, meta = log.frame, log.meta
+        for line in log.warnings if notify else ():
+            notify(f"warning: {line}")
         for log_id in frame["log_id"].unique().to_list():
             if log_id in seen:
                 raise InputError(path, f"log {log_id!r} was already read from {seen[log_id]}")
@@ -79,14 +82,14 @@ def read_demos(paths: Sequence[str | Path], spec=None, min_steps: int = 1):
 
 def train_cvae_model(demos: Sequence[str | Path], out: str | Path, *, steps: int = 3000, lr: float = 3e-3,
                      batch_size: int = 512, kl_warmup: int = 500, test_fraction: float = 0.2, seed: int = 0,
-                     samples: int = 64, progress: bool = True) -> dict[str, Any]:
+                     samples: int = 64, progress: bool = True, notify=None) -> dict[str, Any]:
     """``loganalytics learn cvae``: read demos, split by trial (seeded), train, score the held-out
     trials (coverage and width of D_pred), save the checkpoint with its provenance; returns the
-    recorded metadata."""
+    recorded metadata. ``notify`` gets the importers' warning lines."""
     from loganalytics.learn import cvae
 
     config = cvae.CVAEConfig()
-    frame, metas = read_demos(demos, min_steps=config.history + 1)
+    frame, metas = read_demos(demos, min_steps=config.history + 1, notify=notify)
     windows = cvae.build_windows(frame, config, future=True, source=Path(demos[0]))
     train_ids, test_ids = cvae.split_logs(windows.log_id, test_fraction, seed)
     train_w = windows.select(np.isin(windows.log_id, train_ids))
@@ -143,16 +146,17 @@ def predict_frame(model, frame, *, samples: int = 64, seed: int = 0, spec=None, 
 
 
 def predict_file(log: str | Path, out: str | Path, *, model: str | Path | None = None, samples: int = 64,
-                 seed: int = 0) -> dict[str, Any]:
+                 seed: int = 0, notify=None) -> dict[str, Any]:
     """``loganalytics predict``: :func:`predict_frame` of every agent of ``log`` (a traffic-weaving log or
     an imported frame) with the CVAE in ``model`` (default: the shipped one), written to ``out``
-    (:func:`write_predictions`); returns the metadata written (``counts``: predicted and omitted rows)."""
+    (:func:`write_predictions`); returns the metadata written (``counts``: predicted and omitted rows).
+    ``notify`` gets the importer's warning lines."""
     from loganalytics import __version__, resources
     from loganalytics.learn import cvae
 
     model_dir = Path(model) if model is not None else default_model_dir()
     net = cvae.load(model_dir)
-    frame, metas = read_demos([log])
+    frame, metas = read_demos([log], notify=notify)
     table, counts = predict_frame(net, frame, samples=samples, seed=seed, source=log)
     meta = {
         "tool_version": __version__,

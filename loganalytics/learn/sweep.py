@@ -251,13 +251,14 @@ def held_out_trials(logs: Sequence[str], cvae_split: Mapping[str, Sequence[str]]
     return cvae.split_logs(sorted(logs), 0.2, seed)[1], f"seeded 80/20 split by trial (seed {seed})"
 
 
-def sweep_data(demos: Sequence[str | os.PathLike], net, model_label: str, seed: int = 0) -> SweepData:
+def sweep_data(demos: Sequence[str | os.PathLike], net, model_label: str, seed: int = 0, notify=None) -> SweepData:
     """Read the demonstrations, predict D_pred with ``net`` (a loaded CVAE), keep the states that
-    have a prediction and split them by trial (:func:`held_out_trials`)."""
+    have a prediction and split them by trial (:func:`held_out_trials`); ``notify`` gets the
+    importers' warning lines."""
     from loganalytics.errors import InputError
     from loganalytics.learn import highway
 
-    frame, metas = highway.read_demos(demos, min_steps=net.config.history + 1)
+    frame, metas = highway.read_demos(demos, min_steps=net.config.history + 1, notify=notify)
     pred, _ = highway.predict_frame(net, frame, seed=seed)
     data = highway.pair_dataset(frame, pred)
     has_pred = np.isfinite(data.lo).all(1)
@@ -279,7 +280,8 @@ def learn_sweep(demos: Sequence[str | os.PathLike], out: str | os.PathLike, grid
     ``results.csv`` (one row per candidate), ``comparison.csv`` (the winner re-learned in each
     contender mode, with ``compare``), ``selected_params.json`` (with its training record and
     provenance) and ``sweep.json`` (everything recorded). ``model``: the CVAE folder for D_pred
-    (default: the shipped one); ``notify`` gets one line about the data before the long run;
+    (default: the shipped one); ``notify`` gets the importers' warning lines and one line about the
+    data before the long run;
     ``command`` is recorded as the provenance's command line.
     """
     from loganalytics import __version__, resources
@@ -290,7 +292,7 @@ def learn_sweep(demos: Sequence[str | os.PathLike], out: str | os.PathLike, grid
     model_dir = Path(model) if model is not None else highway.default_model_dir()
     model_label = resources.portable(model_dir)
     net = cvae.load(model_dir)
-    data = sweep_data(demos, net, model_label, seed)
+    data = sweep_data(demos, net, model_label, seed, notify)
     if notify:
         notify(f"{len(grid)} configurations x {steps} steps; {len(data.train)} train / {len(data.test)} held-out human "
                f"states ({len(set(data.train.log_id))} / {len(data.test_ids)} trials, {data.split_source}); "
