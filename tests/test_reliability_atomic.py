@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import hashlib
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -54,6 +55,9 @@ def _wait_for(cond, proc: subprocess.Popen, timeout: float) -> bool:
     return False
 
 
+_PROGRESS_LINE = re.compile(r"^[\w-]+: time step \d+/\d+, elapsed \d+ s, ETA \d+ s$")
+
+
 def _kill_and_check(proc, sig, out: Path, before: str | None, when, temps_ok: bool = False) -> None:
     """Send ``sig`` once ``when()`` holds; then the output must be ``before`` (the previous digest)."""
     reached = _wait_for(when, proc, timeout=240)
@@ -71,8 +75,11 @@ def _kill_and_check(proc, sig, out: Path, before: str | None, when, temps_ok: bo
     if sig in (signal.SIGINT, signal.SIGTERM):
         word = "interrupted" if sig == signal.SIGINT else "terminated"
         assert proc.returncode == 128 + sig, (proc.returncode, err)
-        lines = err.strip().splitlines()
+        # off a terminal, ``tables build`` logs one plain progress line per time step (for log files);
+        # besides those, the run ends with exactly one ``error:`` line
+        lines = [ln for ln in err.strip().splitlines() if not _PROGRESS_LINE.match(ln)]
         assert len(lines) == 1 and "Traceback" not in err, err
+        assert err.strip().splitlines()[-1] == lines[0], err
         assert lines[0].startswith("error:") and word in lines[0], err
         assert temps_ok or not _temps(out.parent, out.name), f"{sig.name} left a temporary file"
     else:

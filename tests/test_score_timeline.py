@@ -143,10 +143,10 @@ def _blueprint(path):
     (store,) = reader.blueprints()
     out = []
     for chunk in reader.stream(store=store).to_chunks():
-        data = chunk.to_record_batch().to_pydict()
-        data.pop("rerun.controls.RowId", None)
-        data.pop("log_time", None)
-        out.append((str(chunk.entity_path), data))
+        batch = chunk.to_record_batch()
+        # dropped before converting: without pandas, pyarrow cannot turn a nanosecond log_time into Python
+        keep = [name for name in batch.schema.names if name not in ("rerun.controls.RowId", "log_time")]
+        out.append((str(chunk.entity_path), batch.select(keep).to_pydict()))
     return sorted(out, key=repr)
 
 
