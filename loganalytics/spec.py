@@ -106,18 +106,13 @@ def load_spec(path) -> ConceptSpec:
     Raises :class:`~loganalytics.errors.InputError` naming the file when it is missing, not
     JSON, or not a valid spec.
     """
-    import json
     from pathlib import Path
 
+    from loganalytics import jsonfile
     from loganalytics.errors import InputError
 
     path = Path(path)
-    try:
-        data = json.loads(path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise InputError(path, "no such file") from None
-    except (OSError, UnicodeDecodeError, ValueError) as exc:
-        raise InputError(path, f"not a valid concept spec: {exc}") from None
+    data = jsonfile.load(path, "not a valid concept spec")
     if not isinstance(data, Mapping):
         raise InputError(path, "not a valid concept spec: expected a JSON object")
     try:

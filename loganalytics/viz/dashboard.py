@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import dataclasses
 import html
-import json
 import os
 from collections.abc import Mapping
 from pathlib import Path
@@ -18,6 +17,7 @@ from typing import Any
 
 import polars as pl
 
+from loganalytics import jsonfile
 from loganalytics.errors import InputError
 
 DEFINITION_FORMAT = "loganalytics.dashboard"
@@ -86,13 +86,9 @@ def load_definition(path: str | os.PathLike | None = None) -> dict[str, Any]:
     import jsonschema
 
     path = Path(path) if path is not None else definitions_dir() / "default.json"
-    if not path.is_file():
-        raise InputError(path, "no such dashboard definition" if not path.exists() else "not a file")
-    try:
-        definition = json.loads(path.read_text(encoding="utf-8"))
-    except (UnicodeDecodeError, ValueError) as exc:
-        line = getattr(exc, "lineno", None)
-        raise InputError(path, f"not valid JSON: {getattr(exc, 'msg', exc)}", line=line) from None
+    if not path.exists():
+        raise InputError(path, "no such dashboard definition")
+    definition = jsonfile.load(path)
     if isinstance(definition, dict) and isinstance(definition.get("format_version"), int) \
             and definition["format_version"] > DEFINITION_VERSION:
         raise InputError(path, f"dashboard format version {definition['format_version']} is newer than this "
