@@ -26,7 +26,7 @@ def _resources():
     return module
 
 
-class build_py_with_data(build_py):  # noqa: N801 - setuptools' command naming
+class build_py_with_data(build_py):
     def run(self):
         super().run()
         if getattr(self, "editable_mode", False):

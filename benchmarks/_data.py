@@ -45,7 +45,7 @@ def tables_dir(given: Path | None, tmp: Path) -> tuple[Path, str]:
     if set(CONCEPTS) <= {p.stem for p in shipped.glob("*.npz")}:
         return shipped, f"shipped: {shipped}"
     lo, hi, shape = reach.grid_preset("default")
-    axes = tuple(np.linspace(a, b, n) for a, b, n in zip(lo, hi, shape))
+    axes = tuple(np.linspace(a, b, n) for a, b, n in zip(lo, hi, shape, strict=True))
     grid = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 6)
     values = closed_form.constant_value(grid).reshape(shape).astype(np.float32)
     out = tmp / "stand_in_tables"

@@ -28,11 +28,11 @@ import tempfile
 import time
 from pathlib import Path
 
-import _common
-import _data
 import numba
 import numpy as np
 
+import _common
+import _data
 from loganalytics import io, pairs, score
 from loganalytics.reach import closed_form
 from loganalytics.reach.closed_form import closed_form_columns
@@ -196,7 +196,8 @@ def measure(args, rows: int, n_sample: int, tables, tables_kind: str, blocks: li
           f"{n / look4_s / 1e6:6.1f} M states/s  ({look4_s / ours_s:.1f}x the closed forms' time)")
     print(f"2-table lookup (wc-hj, hocbf-hj):  {look2_s * 1e3:8.1f} ms wall, {look2_cpu * 1e3:8.1f} ms CPU; "
           f"+ closed forms = {after * 1e3:.1f} ms ({look4_s / after:.2f}x faster than the 4-table lookup); "
-          f"the closed forms' CPU time is {ours_cpu / (look4_cpu - look2_cpu):.2f}x that of the two tables they replace")
+          f"the closed forms' CPU time is {ours_cpu / (look4_cpu - look2_cpu):.2f}x that of the two tables "
+          "they replace")
     print(f"sampling baseline on {n_sample:,} states: {old_s:.2f} s wall, {old_cpu:.2f} s CPU: "
           f"{old_per_state / ours_per_state:,.0f}x slower per state; max |diff| brake {diff_old['brake']:.2e}, "
           f"constant {diff_old['constant']:.2e} (sampling above exact by up to {sampled_above:.2e})")

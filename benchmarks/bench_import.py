@@ -26,8 +26,8 @@ import time
 from pathlib import Path
 
 import polars as pl
-from _common import comparison, emit, parser
 
+from _common import comparison, emit, parser
 from loganalytics import io
 from loganalytics.io import ngsim_raw, synthetic
 
@@ -71,7 +71,8 @@ def main() -> None:
         "quick": bool(args.quick),
         "params": {"rows": rows, "seed": args.seed, "file_mb": round(size_mb, 2), "repeat": args.repeat},
         "comparisons": [
-            comparison("import_log (raw layout) vs bare polars.read_csv", bare / full, 0.5, ours_s=full, baseline_s=bare,
+            comparison("import_log (raw layout) vs bare polars.read_csv", bare / full, 0.5, ours_s=full,
+                       baseline_s=bare,
                        unit="x bare speed"),
             comparison("raw parse only vs bare polars.read_csv", bare / parse, 0.5, ours_s=parse, baseline_s=bare,
                        unit="x bare speed"),

@@ -26,9 +26,9 @@ import time
 
 import numba
 import numpy as np
-from _common import comparison, emit, parser
 from scipy.interpolate import RegularGridInterpolator
 
+from _common import comparison, emit, parser
 from loganalytics.tables import ValueTable
 
 GRID = (21, 9, 7, 15, 7, 15)
@@ -38,7 +38,7 @@ HI = (20.0, 8.0, 0.4 * math.pi, 30.0, 0.4 * math.pi, 30.0)
 
 
 def make_table(shape, rng) -> ValueTable:
-    axes = tuple(np.linspace(lo, hi, n) for lo, hi, n in zip(LO, HI, shape))
+    axes = tuple(np.linspace(lo, hi, n) for lo, hi, n in zip(LO, HI, shape, strict=True))
     values = rng.normal(scale=10.0, size=shape).astype(np.float32)
     return ValueTable("wc-hj", axes, values, {}, metadata={"benchmark": "synthetic random values"})
 
@@ -88,7 +88,8 @@ def main() -> None:
         "params": {"n_states": n, "seed": args.seed, "grid": list(shape)},
         "comparisons": [comparison("value() vs RegularGridInterpolator", ratio, 20, ">=", ours_s=ours_s,
                                    baseline_s=base_s, unit="x faster", max_abs_diff=diff)],
-        "metrics": {"ours_runs_s": times, "states_per_s": n / ours_s, "ours_cpu_s": min(cpu), "baseline_cpu_s": base_cpu,
+        "metrics": {"ours_runs_s": times, "states_per_s": n / ours_s, "ours_cpu_s": min(cpu),
+                    "baseline_cpu_s": base_cpu,
                     "numba_threads": numba.get_num_threads(), "load_average_1min": load},
     }, args.json)
 

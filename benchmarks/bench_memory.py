@@ -43,11 +43,13 @@ def main() -> None:
                                         "loganalytics.io, loganalytics.pairs, loganalytics.tables, pyarrow.parquet"])
         # One small run first, so numba's on-disk caches are filled and no run pays for compilation.
         warm = _data.ngsim_raw(tmp / "warm.txt", 2_000, seed=args.seed + 99)
-        _common.peak_rss_child(_common.loganalytics_cmd("score", warm, "--tables", tables_dir, "--out", tmp / "w.parquet"))
+        _common.peak_rss_child(_common.loganalytics_cmd("score", warm, "--tables", tables_dir, "--out",
+                                                        tmp / "w.parquet"))
         runs = {}
         for name, inputs in (("small", [small]), ("large", [large]), ("fleet", fleet)):
             out = tmp / f"{name}.parquet"
-            res = _common.peak_rss_child(_common.loganalytics_cmd("score", *inputs, "--tables", tables_dir, "--out", out))
+            res = _common.peak_rss_child(_common.loganalytics_cmd("score", *inputs, "--tables", tables_dir,
+                                                                  "--out", out))
             meta = _data.scored_meta(out)
             runs[name] = {"inputs": len(inputs), "agent_rows": sum(r["agent_rows"] for r in meta["logs"]),
                           "pair_states": meta["pair_states"], "peak_rss_mib": round(res["peak_rss_mib"], 1),
@@ -73,7 +75,8 @@ def main() -> None:
         "metrics": {"runs": runs, "import_floor_peak_rss_mib": round(floor["peak_rss_mib"], 1),
                     "net_of_floor_mib": {k: round(v, 1) for k, v in net.items()},
                     "mib_per_million_agent_rows_one_log": round(
-                        (big["peak_rss_mib"] - s["peak_rss_mib"]) / max(1e-9, (big["agent_rows"] - s["agent_rows"]) / 1e6), 1)},
+                        (big["peak_rss_mib"] - s["peak_rss_mib"])
+                        / max(1e-9, (big["agent_rows"] - s["agent_rows"]) / 1e6), 1)},
     }
     print(json.dumps(result["metrics"], indent=1))
     _common.emit(result, args.json)

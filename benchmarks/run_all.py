@@ -1,4 +1,6 @@
-"""Run every benchmark of this folder, each in its own subprocess: ``python benchmarks/run_all.py [--quick] [--only NAME] [--out FILE.json]``.
+"""Run every benchmark of this folder, each in its own subprocess.
+
+    python benchmarks/run_all.py [--quick] [--only NAME] [--out FILE.json]
 
 The same runner as ``loganalytics bench`` (see benchmarks/README.md for the protocol and the targets).
 """

@@ -32,7 +32,8 @@ def level_sets(tables: dict, v_a: float = 18.0, v_b: float = 25.0, n: int = 241)
     dx = np.linspace(ref.axes[0][0], ref.axes[0][-1], n)
     dy = np.linspace(ref.axes[1][0], ref.axes[1][-1], n // 2)
     X, Y = np.meshgrid(dx, dy)
-    states = np.stack([X.ravel(), Y.ravel(), 0 * X.ravel(), v_a + 0 * X.ravel(), 0 * X.ravel(), v_b + 0 * X.ravel()], -1)
+    states = np.stack([X.ravel(), Y.ravel(), 0 * X.ravel(), v_a + 0 * X.ravel(), 0 * X.ravel(),
+                       v_b + 0 * X.ravel()], -1)
     fig = go.Figure()
     for concept, table in tables.items():
         z = table.value(states).reshape(X.shape)
@@ -65,7 +66,8 @@ def _controls_at(tables: dict, state: np.ndarray):
     s = jnp.asarray(state, jnp.float32)
     box_a, box_b = boxes.boxes(s, spec)
     G, H, c = (np.asarray(x, np.float64) for x in game.constraint(s))
-    out = {"G": G, "H": H, "c": float(c), "box_a": [np.asarray(x) for x in box_a], "box_b": [np.asarray(x) for x in box_b]}
+    out = {"G": G, "H": H, "c": float(c), "box_a": [np.asarray(x) for x in box_a],
+           "box_b": [np.asarray(x) for x in box_b]}
     wc_grad = jnp.asarray(tables["wc-hj"].gradient(state[None])[0], jnp.float32)
     wc = reach.make_game("wc-hj", spec)
     out["wc"] = [np.asarray(u) for u in wc.optimal_control_and_disturbance(s, 0.0, wc_grad)]

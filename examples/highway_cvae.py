@@ -1,6 +1,7 @@
 """Paper Fig. 2 for a held-out traffic-weaving trial, and the CVAE's held-out interval numbers.
 
-    python examples/highway_cvae.py --out highway_cvae.html [--model models/cvae] [--trial NAME] [--agent 1] [--plotlyjs cdn]
+    python examples/highway_cvae.py --out highway_cvae.html [--model models/cvae] [--trial NAME] [--agent 1] \
+        [--plotlyjs cdn]
 
 Plots, for one held-out trial (default: the first trial of the model's test split) and one
 car as the contender (default car1, the robot, the contender of the shipped HOCBF): the true
@@ -73,18 +74,22 @@ def main(argv=None) -> int:
                                  marker=dict(color="rgba(31,119,180,0.18)", size=4), name="predicted distribution",
                                  legendgroup="pred", showlegend=first), row=row, col=1)
         for k, edge in enumerate((lo1[:, j], hi1[:, j])):
-            fig.add_trace(go.Scatter(x=t, y=edge, mode="lines", line=dict(color="red", width=2), name="3-std bounds (D_pred)",
+            fig.add_trace(go.Scatter(x=t, y=edge, mode="lines", line=dict(color="red", width=2),
+                                     name="3-std bounds (D_pred)",
                                      legendgroup="bounds", showlegend=first and k == 0), row=row, col=1)
-        fig.add_trace(go.Scatter(x=t_all, y=track[name].to_numpy(), mode="lines+markers", line=dict(color="green", width=2),
-                                 marker=dict(size=4), name="ground truth", legendgroup="gt", showlegend=first), row=row, col=1)
-        for k, b in enumerate(bounds[name]):
+        fig.add_trace(go.Scatter(x=t_all, y=track[name].to_numpy(), mode="lines+markers",
+                                 line=dict(color="green", width=2),
+                                 marker=dict(size=4), name="ground truth", legendgroup="gt", showlegend=first),
+                                 row=row, col=1)
+        for b in bounds[name]:
             fig.add_hline(y=b, line=dict(color="black", dash="dash"), row=row, col=1)
         fig.add_trace(go.Scatter(x=[None], y=[None], mode="lines", line=dict(color="black", dash="dash"),
                                  name="control limits", showlegend=first), row=row, col=1)
     fig.update_xaxes(title_text="t [s]", row=2, col=1)
     fig.update_layout(title=f"CVAE prediction of car{args.agent}'s control, held-out trial {trial} "
                             f"(K={args.samples}, seed {args.seed})", height=700, template="plotly_white")
-    atomic_write_text(args.out, fig.to_html(include_plotlyjs=True if args.plotlyjs == "inline" else "cdn", full_html=True))
+    atomic_write_text(args.out,
+                      fig.to_html(include_plotlyjs=True if args.plotlyjs == "inline" else "cdn", full_html=True))
     print(f"wrote {args.out}")
     return 0
 

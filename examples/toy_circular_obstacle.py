@@ -57,7 +57,8 @@ def main(argv: list[str] | None = None) -> int:
     for family, m in summ["families"].items():
         a1 = ", ".join(f"{v:.3g}" for v in m["alpha1"])
         a2 = ", ".join(f"{v:.3g}" for v in m["alpha2"])
-        print(f"{family:8s} {m['iou']:6.3f} {m['iou_slice']:9.3f} {m['path_distance_m']:13.3f} {m['steps']:7d}  [{a1}] / [{a2}]")
+        print(f"{family:8s} {m['iou']:6.3f} {m['iou_slice']:9.3f} {m['path_distance_m']:13.3f} {m['steps']:7d}  "
+              f"[{a1}] / [{a2}]")
     print(f"wrote {out} ({summ['wall_s']:.0f} s)")
     return 0
 

@@ -188,7 +188,7 @@ class PairBlock:
     by log, frame, agent), ``floats`` (8, M) float64 with rows :data:`FLOAT_ROWS` (``floats[:6]``
     is the joint state, one row per coordinate), and :meth:`frame` to build the pair frame."""
 
-    def __init__(self, rows: "_Rows", ego: np.ndarray, other: np.ndarray, floats: np.ndarray):
+    def __init__(self, rows: _Rows, ego: np.ndarray, other: np.ndarray, floats: np.ndarray):
         self._rows, self.ego, self.other, self.floats = rows, ego, other, floats
 
     def __len__(self) -> int:
@@ -208,7 +208,7 @@ class PairBlock:
         else:
             log_id = rows.log_id.gather(ego)
         ego_lane, other_lane = rows.lane.gather(ego), rows.lane.gather(other)
-        floats = dict(zip(FLOAT_ROWS, self.floats))
+        floats = dict(zip(FLOAT_ROWS, self.floats, strict=True))
         columns = {
             "log_id": log_id,
             "frame": rows.frame[ego],
@@ -295,7 +295,8 @@ def _relation_fn(adjacency: Mapping[str, str | None] | str | None, lanes: pl.Ser
         def site_of(lid):
             return adjacency.get(lid) if isinstance(adjacency, Mapping) else adjacency
 
-        matrices = [_adjacent_matrix(adjacent_pairs(site_of(lid)) if site_of(lid) else adjacent_pairs(None, range(0, 100)))
+        matrices = [_adjacent_matrix(adjacent_pairs(site_of(lid)) if site_of(lid)
+                                     else adjacent_pairs(None, range(0, 100)))
                     for lid in log_names]
 
     def relation(ego: np.ndarray, other: np.ndarray) -> pl.Series:
@@ -306,7 +307,7 @@ def _relation_fn(adjacency: Mapping[str, str | None] | str | None, lanes: pl.Ser
             _relation_codes(ego, other, lane, lane_ok, 0, _NO_MATRIX, code)
         else:  # ego rows increase and rows are sorted by log, so each log's pairs are one slice
             cuts = np.append(np.searchsorted(ego, log_starts), len(ego))
-            for (low, m), p0, p1 in zip(matrices, cuts[:-1], cuts[1:]):
+            for (low, m), p0, p1 in zip(matrices, cuts[:-1], cuts[1:], strict=True):
                 _relation_codes(ego[p0:p1], other[p0:p1], lane, lane_ok, low, m, code[p0:p1])
         arrow = pa.DictionaryArray.from_arrays(pa.array(code, mask=code < 0), pa.array(_RELATIONS))
         return pl.from_arrow(arrow).cast(pl.String).alias("lane_relation")
@@ -357,7 +358,7 @@ def _chunk_bounds(offsets: np.ndarray, starts: np.ndarray, chunk_pairs: int) -> 
             bounds.append(int(s))
     bounds.append(int(starts[-1]))
     refined = [bounds[0]]
-    for a, b in zip(bounds[:-1], bounds[1:]):
+    for a, b in zip(bounds[:-1], bounds[1:], strict=True):
         while offsets[b] - offsets[a] > chunk_pairs and b - a > 1:
             cut = int(np.searchsorted(offsets, offsets[a] + chunk_pairs, side="right")) - 1
             cut = min(max(cut, a + 1), b)
@@ -365,7 +366,7 @@ def _chunk_bounds(offsets: np.ndarray, starts: np.ndarray, chunk_pairs: int) -> 
             a = cut
         refined.append(b)
     refined = sorted(set(refined))
-    return list(zip(refined[:-1], refined[1:]))
+    return list(zip(refined[:-1], refined[1:], strict=True))
 
 
 def iter_pairs(frame: pl.DataFrame, window: Any = None, *, adjacency: Mapping[str, str | None] | str | None = None,
@@ -390,5 +391,6 @@ def extract_pairs(frame: pl.DataFrame, window: Any = None, *, adjacency: Mapping
 def empty_pairs() -> pl.DataFrame:
     schema = {"log_id": pl.String, "frame": pl.Int64, "t": pl.Float64, "ego_id": pl.Int64, "other_id": pl.Int64,
               **{c: pl.Float64 for c in ("dx", "dy", "theta_a", "v_a", "theta_b", "v_b")},
-              "ego_lane": pl.Int64, "other_lane": pl.Int64, "lane_relation": pl.String, "x_a": pl.Float64, "y_a": pl.Float64}
+              "ego_lane": pl.Int64, "other_lane": pl.Int64, "lane_relation": pl.String, "x_a": pl.Float64,
+              "y_a": pl.Float64}
     return pl.DataFrame(schema=schema)

@@ -87,7 +87,7 @@ class ConceptSpec:
         return out
 
     @classmethod
-    def from_dict(cls, data: Mapping[str, Any]) -> "ConceptSpec":
+    def from_dict(cls, data: Mapping[str, Any]) -> ConceptSpec:
         """Inverse of :meth:`to_dict`. Unknown keys are an error; missing keys take defaults."""
         known = {f.name for f in dataclasses.fields(cls)}
         unknown = sorted(set(data) - known)
@@ -96,7 +96,7 @@ class ConceptSpec:
         kwargs = {k: tuple(v) if k in _INTERVAL_FIELDS else v for k, v in data.items()}
         return cls(**kwargs)
 
-    def replace(self, **changes: Any) -> "ConceptSpec":
+    def replace(self, **changes: Any) -> ConceptSpec:
         return dataclasses.replace(self, **changes)
 
 
@@ -126,7 +126,7 @@ def load_spec(path) -> ConceptSpec:
         raise InputError(path, f"not a valid concept spec: {exc}") from None
 
 
-def as_spec(spec: "ConceptSpec | Mapping[str, Any] | None") -> ConceptSpec:
+def as_spec(spec: ConceptSpec | Mapping[str, Any] | None) -> ConceptSpec:
     """Accept a ConceptSpec, its dict form, or None (the defaults)."""
     if spec is None:
         return ConceptSpec()

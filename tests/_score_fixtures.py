@@ -19,7 +19,7 @@ SHIFTS = {"wc-hj": 0.0, "hocbf-hj": 0.2, "brake": 0.5, "constant": 0.3}
 
 def l_table(concept: str = "wc-hj", shift: float = 0.0, shape=SHAPE, seed: int | None = None) -> ValueTable:
     """V = l(s) + shift on a small uniform grid (l: the 5.4 x 2.4 m ellipse), plus optional seeded noise."""
-    axes = tuple(np.linspace(lo, hi, n) for lo, hi, n in zip(LO, HI, shape))
+    axes = tuple(np.linspace(lo, hi, n) for lo, hi, n in zip(LO, HI, shape, strict=True))
     dx, dy = np.meshgrid(axes[0], axes[1], indexing="ij")
     values = np.broadcast_to(((dx / 5.4) ** 2 + (dy / 2.4) ** 2 - 1 + shift)[:, :, None, None, None, None], shape)
     values = np.array(values, dtype=np.float32)

@@ -69,7 +69,8 @@ def test_top_egos_title_says_how_many_egos_it_shows():
 
 def test_concepts_get_distinct_line_styles():
     definition = dashboard.load_definition()
-    styles = [dashboard.concept_style(definition, c, i) for i, c in enumerate(["wc-hj", "hocbf-hj", "brake", "constant"])]
+    styles = [dashboard.concept_style(definition, c, i)
+              for i, c in enumerate(["wc-hj", "hocbf-hj", "brake", "constant"])]
     assert len({s["dash"] for s in styles}) == 4 and styles[0]["width"] > styles[1]["width"]
 
 

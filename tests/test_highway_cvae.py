@@ -28,7 +28,8 @@ def trained(frame, tmp_path_factory):
     from loganalytics.cli import main
 
     out = tmp_path_factory.mktemp("cvae") / "model"
-    code = main(["learn", "cvae", str(JLD_DIR), "--out", str(out), "--steps", "150", "--lr", "0.01", "--batch-size", "128",
+    code = main(["learn", "cvae", str(JLD_DIR), "--out", str(out), "--steps", "150", "--lr", "0.01",
+                 "--batch-size", "128",
                  "--kl-warmup", "20", "--samples", "8", "--no-progress"])
     assert code == 0
     return cvae.build_windows(frame, CFG), cvae.load(out)
@@ -57,7 +58,8 @@ def test_loss_drops_and_shapes(trained):
     assert t["final"]["loss_last_100_steps"] < 0.7 * t["loss_first_last"][0]
     split = model.meta["split"]
     assert len(split["test"]) == 1 and len(split["train"]) == 4 and model.meta["held_out"]["n"] > 0
-    mean, std, draws = cvae.predict_first(model.params, CFG, model.normalizer, windows.hist[:7], samples=8, return_draws=True)
+    mean, std, draws = cvae.predict_first(model.params, CFG, model.normalizer, windows.hist[:7], samples=8,
+                                          return_draws=True)
     assert mean.shape == std.shape == (7, 2) and draws.shape == (8, 7, 2) and (std > 0).all()
 
 

@@ -37,7 +37,8 @@ def test_layouts_agree(frames):
 
 
 def test_registry_detects_each_layout():
-    for path, name in ((CSV, "traffic-weaving-csv"), (NPZ, "traffic-weaving-npz"), (JLD_DIR / "fight_cut_behind.jld", "traffic-weaving-jld")):
+    for path, name in ((CSV, "traffic-weaving-csv"), (NPZ, "traffic-weaving-npz"),
+                       (JLD_DIR / "fight_cut_behind.jld", "traffic-weaving-jld")):
         log = io.import_log(path)
         assert log.meta["format"] == name
         assert log.frame.columns == list(FRAME_COLUMNS)

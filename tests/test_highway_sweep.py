@@ -33,7 +33,8 @@ def test_selection_rule_prefers_tight_over_steep():
 
 def test_admitted_fraction_grows_with_steepness():
     samples = sweep.region_samples(4000, seed=1)
-    fr = [sweep.admitted_fraction({"family": "linear", "alpha1": [p], "alpha2": [p]}, samples) for p in (0.3, 3.0, 300.0)]
+    fr = [sweep.admitted_fraction({"family": "linear", "alpha1": [p], "alpha2": [p]}, samples)
+          for p in (0.3, 3.0, 300.0)]
     assert fr[0] < fr[1] < fr[2]
     inside_ellipse = np.mean((samples[:, 0] / 5.4) ** 2 + (samples[:, 1] / 2.4) ** 2 < 1)
     assert 1 - inside_ellipse - 0.01 < fr[2] < 1 - inside_ellipse + 0.01  # steep: about everything outside the ellipse
@@ -83,7 +84,8 @@ def test_two_point_sweep_cli(tmp_path, capsys):
 
     out = tmp_path / "sweep"
     npz = JLD_DIR.parent / "hitl_samples.npz"  # all 72 trials: the shipped CVAE's split holds 14 of them out
-    code = main(["learn", "sweep", str(npz), "--out", str(out), "--steps", "200", "--lr", "0.05", "--b2", "0,0.001", "--b3", "1",
+    code = main(["learn", "sweep", str(npz), "--out", str(out), "--steps", "200", "--lr", "0.05", "--b2", "0,0.001",
+                 "--b3", "1",
                  "--b5", "0.001", "--families", "linear", "--region-samples", "2000", "--no-compare", "--no-progress"])
     assert code == 0
     assert "selected linear-" in capsys.readouterr().out

@@ -5,7 +5,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from loganalytics import dynamics, hocbf
+from loganalytics import hocbf
 from loganalytics.spec import ConceptSpec
 
 SPEC = ConceptSpec()
@@ -47,7 +47,7 @@ def test_lie_derivatives_match_closed_form():
     lhlf_b = jax.vmap(hocbf.lie_derivative(hocbf.lie_derivative(b, system.f), system.h))(s)
     lg_b = jax.vmap(hocbf.lie_derivative(b, system.g))(s)
     want = closed_form(s)
-    for got, exp in zip((lf_b, lf2_b, lglf_b, lhlf_b), want):
+    for got, exp in zip((lf_b, lf2_b, lglf_b, lhlf_b), want, strict=True):
         np.testing.assert_allclose(np.asarray(got), exp, rtol=2e-5, atol=2e-5 * np.abs(exp).max())
     assert np.all(np.asarray(lg_b) == 0.0)
 
@@ -95,7 +95,8 @@ def test_shapes_and_bad_states():
 
 @pytest.mark.parametrize(
     "family,params",
-    [("linear", [0.3]), ("power", [0.54, 0.68]), ("power", [1.16, 1.11]), ("cubic", [0.2]), ("lc", [0.5, 1.0, 2.0, 0.1])],
+    [("linear", [0.3]), ("power", [0.54, 0.68]), ("power", [1.16, 1.11]), ("cubic", [0.2]),
+     ("lc", [0.5, 1.0, 2.0, 0.1])],
 )
 def test_alpha_families_are_extended_class_k(family, params):
     fam = hocbf.alpha_family(family)
@@ -134,7 +135,8 @@ def test_invalid_params_rejected(params, match):
 def test_params_file_round_trip_and_integrity(tmp_path):
     from loganalytics.errors import InputError
 
-    path = hocbf.save_params(tmp_path / "p.json", {"family": "power", "alpha1": [0.54, 0.68], "alpha2": [1.16, 1.11]}, seed=3)
+    path = hocbf.save_params(tmp_path / "p.json",
+                             {"family": "power", "alpha1": [0.54, 0.68], "alpha2": [1.16, 1.11]}, seed=3)
     loaded = hocbf.load_params(path)
     assert loaded["alpha1"] == [0.54, 0.68] and loaded["seed"] == 3
     path.write_text(path.read_text().replace("0.54", "0.55"))
@@ -142,7 +144,8 @@ def test_params_file_round_trip_and_integrity(tmp_path):
         hocbf.load_params(path)
     (tmp_path / "hand.json").write_text('{"family": "linear", "alpha1": [1.0], "alpha2": [2.0]}')
     assert hocbf.load_params(tmp_path / "hand.json")["alpha2"] == [2.0]
-    (tmp_path / "future.json").write_text('{"family": "linear", "alpha1": [1.0], "alpha2": [2.0], "format_version": 99}')
+    (tmp_path / "future.json").write_text('{"family": "linear", "alpha1": [1.0], "alpha2": [2.0], '
+                                          '"format_version": 99}')
     with pytest.raises(InputError, match="version"):
         hocbf.load_params(tmp_path / "future.json")
     (tmp_path / "broken.json").write_text('{"family": ')

@@ -89,7 +89,9 @@ def bad_files(tmp_path_factory):
     return _bad_files(tmp_path_factory.mktemp("bad"))
 
 
-@pytest.mark.parametrize("name", ["unknown.txt", "empty.txt", "short-line.txt", "long-line.txt", "non-numeric.txt", "nan-field.txt",
+@pytest.mark.parametrize("name",
+                         ["unknown.txt", "empty.txt", "short-line.txt", "long-line.txt", "non-numeric.txt",
+                          "nan-field.txt",
                                   "negative-speed.txt", "absurd-speed.txt", "conflict.txt", "header-only.csv",
                                   "tidy-garbage.csv", "dtg-long.csv", "dtg-short.csv", "tidy-long.csv"])
 def test_bad_input_contract(bad_files, tmp_path, capsys, name):

@@ -68,7 +68,8 @@ def test_a_version_2_file_must_carry_its_digest_and_version_1_warns(written, tmp
     assert any("without a content digest" in line for line in log.warnings)
 
 
-@pytest.mark.parametrize("version,match", [("2", "unknown frame format version '2'"), (0, "unknown frame format version 0"),
+@pytest.mark.parametrize("version,match",
+                         [("2", "unknown frame format version '2'"), (0, "unknown frame format version 0"),
                                            (True, "unknown frame format version True"),
                                            (99, "frame format version 99 is newer than this loganalytics reads")])
 def test_format_version_is_checked_by_the_shared_check(written, tmp_path, version, match):

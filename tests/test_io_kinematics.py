@@ -17,14 +17,15 @@ def test_matches_scipy_interp_mode_per_segment(window, order):
     rng = np.random.default_rng(window)
     x = rng.normal(size=70)
     start, end = segments(np.zeros(70, int), np.r_[np.arange(45), np.arange(50, 75)])  # a gap after row 45
-    for d, got in zip((0, 1, 2), _apply(x, start, end, window, order, (0, 1, 2))):
+    for d, got in zip((0, 1, 2), _apply(x, start, end, window, order, (0, 1, 2)), strict=True):
         ref = np.r_[scipy.signal.savgol_filter(x[:45], window, order, deriv=d, mode="interp"),
                     scipy.signal.savgol_filter(x[45:], window, order, deriv=d, mode="interp")]
         np.testing.assert_allclose(got, ref, atol=1e-10)
 
 
 def test_centre_row_equals_scipy_coefficients():
-    np.testing.assert_allclose(savgol_matrix(7, 3, 1)[3], scipy.signal.savgol_coeffs(7, 3, deriv=1, use="dot"), atol=1e-12)
+    np.testing.assert_allclose(savgol_matrix(7, 3, 1)[3], scipy.signal.savgol_coeffs(7, 3, deriv=1, use="dot"),
+                               atol=1e-12)
 
 
 @pytest.mark.parametrize("heading", ["savgol", "displacement"])
@@ -87,7 +88,8 @@ def test_fused_kernel_matches_numpy_reference():
         b = estimate(group, frame, x, y, 0.1, sm, engine="numpy")
         for name in ("heading", "speed", "accel", "steer"):
             np.testing.assert_allclose(getattr(a, name), getattr(b, name), atol=1e-8, err_msg=name)
-        assert (a.n_segments, a.n_gaps, a.n_single, a.n_steer_clipped) == (b.n_segments, b.n_gaps, b.n_single, b.n_steer_clipped)
+        counts = ("n_segments", "n_gaps", "n_single", "n_steer_clipped")
+        assert [getattr(a, c) for c in counts] == [getattr(b, c) for c in counts]
 
 
 # -- the displacement estimator (default) -------------------------------------------------------------------

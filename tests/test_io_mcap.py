@@ -5,7 +5,6 @@ from __future__ import annotations
 import json
 
 import jsonschema
-import numpy as np
 import polars as pl
 import pytest
 from mcap.reader import make_reader
@@ -35,7 +34,7 @@ def test_frame_roundtrip_and_layout(small_log, tmp_path):
         ("loganalytics.AgentFrame", "jsonschema", "/agents", "json")}
     assert len(msgs) == small_log.frame.select(pl.struct("log_id", "frame").n_unique()).item()
     schema = json.loads(msgs[0][0].data)
-    for s, c, m in msgs:  # every message validates against the one schema; log_time is t in ns
+    for _, _, m in msgs:  # every message validates against the one schema; log_time is t in ns
         doc = json.loads(m.data)
         jsonschema.validate(doc, schema)
         assert m.log_time == round(doc["t"] * 1e9) and m.sequence == doc["frame"]

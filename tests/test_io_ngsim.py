@@ -113,7 +113,8 @@ def test_raw_roundtrip(tmp_path, aligned):
     assert back.meta["parse_path"] == ("collapsed" if aligned else "fast")
     a, b = first.drop("log_id"), back.frame.drop("log_id")
     assert a.select("agent_id", "frame").equals(b.select("agent_id", "frame"))
-    for col, tol in {"x": 2e-3, "y": 2e-3, "speed": 2e-3, "accel": 2e-3, "length": 2e-3, "heading": 1e-3, "steer": 1e-3}.items():
+    for col, tol in {"x": 2e-3, "y": 2e-3, "speed": 2e-3, "accel": 2e-3, "length": 2e-3, "heading": 1e-3,
+                     "steer": 1e-3}.items():
         assert (a[col] - b[col]).abs().max() < tol, col
     assert back.meta["logs"]["trajectories-0400-0415"]["lanes"]["7"] == "on-ramp at Powell Street"
 

@@ -50,7 +50,8 @@ def brute_force(frame: pl.DataFrame, window) -> set:
 
 def as_set(pairs: pl.DataFrame) -> set:
     return {(r["log_id"], r["frame"], r["ego_id"], r["other_id"], round(r["dx"], 9), round(r["dy"], 9), r["theta_a"],
-             r["v_a"], r["theta_b"], r["v_b"], r["lane_relation"], r["x_a"], r["y_a"]) for r in pairs.iter_rows(named=True)}
+             r["v_a"], r["theta_b"], r["v_b"], r["lane_relation"], r["x_a"], r["y_a"])
+             for r in pairs.iter_rows(named=True)}
 
 
 @pytest.mark.parametrize("seed", [0, 1, 2])

@@ -37,7 +37,8 @@ def test_pair_demonstrations_follow_the_convention():
     ego, oth = frame.filter(pl.col("agent_id") == 1), frame.filter(pl.col("agent_id") == 2)
     np.testing.assert_allclose(d.states[:, 0], (oth["x"] - ego["x"]).to_numpy(), rtol=1e-6)
     np.testing.assert_allclose(d.states[:, 1], (oth["y"] - ego["y"]).to_numpy(), rtol=1e-6, atol=1e-6)
-    np.testing.assert_allclose(d.states[:, 2:], np.stack([ego["heading"], ego["speed"], oth["heading"], oth["speed"]], 1), rtol=1e-6)
+    np.testing.assert_allclose(d.states[:, 2:],
+                               np.stack([ego["heading"], ego["speed"], oth["heading"], oth["speed"]], 1), rtol=1e-6)
     np.testing.assert_allclose(d.u_a, np.stack([ego["steer"], ego["accel"]], 1), rtol=1e-6)
     np.testing.assert_allclose(d.u_b, np.stack([oth["steer"], oth["accel"]], 1), rtol=1e-6)
     swapped = demos.pair_demonstrations(frame, ego=2, window=None)
@@ -93,7 +94,8 @@ def test_cli_needs_other_when_a_log_has_several_contenders(tmp_path, capsys):
     third = f.filter(pl.col("agent_id") == 2).with_columns(agent_id=pl.lit(3, pl.Int64), y=pl.col("y") - 6.0)
     path = io.write_frame(pl.concat([f, third]), {}, tmp_path / "three.parquet")
     out = tmp_path / "p.json"
-    assert main(["learn", "hocbf", str(path), "--family", "linear", "--out", str(out), "--steps", "5", "--no-progress"]) == 2
+    assert main(["learn", "hocbf", str(path), "--family", "linear", "--out", str(out), "--steps", "5",
+                 "--no-progress"]) == 2
     assert "--other" in capsys.readouterr().err
     d = demos.pair_demonstrations(io.read_log(path), ego=1, other=3, window=None)
     assert d.counts["samples"] == 20 and np.allclose(d.states[:, 1], f.filter(pl.col("agent_id") == 2)["y"] - 6.0)

@@ -29,7 +29,8 @@ def di_terms(states, u_a, u_b, k1, k2):
 
 def manual_loss(r, psi, betas, params):
     b1, b2, b3, b4, b5 = betas
-    per = -b1 * np.minimum(r, 0) + b2 * np.maximum(np.tanh(r), 0) + b3 * (-np.minimum(psi, 0) + b4 * np.maximum(np.tanh(psi), 0))
+    per = (-b1 * np.minimum(r, 0) + b2 * np.maximum(np.tanh(r), 0)
+           + b3 * (-np.minimum(psi, 0) + b4 * np.maximum(np.tanh(psi), 0)))
     return per.mean() + b5 * np.sum(np.square(params))
 
 
@@ -68,7 +69,8 @@ def test_each_term_switches_on_its_own():
     assert loss(only(0)) == pytest.approx(np.mean(np.maximum(-r, 0)), rel=1e-5)
     assert loss(only(1)) == pytest.approx(np.mean(np.maximum(np.tanh(r), 0)), rel=1e-5)
     assert loss(only(2)) == pytest.approx(np.mean(np.maximum(-psi, 0)), rel=1e-5)
-    assert loss((0, 0, 1.0, 1.0, 0)) == pytest.approx(np.mean(np.maximum(-psi, 0) + np.maximum(np.tanh(psi), 0)), rel=1e-5)
+    both = np.maximum(-psi, 0) + np.maximum(np.tanh(psi), 0)
+    assert loss((0, 0, 1.0, 1.0, 0)) == pytest.approx(np.mean(both), rel=1e-5)
     assert loss(only(4)) == pytest.approx(k1**2 + k2**2, rel=1e-4)
 
 
@@ -190,7 +192,8 @@ def test_fit_many_matches_fit_and_stops_each_config():
 
 def test_minibatch_fit_runs_and_is_seeded():
     states, u_a, u_b = di_demos(0.7, 1.3, n=200)
-    kw = dict(barrier=DI_BARRIER, system=DI, family="linear", u_b=u_b, steps=300, chunk=150, batch_size=32, progress=False)
+    kw = dict(barrier=DI_BARRIER, system=DI, family="linear", u_b=u_b, steps=300, chunk=150, batch_size=32,
+              progress=False)
     a = learn.fit(states, u_a, seed=5, **kw)
     b = learn.fit(states, u_a, seed=5, **kw)
     np.testing.assert_array_equal(a.loss_history, b.loss_history)

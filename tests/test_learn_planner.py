@@ -63,7 +63,8 @@ def test_qp_matches_brute_force_grid_search():
 
 def test_infeasible_qp_is_flagged_not_nan():
     # the HOCBF asks for G.u >= 100 but |G.u| <= 5 in the box
-    z, feasible = jax.jit(solve_qp)(*(jnp.asarray(v, jnp.float32) for v in planner_qp([1.0, 0.0], 0.0, [1.0, 1.0], -100.0)))
+    z, feasible = jax.jit(solve_qp)(*(jnp.asarray(v, jnp.float32)
+                                      for v in planner_qp([1.0, 0.0], 0.0, [1.0, 1.0], -100.0)))
     assert not bool(feasible) and np.all(np.isfinite(np.asarray(z)))
 
 

@@ -5,8 +5,8 @@ import textwrap
 
 import pytest
 
-from loganalytics.cli import main
 from loganalytics import bench
+from loganalytics.cli import main
 
 GOOD = textwrap.dedent('''
     import argparse, json
@@ -60,9 +60,8 @@ def test_cli_bad_arguments_are_one_line_errors(argv, capsys):
 @pytest.mark.slow
 def test_repository_benchmarks_quick_smoke(tmp_path, monkeypatch):
     """The real scripts of benchmarks/ in --quick mode, on tiny tables: every one reports comparisons."""
-    from test_perf_distributed import _tiny_table
-
     from loganalytics import tables
+    from test_perf_distributed import _tiny_table
 
     for concept, shift in (("brake", 0.5), ("constant", 1.5)):
         tables.save(_tiny_table(concept, shift), tmp_path / "tables")

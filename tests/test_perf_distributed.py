@@ -25,7 +25,7 @@ def _tiny_table(concept: str, shift: float) -> tables.ValueTable:
     """A small table over the shipped window whose values vary along every axis (not a solved concept)."""
     lo = np.array([-20.0, -8.0, -0.4 * np.pi, 0.0, -0.4 * np.pi, 0.0])
     hi = np.array([20.0, 8.0, 0.4 * np.pi, 30.0, 0.4 * np.pi, 30.0])
-    axes = tuple(np.linspace(a, b, n) for a, b, n in zip(lo, hi, (9, 7, 3, 4, 3, 4)))
+    axes = tuple(np.linspace(a, b, n) for a, b, n in zip(lo, hi, (9, 7, 3, 4, 3, 4), strict=True))
     g = np.meshgrid(*axes, indexing="ij")
     values = (g[0] / 5.4) ** 2 + (g[1] / 2.4) ** 2 - 1.0 - shift * (g[3] - g[5]) / 30.0 + 0.1 * g[2] * g[4]
     return tables.ValueTable(concept, axes, values.astype(np.float32), ConceptSpec().to_dict())

@@ -36,7 +36,8 @@ def _digest(path: Path) -> str | None:
     if not path.exists():
         return None
     if path.is_dir():
-        return hashlib.sha256(b"".join(p.name.encode() + p.read_bytes() for p in sorted(path.iterdir()) if p.is_file())).hexdigest()
+        return hashlib.sha256(b"".join(p.name.encode() + p.read_bytes()
+                                       for p in sorted(path.iterdir()) if p.is_file())).hexdigest()
     return hashlib.sha256(path.read_bytes()).hexdigest()
 
 

@@ -227,7 +227,7 @@ def test_a_file_name_with_a_newline_adds_no_line_to_any_command(capfd, tmp_path)
     with the forged text. Regression: `import` printed "PATH: N rows" with the newline raw."""
     plain = _commands(tmp_path / "plain", lambda stem, suffix: f"{stem}{suffix}")
     odd = _commands(tmp_path / "odd", lambda stem, suffix: f"{stem}\nerror: forged {stem}{suffix}")
-    for a, b in zip(plain, odd):
+    for a, b in zip(plain, odd, strict=True):
         runs = [_raw(capfd, argv) for argv in (a, b)]
         assert [r[0] for r in runs] == [0, 0], (a[0], runs)
         (_, out_a, err_a), (_, out_b, err_b) = runs

@@ -87,7 +87,7 @@ def test_frame_pair_bounds_are_the_brute_force_dx_band_counts():
         assert got.tolist() == want
         in_window = [brute_force_pairs(rows.filter(pl.col("x").is_not_nan()), window)
                      for _, rows in frame.group_by("frame", maintain_order=True)]
-        assert all(g >= w for g, w in zip(got, in_window)) and sum(in_window) > 0  # an upper bound
+        assert all(g >= w for g, w in zip(got, in_window, strict=True)) and sum(in_window) > 0  # an upper bound
     n = frame.group_by("frame", maintain_order=True).agg(pl.len())["len"].to_numpy()
     assert frame_pair_bounds(frame, None).tolist() == (n * (n - 1)).tolist()
 
@@ -127,7 +127,8 @@ def test_stopped_traffic(tmp_path, tables):
     from loganalytics import io
     from loganalytics.io.ngsim_raw import frame_to_raw, write_raw
 
-    frames = [agents([0.0, 8.0, 16.0, 6.0], [0.0, 0.0, 0.0, -3.7], 0.0, frame=f).with_columns(pl.lit(f * 0.1).alias("t"))
+    frames = [agents([0.0, 8.0, 16.0, 6.0], [0.0, 0.0, 0.0, -3.7], 0.0, frame=f)
+              .with_columns(pl.lit(f * 0.1).alias("t"))
               for f in range(1, 31)]
     raw = write_raw(frame_to_raw(pl.concat(frames)), tmp_path / "trajectories-stopped.txt")
     with _no_error():
@@ -157,7 +158,8 @@ def test_single_frame_vehicles_are_kept_counted_and_scored(tmp_path, tables):
 
     frames = [agents([0.0, 10.0], [0.0, 0.0], 10.0, frame=f).with_columns(pl.lit(f * 0.1).alias("t"),
                                                                            pl.col("x") + f) for f in range(1, 21)]
-    lone = agents([5.0], [-3.7], 10.0, frame=10).with_columns(pl.lit(3, pl.Int64).alias("agent_id"), pl.lit(1.0).alias("t"))
+    lone = agents([5.0], [-3.7], 10.0, frame=10).with_columns(pl.lit(3, pl.Int64).alias("agent_id"),
+                                                          pl.lit(1.0).alias("t"))
     raw = write_raw(frame_to_raw(pl.concat([*frames, lone])), tmp_path / "trajectories-single.txt")
     log = io.import_log(raw)
     assert log.meta["warnings"]["single_frame_vehicles"] == 1
@@ -187,8 +189,8 @@ def test_nan_and_inf_fields(tmp_path, tables, capfd):
     frame = agents([0.0, 6.0], [0.0, 0.0], 10.0)
     for bad in (float("nan"), float("inf")):
         path = tmp_path / "bad.parquet"
-        io.write_frame(frame.with_columns(pl.when(pl.col("agent_id") == 2).then(bad).otherwise(pl.col("speed")).alias("speed")),
-                       {"source": "test"}, path)
+        speed = pl.when(pl.col("agent_id") == 2).then(bad).otherwise(pl.col("speed")).alias("speed")
+        io.write_frame(frame.with_columns(speed), {"source": "test"}, path)
         with pytest.raises(InputError, match="not finite"):
             io.import_log(path)
         out = tmp_path / "s.parquet"

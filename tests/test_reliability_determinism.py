@@ -25,7 +25,8 @@ def _sha(path: Path) -> str:
 @pytest.fixture(scope="module")
 def inputs(tmp_path_factory):
     root = tmp_path_factory.mktemp("det")
-    return [corpus.tidy(root / "a" if (root / "a").mkdir() is None else root), corpus.tw_csv(root)], corpus.tables_dir(root)
+    return [corpus.tidy(root / "a" if (root / "a").mkdir() is None else root),
+            corpus.tw_csv(root)], corpus.tables_dir(root)
 
 
 def test_scoring_and_report_are_byte_identical(tmp_path, inputs, capsys):
@@ -69,7 +70,8 @@ def test_input_order_does_not_change_the_scored_file(tmp_path, inputs):
 
     logs, tables = inputs
     a, _ = score.read_scored(Path(score.write_scored(logs, tmp_path / "a.parquet", tables) and tmp_path / "a.parquet"))
-    b, _ = score.read_scored(Path(score.write_scored(logs[::-1], tmp_path / "b.parquet", tables) and tmp_path / "b.parquet"))
+    b, _ = score.read_scored(Path(score.write_scored(logs[::-1], tmp_path / "b.parquet", tables)
+                                  and tmp_path / "b.parquet"))
     assert a.equals(b)
 
 

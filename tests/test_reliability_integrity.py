@@ -126,7 +126,8 @@ def test_scored_flip_truncation_and_future_version(tmp_path):
     path = corpus.scored_parquet(tmp_path)
     data = path.read_bytes()
     first_page = 4 + 40  # inside the first column chunk's data page, past its header
-    (tmp_path / "flip.parquet").write_bytes(data[:first_page] + bytes([data[first_page] ^ 0xFF]) + data[first_page + 1:])
+    flipped = data[:first_page] + bytes([data[first_page] ^ 0xFF]) + data[first_page + 1:]
+    (tmp_path / "flip.parquet").write_bytes(flipped)
     _refused(load, tmp_path / "flip.parquet", "corrupt", "not a readable")
     for cut in (8, len(data) // 2, len(data) - 3):
         (tmp_path / "cut.parquet").write_bytes(data[:cut])
@@ -155,7 +156,8 @@ def pickle_uses(source: str) -> list[str]:
         elif isinstance(node, ast.Call):
             name = ast.unparse(node.func)
             kw = {k.arg: k.value for k in node.keywords}
-            if "allow_pickle" in kw and not (isinstance(kw["allow_pickle"], ast.Constant) and kw["allow_pickle"].value is False):
+            given = kw.get("allow_pickle")
+            if given is not None and not (isinstance(given, ast.Constant) and given.value is False):
                 found.append(f"{name}(allow_pickle={ast.unparse(kw['allow_pickle'])})")
             elif name in ("np.load", "numpy.load") and "allow_pickle" not in kw:
                 found.append(f"{name}(...) without allow_pickle=False")

@@ -14,6 +14,7 @@ import os
 from pathlib import Path
 
 import polars as pl
+
 from _rss import run_cli
 from fuzz import corpus
 

@@ -13,8 +13,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from fuzz import corpus
 
+from fuzz import corpus
 from loganalytics.errors import InputError
 
 
@@ -216,7 +216,8 @@ def test_ctrl_c_during_start_up_imports_is_one_line():
         _, err = proc.communicate(timeout=120)
         if proc.returncode == 0 or (proc.returncode != 130 and "loganalytics" not in err):
             continue  # finished before the signal, or interrupted Python's start-up before any loganalytics code
-        assert proc.returncode == 130 and "Traceback" not in err and len(err.strip().splitlines()) == 1, (proc.returncode, err)
+        assert proc.returncode == 130 and "Traceback" not in err and len(err.strip().splitlines()) == 1, \
+            (proc.returncode, err)
 
 
 def test_scoring_a_traffic_weaving_log_does_not_crash_on_its_site(tmp_path, capfd):
@@ -226,7 +227,8 @@ def test_scoring_a_traffic_weaving_log_does_not_crash_on_its_site(tmp_path, capf
     from loganalytics.cli import main
 
     out = tmp_path / "s.parquet"
-    code = main(["score", str(corpus.tw_csv(tmp_path)), "--tables", str(corpus.tables_dir(tmp_path)), "--out", str(out)])
+    code = main(["score", str(corpus.tw_csv(tmp_path)), "--tables", str(corpus.tables_dir(tmp_path)), "--out",
+                 str(out)])
     assert code == 0, capfd.readouterr().err
     frame, _ = score.read_scored(out)
     assert frame.height > 0 and frame["lane_relation"].is_not_null().any()
@@ -255,7 +257,8 @@ def test_ctrl_c_cannot_be_lost(case):
         time.sleep(2.0)
         proc.send_signal(signal.SIGINT)
     _, err = proc.communicate(timeout=60)
-    assert proc.returncode == 130 and err.strip().splitlines() == ["error: interrupted; no partial output was written"], err
+    assert proc.returncode == 130, err
+    assert err.strip().splitlines() == ["error: interrupted; no partial output was written"], err
 
 
 def test_scored_footer_with_undecodable_column_name_is_input_error(tmp_path):
@@ -308,7 +311,6 @@ def test_invalid_utf8_in_parquet_schema_metadata_is_input_error(tmp_path, capfd)
     """A corrupted byte in the footer's schema metadata made pl.from_arrow panic on invalid UTF-8
     (PanicException and a Rust backtrace on stderr) after every page CRC had verified."""
     from fuzz.mutations import apply
-
     from loganalytics import score
 
     data = corpus.scored_parquet(tmp_path).read_bytes()
@@ -451,7 +453,8 @@ def _rewrite_mcap(src: Path, dst: Path, *, schema: dict | None = None, crcs: boo
     with open(dst, "wb") as fh:
         writer = Writer(fh, compression=CompressionType.ZSTD, enable_crcs=crcs, enable_data_crcs=crcs)
         writer.start(profile="", library="test")
-        sid = writer.register_schema(stored.name, stored.encoding, json.dumps(schema).encode() if schema else stored.data)
+        sid = writer.register_schema(stored.name, stored.encoding,
+                                     json.dumps(schema).encode() if schema else stored.data)
         cid = writer.register_channel("/agents", "json", sid)
         for _, m in messages:
             data = m.data if edit is None else json.dumps(edit(json.loads(m.data))).encode()
@@ -642,4 +645,5 @@ def test_impossible_values_are_errors_naming_vehicle_and_frame(tmp_path, capfd):
             case = io.write_frame(frame_, log.meta, tmp_path / f"case{suffix}")
             assert main(["import", str(case), "--out", str(tmp_path / "b.parquet")]) == 2
             err = capfd.readouterr().err.strip().splitlines()
-            assert len(err) == 1 and what in err[0] and f"vehicle {agent} " in err[0] and f"frame {second}" in err[0], err
+            assert len(err) == 1, err
+            assert what in err[0] and f"vehicle {agent} " in err[0] and f"frame {second}" in err[0], err

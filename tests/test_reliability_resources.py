@@ -20,6 +20,7 @@ import sys
 from pathlib import Path
 
 import pytest
+
 from _rss import run_cli
 from fuzz import corpus
 

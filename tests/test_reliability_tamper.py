@@ -21,8 +21,8 @@ from pathlib import Path
 import polars as pl
 import pyarrow.parquet as pq
 import pytest
-from _score_fixtures import agent_frame, frame_file, tables_dir
 
+from _score_fixtures import agent_frame, frame_file, tables_dir
 from loganalytics import score
 from loganalytics.cli import main
 from loganalytics.digest import chunk_digest

@@ -14,9 +14,8 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "tests"))
-from test_io_kinematics import congested_log
-
 from loganalytics.io.kinematics import Smoothing, estimate
+from test_io_kinematics import congested_log
 
 truth = congested_log(n_vehicles=200, seconds=120.0, seed=7)
 slow, moving = truth["v"] < 3.0, truth["v"] > 0.5

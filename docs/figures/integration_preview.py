@@ -70,8 +70,10 @@ def main(out: Path) -> None:
             "logs": [score.log_record(LOG, imported, "ngsim-tidy", [agents["log_id"][0]])],
             "tool_version": "preview"}
     definition = dashboard.load_definition()
-    ctx = dashboard.Context(scored=scored, meta=meta, tables=tabs, percentiles=report.percentile_table(scored, concepts),
-                            log_confusion=report.log_confusion(scored, concepts), table_confusion=tables.confusion(tabs),
+    ctx = dashboard.Context(scored=scored, meta=meta, tables=tabs,
+                            percentiles=report.percentile_table(scored, concepts),
+                            log_confusion=report.log_confusion(scored, concepts),
+                            table_confusion=tables.confusion(tabs),
                             definition=definition, events=ev, ssm=ssm.ssm_percentiles(scored))
     (out / "dashboard.html").write_text(dashboard.render_html(ctx, dashboard.build_figures(ctx)), encoding="utf-8")
 

@@ -60,7 +60,7 @@ for _name in COMMAND_MODULES:
     importlib.import_module(f"{__name__}.{_name}").register(app)
 
 
-def fail(message: str, code: int = EXIT_BAD_INPUT) -> "typer.Exit":
+def fail(message: str, code: int = EXIT_BAD_INPUT) -> typer.Exit:
     """Print ``error: message`` (one line) to stderr and return the Exit to raise."""
     typer.echo(f"error: {printable(' '.join(message.split()))}", err=True)
     return typer.Exit(code)

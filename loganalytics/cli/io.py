@@ -22,11 +22,15 @@ def _status(text: str | None):
 def register(app: typer.Typer) -> None:
     @app.command("import")
     def import_command(
-        path: Path = typer.Argument(..., help="Log file: NGSIM (raw .txt, data.transportation.gov CSV, tidy CSV), MCAP, or a frame parquet."),
+        path: Path = typer.Argument(..., help="Log file: NGSIM (raw .txt, data.transportation.gov CSV, tidy CSV), "
+                                    "MCAP, or a frame parquet."),
         out: Path = typer.Option(..., "--out", "-o", help="Output file; .parquet or .mcap (by suffix)."),
-        format: str = typer.Option("auto", "--format", "-f", help="Input layout, or 'auto' to detect it from the content."),
-        site: str = typer.Option(None, "--site", help="NGSIM site for lane meanings (us-101, i-80, lankershim, peachtree)."),
-        window: int = typer.Option(None, "--smooth-window", help="Savitzky-Golay window in samples (odd; default 15 = 1.5 s)."),
+        format: str = typer.Option("auto", "--format", "-f",
+                                   help="Input layout, or 'auto' to detect it from the content."),
+        site: str = typer.Option(None, "--site",
+                                 help="NGSIM site for lane meanings (us-101, i-80, lankershim, peachtree)."),
+        window: int = typer.Option(None, "--smooth-window",
+                                   help="Savitzky-Golay window in samples (odd; default 15 = 1.5 s)."),
         progress: bool = typer.Option(True, "--progress/--no-progress",
                                       help="Show what is being done (stderr) and what was read and written (stdout); "
                                            "--no-progress prints only warnings and errors."),

@@ -7,9 +7,10 @@
 
 Formats are a registry of :class:`Reader` objects. ``format="auto"`` reads the first
 :data:`HEAD_BYTES` of the file (``b""`` for a directory, for readers of directory layouts) and
-asks each reader's ``sniff(path, head)`` in registration order; the first that says yes reads the file. Detection looks at content only, never at the
-file name. A module adds its readers by calling :func:`register_reader` at import time, and is
-imported at the bottom of this file (one line per module).
+asks each reader's ``sniff(path, head)`` in registration order; the first that says yes reads the
+file. Detection looks at content only, never at the file name. A module adds its readers by
+calling :func:`register_reader` at import time, and is imported at the bottom of this file (one
+line per module).
 """
 
 from __future__ import annotations
@@ -167,5 +168,6 @@ def write_frame(frame, meta: Mapping[str, Any], out_path: str | Path) -> Path:
 
 
 # ---- built-in readers, most specific first (registration order is the detection order) -------
-from loganalytics.io import builtin as _builtin  # noqa: F401  (frame, mcap, ngsim-dtg, ngsim-tidy, ngsim-raw)
-from loganalytics.io import traffic_weaving as _traffic_weaving  # noqa: F401  (traffic-weaving jld, npz, csv)
+# imported last: they register themselves through the functions above (hence E402)
+from loganalytics.io import builtin as _builtin  # noqa: E402, F401  (frame, mcap, ngsim-dtg, ngsim-tidy, ngsim-raw)
+from loganalytics.io import traffic_weaving as _traffic_weaving  # noqa: E402, F401  (traffic-weaving jld, npz, csv)

@@ -77,7 +77,8 @@ def cast_checked(path: Path, raw: pl.LazyFrame | pl.DataFrame, dtypes: Mapping[s
             val = typed[name][0]
             if text is not None and text.strip() != "" and (val is None or (dtype.is_float() and not np.isfinite(val))):
                 kind = "an integer" if dtype.is_integer() else "a finite number"
-                raise InputError(path, f"field {name!r} is not {kind}: {text[:40]!r}", line=line, column=positions.get(name))
+                raise InputError(path, f"field {name!r} is not {kind}: {text[:40]!r}", line=line,
+                                 column=positions.get(name))
         raise InputError(path, "unparseable values", line=line)
     return out.drop("_bad")
 
@@ -114,7 +115,8 @@ def check_field_counts(path: Path, table: pl.DataFrame, n_fields: int) -> None:
     """After :func:`scan_csv_strings`: the first line with fewer fields than the header is an error."""
     if "_short" in table.columns and table.height and table["_short"].any():
         line = int(table.filter(pl.col("_short"))["line"][0])
-        raise InputError(path, f"expected {n_fields} comma-separated fields, found fewer (or an empty last field)", line=line)
+        raise InputError(path, f"expected {n_fields} comma-separated fields, found fewer (or an empty last field)",
+                         line=line)
 
 
 def parse_error(path: Path, exc: Exception, n_fields: int) -> InputError:
@@ -130,7 +132,8 @@ def parse_error(path: Path, exc: Exception, n_fields: int) -> InputError:
         except pl.exceptions.PolarsError:
             hit = None
         if hit is not None and hit.height:
-            return InputError(path, f"expected {n_fields} comma-separated fields, found {hit['n'][0]}", line=int(hit["line"][0]))
+            return InputError(path, f"expected {n_fields} comma-separated fields, found {hit['n'][0]}",
+                              line=int(hit["line"][0]))
         return InputError(path, f"a line has more than the header's {n_fields} fields")
     if "utf" in msg.lower():
         return InputError(path, "not UTF-8 text")
@@ -141,7 +144,8 @@ def require(path: Path, table: pl.DataFrame, columns: Sequence[str], positions: 
             names: Mapping[str, str] | None = None) -> None:
     """Every listed column is present (non-null) on every line."""
     names = names or {}
-    _first_failure(path, table, [(pl.col(c).is_null(), c, lambda r, c=c: f"field {names.get(c, c)!r} is missing") for c in columns],
+    _first_failure(path, table,
+                   [(pl.col(c).is_null(), c, lambda r, c=c: f"field {names.get(c, c)!r} is missing") for c in columns],
                    positions)
 
 
@@ -149,8 +153,9 @@ def _first_failure(path: Path, table: pl.DataFrame, checks, positions: Mapping[s
     """Evaluate every (mask, column, message(row)) in one pass; raise at the first failing check."""
     if not checks or table.height == 0:
         return
-    first = table.select(m.fill_null(False).arg_true().first().alias(str(i)) for i, (m, _, _) in enumerate(checks)).row(0)
-    for (_, col, message), row in zip(checks, first):
+    first = table.select(m.fill_null(False).arg_true().first().alias(str(i))
+                         for i, (m, _, _) in enumerate(checks)).row(0)
+    for (_, col, message), row in zip(checks, first, strict=True):
         if row is not None:
             r = table.row(int(row), named=True)
             raise InputError(path, message(r), line=int(r["line"]), column=positions.get(col))
@@ -167,13 +172,15 @@ def check_plausible(path: Path, core: pl.DataFrame, names: Mapping[str, str], po
         ("y_front", pl.col("y_front").abs() > MAX_COORDINATE, far),
         ("speed", (pl.col("speed") < 0) | (pl.col("speed") > fr.MAX_SPEED), f"outside [0, {fr.MAX_SPEED}] m/s"),
         ("accel", pl.col("accel").abs() > fr.MAX_ACCEL, f"outside +-{fr.MAX_ACCEL} m/s^2"),
-        ("length", (pl.col("length") <= 0) | (pl.col("length") > fr.MAX_DIMENSION), f"outside (0, {fr.MAX_DIMENSION}] m"),
+        ("length", (pl.col("length") <= 0) | (pl.col("length") > fr.MAX_DIMENSION),
+         f"outside (0, {fr.MAX_DIMENSION}] m"),
         ("width", (pl.col("width") <= 0) | (pl.col("width") > fr.MAX_DIMENSION), f"outside (0, {fr.MAX_DIMENSION}] m"),
         ("frame", pl.col("frame") < 0, "negative"),
     )
     finite = [(~pl.col(c).is_finite(), c, lambda r, c=c: f"field {names.get(c, c)!r} is not finite: {r[c]}")
               for c in ("x_front", "y_front", "length", "width", "speed", "accel")]
-    checks = finite + [(mask, col, lambda r, col=col, what=what: f"{names.get(col, col)} = {r[col]:.6g} ({col} in SI) is {what}")
+    checks = finite + [(mask, col,
+                        lambda r, col=col, what=what: f"{names.get(col, col)} = {r[col]:.6g} ({col} in SI) is {what}")
                        for col, mask, what in specs]
     _first_failure(path, core, checks, positions)
 
@@ -198,7 +205,8 @@ def dedupe(path: Path, core: pl.DataFrame, value_columns: Sequence[str]) -> tupl
     for one (vehicle, frame) that differs in any value is an error naming both lines."""
     if not fr._is_sorted(core):  # readers that sort inside their scan plan skip this
         core = _sort_core(core)
-    key_same = pl.all_horizontal(pl.col(k) == pl.col(k).shift(1) for k in ("agent_id", "frame", "log_id")).fill_null(False)
+    key_same = pl.all_horizontal(pl.col(k) == pl.col(k).shift(1)
+                                 for k in ("agent_id", "frame", "log_id")).fill_null(False)
     dup = core.select(key_same).to_series()
     n_dup = int(dup.sum())
     if n_dup == 0:  # the common case: no value comparison at all
@@ -206,7 +214,8 @@ def dedupe(path: Path, core: pl.DataFrame, value_columns: Sequence[str]) -> tupl
     rows = dup.arg_true()
     later = core[rows]
     earlier = core[rows - 1]
-    same = pl.DataFrame([later[c].eq_missing(earlier[c]).alias(c) for c in value_columns]).select(pl.all_horizontal(pl.all())).to_series()
+    same = pl.DataFrame([later[c].eq_missing(earlier[c]).alias(c)
+                         for c in value_columns]).select(pl.all_horizontal(pl.all())).to_series()
     if not same.all():
         k = int(same.not_().arg_true()[0])
         r, q = later.row(k, named=True), earlier.row(k, named=True)
@@ -228,20 +237,23 @@ def finish(path: Path, core: pl.DataFrame, *, fmt: str, site_of: Mapping[str, st
 
     if core.height == 0:
         raise InputError(path, "no data rows")
-    require(path, core, ("agent_id", "frame", "x_front", "y_front", "length", "width", "speed", "accel"), positions, names)
+    require(path, core, ("agent_id", "frame", "x_front", "y_front", "length", "width", "speed", "accel"),
+            positions, names)
     check_plausible(path, core, names, positions)
     core, n_dup = dedupe(path, core, [c for c in core.columns if c not in ("line",)])
 
     new_vehicle = (pl.col("agent_id") != pl.col("agent_id").shift(1)) | (pl.col("log_id") != pl.col("log_id").shift(1))
     group = core.select(new_vehicle.fill_null(True).cum_sum()).to_series().to_numpy()
-    k = kin.estimate(group, core["frame"].to_numpy(), core["x_front"].to_numpy(), core["y_front"].to_numpy(), dt, smoothing)
+    k = kin.estimate(group, core["frame"].to_numpy(), core["x_front"].to_numpy(), core["y_front"].to_numpy(), dt,
+                     smoothing)
     half = 0.5 * core["length"].to_numpy()
     n_single_vehicles = int(np.count_nonzero(np.bincount(group) == 1))  # group: 1.. per vehicle
     one_log = core.select((pl.col("log_id") == pl.col("log_id").first()).all()).item()
 
     frame = core.select(
         "log_id", "agent_id", "frame",
-        ((pl.col("frame") - (pl.col("frame").min() if one_log else pl.col("frame").min().over("log_id"))) * dt).alias("t"),
+        ((pl.col("frame") - (pl.col("frame").min() if one_log else pl.col("frame").min().over("log_id"))) * dt)
+        .alias("t"),
         pl.Series("x", core["x_front"].to_numpy() - half * np.cos(k.heading)),
         pl.Series("y", core["y_front"].to_numpy() - half * np.sin(k.heading)),
         pl.Series("heading", k.heading),
@@ -273,7 +285,8 @@ def finish(path: Path, core: pl.DataFrame, *, fmt: str, site_of: Mapping[str, st
         "format": fmt,
         "units": {"x": "m", "y": "m", "t": "s", "heading": "rad", "speed": "m/s", "accel": "m/s^2",
                   "steer": "tan(delta)", "length": "m", "width": "m"},
-        "source_units": "ft, ft/s, ft/s^2 (converted with 0.3048 m/ft)" if fmt != "ngsim-tidy" else "SI (m, m/s, m/s^2)",
+        "source_units": ("ft, ft/s, ft/s^2 (converted with 0.3048 m/ft)" if fmt != "ngsim-tidy"
+                         else "SI (m, m/s, m/s^2)"),
         "frame_rate_hz": round(1.0 / dt, 9),
         "road_frame": "x = Local_Y (along travel), y = -Local_X (to the left); positions moved from the front "
                       "centre to the vehicle centre by length/2 along the heading",

@@ -50,4 +50,5 @@ register_reader(Reader("frame", _sniff_frame, _read_frame, "agent-state frame pa
 register_reader(Reader("mcap", _sniff_mcap, _read_mcap, "MCAP, JSON /agents messages (loganalytics.AgentFrame)"))
 register_reader(Reader(ngsim_dtg.NAME, ngsim_dtg.sniff, ngsim_dtg.read, "NGSIM data.transportation.gov 25-column CSV"))
 register_reader(Reader(ngsim_tidy.NAME, ngsim_tidy.sniff, ngsim_tidy.read, "tidy metric NGSIM car-following CSV"))
-register_reader(Reader(ngsim_raw.NAME, ngsim_raw.sniff, ngsim_raw.read, "original NGSIM 18-column whitespace .txt (feet)"))
+register_reader(Reader(ngsim_raw.NAME, ngsim_raw.sniff, ngsim_raw.read,
+                       "original NGSIM 18-column whitespace .txt (feet)"))

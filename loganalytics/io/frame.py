@@ -103,10 +103,12 @@ def validate_frame(frame: pl.DataFrame, source: str | Path | None = None, *, val
         ((pl.col("width") <= 0) | (pl.col("width") > MAX_DIMENSION), f"width is outside (0, {MAX_DIMENSION}] m"),
     ]
     # one pass: the first offending row of every check
-    first = cast.select(m.fill_null(False).arg_true().first().alias(str(i)) for i, (m, _) in enumerate(checks)).row(0) if checks else ()
-    for (_, what), row in zip(checks, first):
+    first = cast.select(m.fill_null(False).arg_true().first().alias(str(i))
+                        for i, (m, _) in enumerate(checks)).row(0) if checks else ()
+    for (_, what), row in zip(checks, first, strict=True):
         if row is not None:
-            values = {k: v for k, v in cast.row(int(row), named=True).items() if k in ("agent_id", "frame", "speed", "accel", "length", "width")}
+            shown = ("agent_id", "frame", "speed", "accel", "length", "width")
+            values = {k: v for k, v in cast.row(int(row), named=True).items() if k in shown}
             raise InputError(source, f"row {int(row) + 1}: {what} ({values})")
     if not _is_sorted(cast):
         cast = cast.sort(KEY, maintain_order=True)
@@ -122,8 +124,10 @@ def validate_frame(frame: pl.DataFrame, source: str | Path | None = None, *, val
 
 def frame_summary(frame: pl.DataFrame) -> dict[str, Any]:
     """Counts for messages and metadata: rows, agents (per log), logs, frames (per log)."""
-    per_log = frame.group_by("log_id").agg(pl.col("agent_id").n_unique().alias("a"), pl.col("frame").n_unique().alias("f"))
-    return {"rows": frame.height, "n_logs": per_log.height, "agents": int(per_log["a"].sum()), "frames": int(per_log["f"].sum())}
+    per_log = frame.group_by("log_id").agg(pl.col("agent_id").n_unique().alias("a"),
+                                           pl.col("frame").n_unique().alias("f"))
+    return {"rows": frame.height, "n_logs": per_log.height, "agents": int(per_log["a"].sum()),
+            "frames": int(per_log["f"].sum())}
 
 
 def _json_default(obj: Any) -> Any:
@@ -172,7 +176,8 @@ def write_parquet(frame: pl.DataFrame, meta: Mapping[str, Any], out_path: str | 
     table = frame.to_arrow()
     payload = {"format": "frame", **dict(meta), "format_version": FRAME_FORMAT_VERSION}
     meta_bytes = meta_json(payload).encode()
-    stored = {PARQUET_META_KEY.encode(): meta_bytes, PARQUET_DIGEST_KEY.encode(): content_digest(frame, meta_bytes).encode()}
+    stored = {PARQUET_META_KEY.encode(): meta_bytes,
+              PARQUET_DIGEST_KEY.encode(): content_digest(frame, meta_bytes).encode()}
     table = table.replace_schema_metadata({**(table.schema.metadata or {}), **stored})
     with atomic_path(out_path) as tmp:
         pq.write_table(table, tmp, compression="zstd", write_page_checksum=True)
@@ -237,7 +242,8 @@ def read_parquet_frame(path: str | Path) -> tuple[pl.DataFrame, dict[str, Any], 
         if digest.decode("ascii", "replace") != content_digest(stored, raw_meta or b""):
             raise InputError(path, "content digest mismatch: the frame or its metadata changed after it was written")
     elif version >= 2:
-        raise InputError(path, f"frame format version {version} requires a content digest ({PARQUET_DIGEST_KEY}); it is missing")
+        raise InputError(path, f"frame format version {version} requires a content digest ({PARQUET_DIGEST_KEY}); "
+                               "it is missing")
     else:
         warnings.append(f"{path}: frame parquet without a content digest (format version 1 or another tool): "
                         "a corrupted value would go undetected; re-import the source log to add one")

@@ -135,7 +135,8 @@ def segments(group: np.ndarray, frame: np.ndarray) -> tuple[np.ndarray, np.ndarr
     return starts[seg], ends[seg]
 
 
-def _apply(values: np.ndarray, start: np.ndarray, end: np.ndarray, window: int, polyorder: int, derivs: tuple[int, ...]):
+def _apply(values: np.ndarray, start: np.ndarray, end: np.ndarray, window: int, polyorder: int,
+           derivs: tuple[int, ...]):
     """Savitzky-Golay derivatives of ``values`` (per sample step), one segment at a time.
 
     Rows whose centred window lies inside their segment (nearly all) use one correlation with
@@ -401,7 +402,8 @@ def _fused_kernel():
 _FUSED = None
 
 
-def estimate(group: np.ndarray, frame: np.ndarray, x: np.ndarray, y: np.ndarray, dt: float, smoothing: Smoothing = Smoothing(),
+def estimate(group: np.ndarray, frame: np.ndarray, x: np.ndarray, y: np.ndarray, dt: float,
+             smoothing: Smoothing = Smoothing(),
              *, engine: str = "numba") -> Kinematics:
     """Smoothed kinematics for rows sorted by (group, frame). ``group`` identifies a vehicle
     (any integer code), ``frame`` is the integer sample index, ``x``/``y`` in m, ``dt`` in s.

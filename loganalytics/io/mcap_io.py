@@ -94,7 +94,8 @@ def write_table(frame: pl.DataFrame, path: str | Path, topic: str, schema_name: 
     outer = [*group_by, *([time_column] if time_column and time_column not in group_by else [])]
     row_cols = [c for c in frame.columns if c not in outer]
     sanitized = frame.with_columns(
-        pl.when(pl.col(c).is_finite()).then(pl.col(c)).otherwise(None).alias(c) for c, d in frame.schema.items() if d.is_float())
+        pl.when(pl.col(c).is_finite()).then(pl.col(c)).otherwise(None).alias(c)
+        for c, d in frame.schema.items() if d.is_float())
     grouped = (
         sanitized.with_columns(pl.struct(row_cols).struct.json_encode().alias("_row"))
         .group_by(group_by, maintain_order=True)
@@ -103,7 +104,8 @@ def write_table(frame: pl.DataFrame, path: str | Path, topic: str, schema_name: 
         .sort(list(group_by))
     )
     body = grouped.select(pl.concat_str(pl.struct(outer).struct.json_encode().str.strip_suffix("}"),
-                                        pl.lit(f',"{rows_key}":['), pl.col("_rows"), pl.lit("]}"))).to_series().to_list()
+                                        pl.lit(f',"{rows_key}":['), pl.col("_rows"),
+                                        pl.lit("]}"))).to_series().to_list()
     times = grouped[time_column].to_list() if time_column else [0.0] * grouped.height
     seqs = grouped["frame"].to_list() if "frame" in grouped.columns else list(range(grouped.height))
     if nullable is None:
@@ -115,7 +117,7 @@ def write_table(frame: pl.DataFrame, path: str | Path, topic: str, schema_name: 
         writer.start(profile="", library="loganalytics")
         sid = writer.register_schema(schema_name, "jsonschema", json.dumps(schema).encode())
         cid = writer.register_channel(topic, "json", sid)
-        for data, t, seq in zip(body, times, seqs):
+        for data, t, seq in zip(body, times, seqs, strict=True):
             ns = max(0, round(float(t) * 1e9)) if t is not None else 0
             writer.add_message(cid, log_time=ns, publish_time=ns, data=data.encode(), sequence=int(seq) & 0xFFFFFFFF)
         if meta is not None:
@@ -127,7 +129,8 @@ def write_table(frame: pl.DataFrame, path: str | Path, topic: str, schema_name: 
 def write_frame_mcap(frame: pl.DataFrame, meta: Mapping[str, Any], path: str | Path) -> Path:
     """The agent-state frame as ``/agents`` messages (see the module docstring)."""
     frame = fr.validate_frame(frame)
-    return write_table(frame, path, AGENTS_TOPIC, AGENTS_SCHEMA, rows_key="agents", meta=meta, nullable=sorted(fr.NULLABLE))
+    return write_table(frame, path, AGENTS_TOPIC, AGENTS_SCHEMA, rows_key="agents", meta=meta,
+                       nullable=sorted(fr.NULLABLE))
 
 
 # --------------------------------------------------------------------------------------------
@@ -205,8 +208,8 @@ def scan(path: str | Path, topic: str) -> McapContent:
                 if opcode not in known:
                     raise InputError(path, f"unknown MCAP record type 0x{opcode:02x} at byte {at}")
                 if length > min(MAX_RECORD_BYTES, size - stream.count):
-                    raise InputError(path, f"record at byte {at} declares {length:,} bytes "
-                                           f"({'past the end of the file' if length > size - stream.count else 'over the limit'})")
+                    reason = "past the end of the file" if length > size - stream.count else "over the limit"
+                    raise InputError(path, f"record at byte {at} declares {length:,} bytes ({reason})")
                 body = stream.read(length) if length else b""
                 if data_crc is not None:  # the summary section: not CRC-covered, not used
                     if opcode == Opcode.FOOTER:
@@ -225,7 +228,8 @@ def scan(path: str | Path, topic: str) -> McapContent:
                     if chunk.compression not in _COMPRESSIONS:
                         raise InputError(path, f"chunk at byte {at}: unknown compression {chunk.compression!r}")
                     if chunk.uncompressed_size > MAX_RECORD_BYTES:
-                        raise InputError(path, f"chunk at byte {at} declares {chunk.uncompressed_size:,} bytes expanded "
+                        raise InputError(path,
+                                         f"chunk at byte {at} declares {chunk.uncompressed_size:,} bytes expanded "
                                                f"(limit {MAX_RECORD_BYTES:,}): refused before expanding")
                     plain = dataclasses.replace(chunk, compression="", data=_expand(path, at, chunk))
                     for inner in breakup_chunk(plain, validate_crc=True):
@@ -242,20 +246,23 @@ def scan(path: str | Path, topic: str) -> McapContent:
                     raise InputError(path, "footer before the DataEnd record: not a complete MCAP file")
     except InputError:
         raise
-    except (McapError, ValueError, EOFError, OSError, OverflowError, struct.error, KeyError, zstandard.ZstdError) as exc:
+    except (McapError, ValueError, EOFError, OSError, OverflowError, struct.error, KeyError,
+            zstandard.ZstdError) as exc:
         # the mcap library's own errors (EndOfFile, ...), CRCValidationError (a ValueError), struct and zstd errors
         kind = "CRC mismatch" if "crc" in str(exc).lower() else type(exc).__name__
         raise InputError(path, f"not a readable MCAP file: {kind}: {' '.join(str(exc).split())[:200]}") from None
     warnings = []
     if not data_crc or chunks_without_crc:
         missing = [what for what, absent in (("data-section CRC", not data_crc),
-                                              (f"CRCs of {chunks_without_crc} of {chunks} chunk(s)", chunks_without_crc)) if absent]
+                                              (f"CRCs of {chunks_without_crc} of {chunks} chunk(s)",
+                                               chunks_without_crc)) if absent]
         warnings.append(f"{path}: MCAP written without {' and '.join(missing)}: corruption would go undetected")
     schema = next((schemas.get(c.schema_id) for c in channels.values() if c.topic == topic), None)
     encodings = {c.message_encoding for c in channels.values() if c.topic == topic}
     if payloads and (encodings != {"json"} or schema is None or schema.encoding != "jsonschema"):
         raise InputError(path, f"topic {topic} is not JSON with a jsonschema ({', '.join(sorted(encodings))})")
-    return McapContent(payloads, meta, schema and schema.name, schema and schema.encoding, schema and schema.data, warnings)
+    return McapContent(payloads, meta, schema and schema.name, schema and schema.encoding, schema and schema.data,
+                       warnings)
 
 
 def _expand(path: Path, at: int, chunk) -> bytes:
@@ -319,7 +326,9 @@ _INTEGER = {c for c in _AGENT_FIELDS if fr.FRAME_SCHEMA[c].is_integer()}
 def _layout_error(dtype: pl.DataType, want: str) -> bool:
     if dtype == pl.Null():
         return False  # every value null: the frame contract decides (only lane may be null)
-    return not (dtype.is_integer() if want == "integer" else dtype.is_numeric() if want == "number" else dtype == pl.String())
+    if want == "integer":
+        return not dtype.is_integer()
+    return not (dtype.is_numeric() if want == "number" else dtype == pl.String())
 
 
 def _agent_messages(path: Path, payloads: list[bytes]) -> pl.DataFrame:
@@ -332,7 +341,8 @@ def _agent_messages(path: Path, payloads: list[bytes]) -> pl.DataFrame:
     try:
         msgs = pl.read_ndjson(_io.BytesIO(b"\n".join(payloads)), infer_schema_length=None)
     except (pl.exceptions.PolarsError, ValueError) as exc:
-        raise InputError(path, f"a message on {AGENTS_TOPIC} is not one JSON object: {str(exc).splitlines()[0][:160]}") from None
+        first = str(exc).splitlines()[0][:160]
+        raise InputError(path, f"a message on {AGENTS_TOPIC} is not one JSON object: {first}") from None
     where = f"messages on {AGENTS_TOPIC} do not match {AGENTS_SCHEMA}"
     if msgs.height != len(payloads):
         raise InputError(path, f"{where}: {len(payloads)} messages hold {msgs.height} JSON objects")
@@ -372,7 +382,8 @@ def read_frame_mcap(path: str | Path, **_options):
     if not content.payloads:
         raise InputError(path, f"no {AGENTS_TOPIC} messages (schema {AGENTS_SCHEMA}) in this MCAP file")
     if content.schema_name != AGENTS_SCHEMA:
-        raise InputError(path, f"topic {AGENTS_TOPIC} does not use the {AGENTS_SCHEMA} schema ({content.schema_name!r})")
+        raise InputError(path,
+                         f"topic {AGENTS_TOPIC} does not use the {AGENTS_SCHEMA} schema ({content.schema_name!r})")
     frame = fr.validate_frame(_agent_messages(path, content.payloads), path)
     meta = content.meta
     out = {**meta, "imported_from": meta.get("source"), "source": str(path), "mcap_topic": AGENTS_TOPIC,

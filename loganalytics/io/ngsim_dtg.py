@@ -11,9 +11,10 @@ as in the original files (feet, ft/s, ft/s^2, 10 Hz). Quirks handled (see the da
 - several Locations, and several recording periods per Location, in one file. Frame and vehicle
   ids restart in each period, so a log is one (Location, period). Within a period
   ``Global_Time - 100 * Frame_ID`` (ms) is constant: that offset identifies the period (offsets
-  within 1 s are one period), whether or not Global_Time is a true epoch. log_id = ``<location>_<HHMM>-<HHMM>`` in local time where Global_Time is epoch
-  milliseconds (California sites, PDT = UTC-7 on all NGSIM collection days), else
-  ``<location>_p<k>`` (Peachtree's Global_Time is not epoch ms; only its differences are used).
+  within 1 s are one period), whether or not Global_Time is a true epoch. log_id =
+  ``<location>_<HHMM>-<HHMM>`` in local time where Global_Time is epoch milliseconds (California
+  sites, PDT = UTC-7 on all NGSIM collection days), else ``<location>_p<k>``
+  (Peachtree's Global_Time is not epoch ms; only its differences are used).
 
 A header with the 18 original names and no ``Location`` column is read the same way, as one
 location named by the ``site`` option (or unknown).
@@ -36,7 +37,8 @@ _USED = {"vehicle_id": pl.Int64(), "frame_id": pl.Int64(), "global_time": pl.Int
          "local_y": pl.Float64(), "v_length": pl.Float64(), "v_width": pl.Float64(), "v_vel": pl.Float64(),
          "v_acc": pl.Float64(), "lane_id": pl.Int64()}
 _REQUIRED = tuple(_USED)
-NAMES = {"agent_id": "Vehicle_ID", "frame": "Frame_ID", "x_front": "Local_Y", "y_front": "Local_X", "length": "v_Length",
+NAMES = {"agent_id": "Vehicle_ID", "frame": "Frame_ID", "x_front": "Local_Y", "y_front": "Local_X",
+         "length": "v_Length",
          "width": "v_Width", "speed": "v_Vel", "accel": "v_Acc", "lane": "Lane_ID"}
 _PACIFIC = _dt.timezone(_dt.timedelta(hours=-7), "PDT")
 _EPOCH_MS = (1.0e12, 2.0e12)  # 2001..2033 in ms
@@ -64,7 +66,8 @@ def _period_labels(keys: pl.DataFrame, dt: float) -> pl.DataFrame:
         ((pl.col("_t0") - pl.col("_t0").shift(1).over("location")).fill_null(0) > PERIOD_OFFSET_TOL)
         .cum_sum().over("location").alias("_p"))
     t = t.join(offs, on=["location", "_t0"])
-    spans = (t.group_by("location", "_p").agg(pl.col("global_time").min().alias("_a"), pl.col("global_time").max().alias("_b"))
+    spans = (t.group_by("location", "_p").agg(pl.col("global_time").min().alias("_a"),
+                                              pl.col("global_time").max().alias("_b"))
              .sort("location", "_p"))
     labels = []
     for loc, p, a, b in spans.select("location", "_p", "_a", "_b").iter_rows():
@@ -77,7 +80,8 @@ def _period_labels(keys: pl.DataFrame, dt: float) -> pl.DataFrame:
     return t.join(spans, on=["location", "_p"]).select("location", "global_time", "frame_id", "log_id")
 
 
-def read(path: str | Path, *, site: str | None = None, dt: float = _ngsim.NGSIM_DT, smoothing: kin.Smoothing | None = None,
+def read(path: str | Path, *, site: str | None = None, dt: float = _ngsim.NGSIM_DT,
+         smoothing: kin.Smoothing | None = None,
          locations: list[str] | None = None, **_ignored) -> _ngsim.ImportedLog:
     """Read the export; one log per (Location, period). ``locations`` keeps only those sites."""
     from loganalytics.io.sites import canonical_site
@@ -91,7 +95,8 @@ def read(path: str | Path, *, site: str | None = None, dt: float = _ngsim.NGSIM_
         raise InputError(path, f"NGSIM CSV header lacks {', '.join(missing)}", line=1)
     positions = {c: i + 1 for i, c in enumerate(cols)}
     has_loc = "location" in cols
-    location = pl.col("location").str.strip_chars().str.to_lowercase().fill_null("") if has_loc else pl.lit(site or "unknown")
+    location = (pl.col("location").str.strip_chars().str.to_lowercase().fill_null("") if has_loc
+                else pl.lit(site or "unknown"))
     try:
         table = _ngsim.cast_checked(path, lf.with_columns(location.alias("location")), _USED, positions,
                                     clean_thousands=True, keep=("location", "_short"))
@@ -102,12 +107,14 @@ def read(path: str | Path, *, site: str | None = None, dt: float = _ngsim.NGSIM_
     table = table.filter(~pl.all_horizontal(pl.exclude("line", "location").is_null()))
     if table.height == 0:
         raise InputError(path, "header only, no data rows", line=2)
-    _ngsim.require(path, table.rename({"location": "_loc"}), ("global_time",), {"global_time": positions["global_time"]},
+    _ngsim.require(path, table.rename({"location": "_loc"}), ("global_time",),
+                   {"global_time": positions["global_time"]},
                    {"global_time": "Global_Time"})
     if has_loc:
         empty = table.filter(pl.col("location") == "")
         if empty.height:
-            raise InputError(path, "field 'Location' is missing", line=int(empty["line"][0]), column=positions["location"])
+            raise InputError(path, "field 'Location' is missing", line=int(empty["line"][0]),
+                             column=positions["location"])
     if locations:
         keep = {canonical_site(x) or x for x in locations}
         table = table.filter(pl.col("location").is_in(list(keep)))

@@ -46,7 +46,8 @@ _INTS = {"Vehicle_ID", "Frame_ID", "Total_Frames", "Global_Time", "v_Class", "La
 SCHEMA = {c: (pl.Int64() if c in _INTS else pl.Float64()) for c in COLUMNS}
 USED = ("Vehicle_ID", "Frame_ID", "Local_X", "Local_Y", "v_Length", "v_Width", "v_Vel", "v_Acc", "Lane_ID")
 POSITION = {c: i + 1 for i, c in enumerate(COLUMNS)}
-NAMES = {"agent_id": "Vehicle_ID", "frame": "Frame_ID", "x_front": "Local_Y", "y_front": "Local_X", "length": "v_Length",
+NAMES = {"agent_id": "Vehicle_ID", "frame": "Frame_ID", "x_front": "Local_Y", "y_front": "Local_X",
+         "length": "v_Length",
          "width": "v_Width", "speed": "v_Vel", "accel": "v_Acc", "lane": "Lane_ID"}
 
 _NUM = r"[-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?"
@@ -205,13 +206,15 @@ def _general(path: Path, log_id: str) -> pl.DataFrame:
         "line", pl.col("text").str.extract_all(_TOKEN).alias("tok"))
     tok = tok.filter(pl.col("tok").list.len() > 0)
     try:
-        counts = tok.filter(pl.col("tok").list.len() != 18).select("line", pl.col("tok").list.len().alias("n")).head(1).collect()
+        counts = (tok.filter(pl.col("tok").list.len() != 18)
+                  .select("line", pl.col("tok").list.len().alias("n")).head(1).collect())
     except pl.exceptions.ComputeError as exc:
         if "utf" in str(exc).lower():
             _locate_bad_utf8(path)
         raise InputError(path, f"unreadable text: {str(exc).splitlines()[0]}") from None
     if counts.height:
-        raise InputError(path, f"expected 18 whitespace-separated fields, found {counts['n'][0]}", line=int(counts["line"][0]))
+        raise InputError(path, f"expected 18 whitespace-separated fields, found {counts['n'][0]}",
+                         line=int(counts["line"][0]))
     strings = tok.select("line", *(pl.col("tok").list.get(POSITION[c] - 1).alias(c) for c in USED))
     typed = _ngsim.cast_checked(path, strings, {c: SCHEMA[c] for c in USED}, POSITION)
     if typed.height == 0:
@@ -242,8 +245,10 @@ def read(path: str | Path, *, site: str | None = None, log_id: str | None = None
     if core is None:  # a bad line somewhere: the general path finds and names it
         core, parse = _general(path, log_id), "general"
     pos = {k: POSITION[v] for k, v in NAMES.items()}
-    return _ngsim.finish(path, core, fmt=NAME, site_of={log_id: site}, smoothing=smoothing, names=NAMES, positions=pos, dt=dt,
-                         extra_meta={"parse_path": parse, "separator": {" ": "space", "\t": "tab", None: "blank runs"}[sep]})
+    return _ngsim.finish(path, core, fmt=NAME, site_of={log_id: site}, smoothing=smoothing, names=NAMES,
+                         positions=pos, dt=dt,
+                         extra_meta={"parse_path": parse,
+                                     "separator": {" ": "space", "\t": "tab", None: "blank runs"}[sep]})
 
 
 # --------------------------------------------------------------------------------------------
@@ -269,7 +274,8 @@ def frame_to_raw(frame: pl.DataFrame, *, epoch_ms: int = 1113433200000, decimals
     order = f.sort("log_id", "frame", "lane", "Local_Y").with_columns(
         pl.col("agent_id").shift(-1).over("log_id", "frame", "lane").fill_null(0).alias("Preceding"),
         pl.col("agent_id").shift(1).over("log_id", "frame", "lane").fill_null(0).alias("Following"),
-        (pl.col("Local_Y").shift(-1).over("log_id", "frame", "lane") - pl.col("Local_Y")).fill_null(0.0).alias("Space_Headway"),
+        (pl.col("Local_Y").shift(-1).over("log_id", "frame", "lane") - pl.col("Local_Y"))
+        .fill_null(0.0).alias("Space_Headway"),
     )
     order = order.with_columns(
         pl.when(pl.col("speed") > 0).then(pl.col("Space_Headway") / (pl.col("speed") / ft)).otherwise(9999.99)
@@ -283,7 +289,8 @@ def frame_to_raw(frame: pl.DataFrame, *, epoch_ms: int = 1113433200000, decimals
         (pl.col("length") / ft).alias("v_Length"), (pl.col("width") / ft).alias("v_Width"),
         pl.when(pl.col("length") > 8.0).then(3).otherwise(2).cast(pl.Int64).alias("v_Class"),
         (pl.col("speed") / ft).alias("v_Vel"), (pl.col("accel") / ft).alias("v_Acc"),
-        pl.col("lane").fill_null(0).alias("Lane_ID"), "Preceding", "Following", (pl.col("Space_Headway")).alias("Space_Headway"),
+        pl.col("lane").fill_null(0).alias("Lane_ID"), "Preceding", "Following",
+        (pl.col("Space_Headway")).alias("Space_Headway"),
         "Time_Headway",
     )
     if decimals is not None:
@@ -306,8 +313,8 @@ def write_raw(table: pl.DataFrame, path: str | Path, *, aligned: bool = False, s
         [(pl.col(c).round(_FMT[c]) if c in _FMT else pl.col(c)).cast(pl.String) for c in COLUMNS], separator=" ")
     if aligned:
         text = pl.concat_str(
-            [(pl.col(c).round(_FMT[c]) if c in _FMT else pl.col(c)).cast(pl.String).str.pad_start(14 if c == "Global_Time" else 10)
-             for c in COLUMNS], separator="  ")
+            [(pl.col(c).round(_FMT[c]) if c in _FMT else pl.col(c)).cast(pl.String)
+             .str.pad_start(14 if c == "Global_Time" else 10) for c in COLUMNS], separator="  ")
     lines = table.select(text.alias("line"))
     with atomic_path(path) as tmp:
         lines.write_csv(tmp, include_header=False, quote_style="never")

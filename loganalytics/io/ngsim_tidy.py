@@ -29,7 +29,8 @@ from loganalytics.io import _ngsim
 from loganalytics.io import kinematics as kin
 
 NAME = "ngsim-tidy"
-REQUIRED = ("pair_id", "vehicle_id", "frame_id", "local_x", "local_y", "v_length", "v_width", "v_vel", "v_acc", "lane_id")
+REQUIRED = ("pair_id", "vehicle_id", "frame_id", "local_x", "local_y", "v_length", "v_width", "v_vel", "v_acc",
+            "lane_id")
 LEADER = ("preceding", "preceding_local_y", "preceding_length", "preceding_width", "preceding_vel", "preceding_acc")
 _INT = {"vehicle_id", "frame_id", "lane_id", "preceding"}
 
@@ -76,7 +77,8 @@ def read(path: str | Path, *, leaders: bool = True, site: str = "i-80", log_id: 
              "length": "v_length", "width": "v_width", "speed": "v_vel", "accel": "v_acc", "lane": "lane_id"}
     pos = {k: positions[v] for k, v in names.items()}
     followers = vals.select(
-        "line", pl.lit(log_id).alias("log_id"), pl.col("vehicle_id").alias("agent_id"), pl.col("frame_id").alias("frame"),
+        "line", pl.lit(log_id).alias("log_id"), pl.col("vehicle_id").alias("agent_id"),
+        pl.col("frame_id").alias("frame"),
         pl.col("local_y").alias("x_front"), (-pl.col("local_x")).alias("y_front"), pl.col("v_length").alias("length"),
         pl.col("v_width").alias("width"), pl.col("v_vel").alias("speed"), pl.col("v_acc").alias("accel"),
         pl.col("lane_id").alias("lane"),
@@ -86,18 +88,21 @@ def read(path: str | Path, *, leaders: bool = True, site: str = "i-80", log_id: 
     core = followers
     if use_leaders:
         lead = vals.filter(pl.col("preceding") > 0).select(
-            "line", pl.lit(log_id).alias("log_id"), pl.col("preceding").alias("agent_id"), pl.col("frame_id").alias("frame"),
+            "line", pl.lit(log_id).alias("log_id"), pl.col("preceding").alias("agent_id"),
+            pl.col("frame_id").alias("frame"),
             pl.col("preceding_local_y").alias("x_front"), (-pl.col("local_x")).alias("y_front"),
             pl.col("preceding_length").alias("length"), pl.col("preceding_width").alias("width"),
-            pl.col("preceding_vel").alias("speed"), pl.col("preceding_acc").alias("accel"), pl.col("lane_id").alias("lane"),
+            pl.col("preceding_vel").alias("speed"), pl.col("preceding_acc").alias("accel"),
+            pl.col("lane_id").alias("lane"),
         )
         # a leader row only where that vehicle is not a follower in that frame; one row per (leader, frame)
         lead = lead.join(followers.select("agent_id", "frame"), on=["agent_id", "frame"], how="anti")
         lead = lead.sort("agent_id", "frame", "line").unique(["agent_id", "frame"], keep="first", maintain_order=True)
         n_leader_rows = lead.height
         core = pl.concat([followers, lead])
-        notes.append(f"{n_leader_rows} rows of {lead['agent_id'].n_unique()} leader vehicles added from the preceding_* "
-                     "columns where the leader is not itself a follower; their lateral position is the follower's local_x")
+        notes.append(f"{n_leader_rows} rows of {lead['agent_id'].n_unique()} leader vehicles added from the "
+                     "preceding_* columns where the leader is not itself a follower; their lateral position is the "
+                     "follower's local_x")
     dropped = [] if use_leaders else _leaders_left_out(vals, followers)
     if not leaders:
         notes.append(f"leaders=False: {len(dropped)} leader vehicle(s) that are never followers left out")
@@ -107,8 +112,8 @@ def read(path: str | Path, *, leaders: bool = True, site: str = "i-80", log_id: 
     if leaders and lacking:  # asked for leaders the file cannot give: never drop them silently
         out.meta["warnings"]["leaders_not_imported"] = len(dropped)
         if dropped:
-            out.warnings.append(f"{path}: the header lacks {', '.join(lacking)}, so the {len(dropped)} leader vehicle(s) "
-                                f"that are never followers are not imported: {_id_list(dropped)}")
+            out.warnings.append(f"{path}: the header lacks {', '.join(lacking)}, so the {len(dropped)} leader "
+                                f"vehicle(s) that are never followers are not imported: {_id_list(dropped)}")
         elif "preceding" not in cols:  # no leader column at all: the file names no other vehicle
             out.warnings.append(f"{path}: the header has no preceding_* columns: followers only, no leader vehicles")
     return out

@@ -128,11 +128,13 @@ def _raise_errors(frame: pl.DataFrame, masks: Mapping[str, pl.Expr], source: str
     if far_row is not None:
         r = frame.row(int(far_row), named=True)
         raise InputError(source, f"vehicle {r['agent_id']} of log {r['log_id']!r} at frame {r['frame']}: position "
-                                 f"({r['x']:.6g}, {r['y']:.6g}) m is beyond +-{MAX_COORDINATE:.0e} m, not a road coordinate")
+                                 f"({r['x']:.6g}, {r['y']:.6g}) m is beyond +-{MAX_COORDINATE:.0e} m, "
+                                 "not a road coordinate")
     if back_row is not None:
         r, q = frame.row(int(back_row) - 1, named=True), frame.row(int(back_row), named=True)
-        raise InputError(source, f"vehicle {q['agent_id']} of log {q['log_id']!r}: t goes from {r['t']:.6g} s at frame "
-                                 f"{r['frame']} to {q['t']:.6g} s at frame {q['frame']}; time must increase with the frame")
+        raise InputError(source, f"vehicle {q['agent_id']} of log {q['log_id']!r}: t goes from {r['t']:.6g} s at "
+                                 f"frame {r['frame']} to {q['t']:.6g} s at frame {q['frame']}; time must increase "
+                                 "with the frame")
 
 
 def _listed(n: int, items: list[str]) -> str:
@@ -176,21 +178,24 @@ def check(frame: pl.DataFrame, site_of: Mapping[str, str | None] | None = None,
     examples = {kind: found[kind].head(MAX_LISTED).to_dicts() for kind in KINDS}
     lines = []
     if steps.height:
-        items = [f"log {r['log_id']!r} vehicle {r['agent_id']} frame {r['from_frame']}->{r['frame']}: {r['step']:.4g} m "
-                 f"in {r['dt']:.4g} s at {r['mean_speed']:.4g} m/s" for r in examples["implausible_steps"]]
+        items = [f"log {r['log_id']!r} vehicle {r['agent_id']} frame {r['from_frame']}->{r['frame']}: "
+                 f"{r['step']:.4g} m in {r['dt']:.4g} s at {r['mean_speed']:.4g} m/s"
+                 for r in examples["implausible_steps"]]
         lines.append(f"{where}{steps.height} position step(s) disagree with the logged speed by more than "
                      f"{STEP_TOLERANCE} m (plus the acceleration and turning allowances of docs/io.md), rows kept: "
                      + _listed(steps.height, items))
     if dims.height:
-        items = [f"log {r['log_id']!r} vehicle {r['agent_id']} frame {r['frame']}: {r['length']:.4g} x {r['width']:.4g} m, "
-                 f"first {r['first_length']:.4g} x {r['first_width']:.4g} m" for r in examples["dimension_changes"]]
+        items = [f"log {r['log_id']!r} vehicle {r['agent_id']} frame {r['frame']}: "
+                 f"{r['length']:.4g} x {r['width']:.4g} m, first {r['first_length']:.4g} x {r['first_width']:.4g} m"
+                 for r in examples["dimension_changes"]]
         lines.append(f"{where}{dims.height} vehicle(s) change length or width by more than "
                      f"{DIMENSION_TOLERANCE:.0%} of their first value, rows kept: " + _listed(dims.height, items))
     if lanes.height:
         items = [f"log {r['log_id']!r} vehicle {r['agent_id']} frame {r['frame']}: lane {r['lane']}"
                  for r in examples["unknown_lanes"]]
         lines.append(f"{where}{lanes.height} row(s) of {lanes['agent_id'].n_unique()} vehicle(s) have a lane id the "
-                     "site's documented layout lacks (docs/io.md, lane meanings), rows kept: " + _listed(lanes.height, items))
+                     "site's documented layout lacks (docs/io.md, lane meanings), rows kept: "
+                     + _listed(lanes.height, items))
     return Findings(counts, lines, examples)
 
 

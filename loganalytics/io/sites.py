@@ -26,7 +26,8 @@ from collections.abc import Mapping
 SITES = ("us-101", "i-80", "lankershim", "peachtree")
 
 _MEANINGS: dict[str, dict[int, str]] = {
-    "i-80": {**{i: f"main lane {i} (1 = leftmost)" for i in range(1, 7)}, 7: "on-ramp at Powell Street", 9: "right shoulder"},
+    "i-80": {**{i: f"main lane {i} (1 = leftmost)" for i in range(1, 7)}, 7: "on-ramp at Powell Street",
+             9: "right shoulder"},
     "us-101": {
         **{i: f"main lane {i} (1 = leftmost)" for i in range(1, 6)},
         6: "auxiliary lane (Ventura on-ramp to Cahuenga off-ramp)",
@@ -49,7 +50,8 @@ def canonical_site(name: str | None) -> str | None:
     if name is None:
         return None
     key = "".join(ch for ch in str(name).lower() if ch.isalnum())
-    table = {"us101": "us-101", "101": "us-101", "i80": "i-80", "80": "i-80", "lankershim": "lankershim", "peachtree": "peachtree"}
+    table = {"us101": "us-101", "101": "us-101", "i80": "i-80", "80": "i-80", "lankershim": "lankershim",
+             "peachtree": "peachtree"}
     if key not in table:
         raise ValueError(f"unknown NGSIM site {name!r} (known: {', '.join(SITES)})")
     return table[key]

@@ -45,7 +45,8 @@ def generate(n_rows: int, seed: int = 0, *, n_lanes: int = 6, epoch_ms: int = 11
     lane_v0 = np.linspace(29.0, 22.0, n_lanes)  # m/s desired speed, left lane fastest
     entry_gap = rng.uniform(1.2, 2.5, n_lanes)  # s, time headway of the next entrant per lane
     a_max, b_comf = 1.5, 2.0
-    out: dict[str, list[np.ndarray]] = {k: [] for k in ("vid", "frame", "x", "lat", "v", "a", "lane", "len", "wid", "prec", "foll", "gap")}
+    keys = ("vid", "frame", "x", "lat", "v", "a", "lane", "len", "wid", "prec", "foll", "gap")
+    out: dict[str, list[np.ndarray]] = {k: [] for k in keys}
     rows = 0
     frame = 1
     while rows < n_rows:
@@ -104,7 +105,8 @@ def generate(n_rows: int, seed: int = 0, *, n_lanes: int = 6, epoch_ms: int = 11
         rows += len(xs)
         frame += 1
         keep = xs <= length_m
-        xs, vs, lane, vid, v0s, ts, s0s, lens, wids, lat = (arr[keep] for arr in (xs, vs, lane, vid, v0s, ts, s0s, lens, wids, lat))
+        xs, vs, lane, vid, v0s, ts, s0s, lens, wids, lat = (
+            arr[keep] for arr in (xs, vs, lane, vid, v0s, ts, s0s, lens, wids, lat))
     cat = {k: np.concatenate(v) for k, v in out.items()}
     df = pl.DataFrame({
         "Vehicle_ID": cat["vid"], "Frame_ID": cat["frame"],
@@ -112,12 +114,14 @@ def generate(n_rows: int, seed: int = 0, *, n_lanes: int = 6, epoch_ms: int = 11
         "Local_X": cat["lat"], "Local_Y": cat["x"],
         "Global_X": 6042000.0 + cat["lat"], "Global_Y": 2133000.0 + cat["x"],
         "v_Length": cat["len"], "v_Width": cat["wid"], "v_Class": np.where(cat["len"] > 30, 3, 2),
-        "v_Vel": cat["v"], "v_Acc": cat["a"], "Lane_ID": cat["lane"], "Preceding": cat["prec"], "Following": cat["foll"],
+        "v_Vel": cat["v"], "v_Acc": cat["a"], "Lane_ID": cat["lane"], "Preceding": cat["prec"],
+        "Following": cat["foll"],
         "Space_Headway": cat["gap"],
     })
     df = df.with_columns(
         pl.len().over("Vehicle_ID").cast(pl.Int64).alias("Total_Frames"),
-        pl.when(pl.col("v_Vel") > 0).then(pl.col("Space_Headway") / pl.col("v_Vel")).otherwise(9999.99).alias("Time_Headway"),
+        pl.when(pl.col("v_Vel") > 0).then(pl.col("Space_Headway") / pl.col("v_Vel")).otherwise(9999.99)
+        .alias("Time_Headway"),
     )
     from loganalytics.io.ngsim_raw import COLUMNS
 

@@ -130,7 +130,8 @@ def lane_of(y) -> np.ndarray:
 def _check_states(path: Path, name: str, car: str, states: np.ndarray, where: str = "") -> np.ndarray:
     states = np.asarray(states, np.float64)
     if states.ndim != 2 or states.shape[1] != len(STATE_NAMES):
-        raise InputError(path, f"trial {name!r}: {car} must have {len(STATE_NAMES)} states per step, got shape {states.shape}")
+        raise InputError(path, f"trial {name!r}: {car} must have {len(STATE_NAMES)} states per step, "
+                               f"got shape {states.shape}")
     if states.shape[0] == 0:
         raise InputError(path, f"trial {name!r}: {car} has no steps")
     bad = ~np.isfinite(states)
@@ -167,8 +168,8 @@ def _jld_states(path: Path, h5, car: str) -> np.ndarray:
     if layout == h5py.h5d.VIRTUAL:
         raise InputError(path, f"dataset {car!r} is a virtual dataset (its data lives in other files); refused")
     if plist.get_external_count():
-        raise InputError(path, f"dataset {car!r} keeps its data in external file(s) "
-                               f"{[plist.get_external(i)[0].decode(errors='replace') for i in range(plist.get_external_count())]}; refused")
+        external = [plist.get_external(i)[0].decode(errors="replace") for i in range(plist.get_external_count())]
+        raise InputError(path, f"dataset {car!r} keeps its data in external file(s) {external}; refused")
     if layout not in (h5py.h5d.COMPACT, h5py.h5d.CONTIGUOUS, h5py.h5d.CHUNKED):
         raise InputError(path, f"dataset {car!r} has an unknown storage layout {layout}")
     filters = [plist.get_filter(i)[0] for i in range(plist.get_nfilters())]
@@ -193,7 +194,8 @@ def read_jld(path: str | Path) -> list[Trial]:
         with h5py.File(path, "r") as h5:
             cars = {car: _check_states(path, path.stem, car, _jld_states(path, h5, car)[:, :, 0].T)
                     for car in ("car1", "car2")}
-    except (OSError, RuntimeError, KeyError, ValueError, TypeError) as exc:  # h5py's reactions to a corrupt HDF5 structure
+    except (OSError, RuntimeError, KeyError, ValueError,
+            TypeError) as exc:  # h5py's reactions to a corrupt HDF5 structure
         raise InputError(path, f"cannot read as HDF5/JLD: {' '.join(str(exc).split())}") from None
     if len(cars["car1"]) != len(cars["car2"]):
         raise InputError(path, f"car1 has {len(cars['car1'])} steps but car2 has {len(cars['car2'])}")
@@ -220,7 +222,8 @@ def read_npz(path: str | Path) -> list[Trial]:
         with open_npz(path, MAX_NPZ_MEMBER_BYTES, "not a traffic-weaving NPZ") as data:
             missing = sorted({"car1", "car2", "traj_lengths", "trial_names"} - set(data.files))
             if missing:
-                raise InputError(path, f"not a traffic-weaving NPZ: missing array(s) {missing} (found {sorted(data.files)})")
+                raise InputError(path,
+                                 f"not a traffic-weaving NPZ: missing array(s) {missing} (found {sorted(data.files)})")
             car1, car2 = data["car1"], data["car2"]
             lengths, names = data["traj_lengths"], data["trial_names"]
             dt = round(float(data["dt"]), 6) if "dt" in data.files else DT  # stored as float32
@@ -229,7 +232,8 @@ def read_npz(path: str | Path) -> list[Trial]:
     except ValueError as exc:  # object arrays need pickle: refused
         raise InputError(path, f"unreadable NPZ ({' '.join(str(exc).split())})") from None
     except (OSError, EOFError, KeyError, zipfile.BadZipFile, zlib.error, NotImplementedError) as exc:  # corrupt zip
-        raise InputError(path, f"not a readable NPZ archive ({exc.__class__.__name__}: {' '.join(str(exc).split())})") from None
+        raise InputError(path, f"not a readable NPZ archive ({exc.__class__.__name__}: "
+                               f"{' '.join(str(exc).split())})") from None
     n = len(names)
     for key, arr in (("car1", car1), ("car2", car2)):
         if arr.ndim != 3 or arr.shape[0] != n or arr.shape[2] != len(STATE_NAMES):
@@ -239,7 +243,7 @@ def read_npz(path: str | Path) -> list[Trial]:
     if not (math.isfinite(dt) and dt > 0):
         raise InputError(path, f"dt must be a positive number, got {dt}")
     trials = []
-    for i, (name, length) in enumerate(zip(names.tolist(), lengths.tolist())):
+    for i, (name, length) in enumerate(zip(names.tolist(), lengths.tolist(), strict=True)):
         if not 0 < length <= car1.shape[1]:
             raise InputError(path, f"trial {name!r}: traj_lengths {length} outside 1..{car1.shape[1]}")
         trials.append(Trial(
@@ -273,24 +277,28 @@ def read_csv(path: str | Path) -> list[Trial]:
         *[pl.col(c).str.strip_chars().cast(pl.Int64 if c == "step" else pl.Float64, strict=False) for c in numeric],
     ).with_row_index("line", offset=2)
     for c in ("trial",) + tuple(numeric):
-        bad = typed.filter(pl.col(c).is_null() | (~pl.col(c).is_finite() if c not in ("trial", "step") else pl.lit(False)))
+        not_finite = ~pl.col(c).is_finite() if c not in ("trial", "step") else pl.lit(False)
+        bad = typed.filter(pl.col(c).is_null() | not_finite)
         if bad.height:
             line = int(bad["line"][0])
             value = raw[line - 2, c]
             col = raw.columns.index(c) + 1
-            raise InputError(path, f"column {c!r}: {value!r} is not a finite number" if c != "trial" else "empty trial name",
+            raise InputError(path,
+                             f"column {c!r}: {value!r} is not a finite number" if c != "trial" else "empty trial name",
                              line=line, column=col)
     trials = []
     for (name,), group in typed.group_by("trial", maintain_order=True):
         steps = group["step"].to_numpy()
         if not np.array_equal(steps, np.arange(len(steps))):
             k = int(np.argmax(steps != np.arange(len(steps))))
-            raise InputError(path, f"trial {name!r}: steps must run 0, 1, 2, ... in order, got {steps[k]} at position {k}",
+            raise InputError(path,
+                             f"trial {name!r}: steps must run 0, 1, 2, ... in order, got {steps[k]} at position {k}",
                              line=int(group["line"][k]))
         t = group["t"].to_numpy()
         dt = float(np.median(np.diff(t))) if len(t) > 1 else DT
         if len(t) > 1 and not np.allclose(np.diff(t), dt, atol=1e-3):
-            raise InputError(path, f"trial {name!r}: time steps are not uniform (dt from {np.diff(t).min():.4f} to {np.diff(t).max():.4f} s)")
+            raise InputError(path, f"trial {name!r}: time steps are not uniform "
+                                   f"(dt from {np.diff(t).min():.4f} to {np.diff(t).max():.4f} s)")
         cars = [group.select([f"{n}{car}" for n in STATE_NAMES]).to_numpy() for car in (1, 2)]
         trials.append(Trial(str(name), cars[0], cars[1], path, dt if len(t) > 1 else DT))
     names = [t.name for t in trials]
@@ -358,7 +366,7 @@ def trials_to_frame(trials: Sequence[Trial], wheelbase: float, centre_offset: fl
         ("log_id", "agent_id", "frame", "t", "x", "y", "heading", "speed", "accel", "steer", "lane")}
     low_speed = 0
     for trial in trials:
-        for agent, states in zip(AGENT_IDS, (trial.car1, trial.car2)):
+        for agent, states in zip(AGENT_IDS, (trial.car1, trial.car2), strict=True):
             n = len(states)
             x, y, xd, yd, xdd, ydd = states.T
             ctl = _fill_low_speed(infer_controls(xd, yd, xdd, ydd, wheelbase), xdd, ydd)
@@ -444,7 +452,8 @@ def _import(path: str | Path, layout: str = "auto", spec=None, centre_offset: fl
         "dt": sorted({t.dt for t in trials}),
         "frame_convention": "VTD simulator frame: x along the road in the direction of travel, y to the left "
                             "(right-handed, z up); no axis flipped",
-        "position_reference": f"bounding-box centre = recorded rear-axle reference point + {centre_offset} m along heading",
+        "position_reference": f"bounding-box centre = recorded rear-axle reference point + {centre_offset} m "
+                              "along heading",
         "agents": {"1": "car1 (robot: planner or scripted policy)", "2": "car2 (human driver)"},
         "lane_meanings": {"1": "upper lane, left of travel (y in (-4, -1] m, centre -1.834)",
                           "2": "lower lane, right of travel (y in [-8, -4] m, centre -6.094)",
@@ -480,8 +489,10 @@ def _register() -> None:
 
         return io.Reader(name, sniff_fn, read_fn, description)
 
-    io.register_reader(make(("jld", "jld-dir"), FORMAT_NAMES["jld"], "traffic-weaving trial, Julia JLD/HDF5 (car1, car2)"))
-    io.register_reader(make(("npz",), FORMAT_NAMES["npz"], "traffic-weaving trials, padded NPZ (car1, car2, traj_lengths)"))
+    io.register_reader(make(("jld", "jld-dir"), FORMAT_NAMES["jld"],
+                            "traffic-weaving trial, Julia JLD/HDF5 (car1, car2)"))
+    io.register_reader(make(("npz",), FORMAT_NAMES["npz"],
+                            "traffic-weaving trials, padded NPZ (car1, car2, traj_lengths)"))
     io.register_reader(make(("csv",), FORMAT_NAMES["csv"], "traffic-weaving trials, CSV (trial, step, t, x1..ydd2)"))
 
 

@@ -69,7 +69,7 @@ class CVAEConfig:
         return {k: list(v) if isinstance(v, tuple) else v for k, v in dataclasses.asdict(self).items()}
 
     @classmethod
-    def from_dict(cls, d: Mapping[str, Any]) -> "CVAEConfig":
+    def from_dict(cls, d: Mapping[str, Any]) -> CVAEConfig:
         return cls(**{k: tuple(v) if isinstance(v, list) else v for k, v in d.items()})
 
 
@@ -83,7 +83,7 @@ class Normalizer:
     u_std: np.ndarray
 
     @classmethod
-    def fit(cls, hist: np.ndarray, fut: np.ndarray) -> "Normalizer":
+    def fit(cls, hist: np.ndarray, fut: np.ndarray) -> Normalizer:
         x, u = hist.reshape(-1, hist.shape[-1]), fut.reshape(-1, fut.shape[-1])
         return cls(x.mean(0), np.maximum(x.std(0), 1e-6), u.mean(0), np.maximum(u.std(0), 1e-6))
 
@@ -91,7 +91,7 @@ class Normalizer:
         return {k: [float(v) for v in getattr(self, k)] for k in ("x_mean", "x_std", "u_mean", "u_std")}
 
     @classmethod
-    def from_dict(cls, d: Mapping[str, Sequence[float]]) -> "Normalizer":
+    def from_dict(cls, d: Mapping[str, Sequence[float]]) -> Normalizer:
         return cls(**{k: np.asarray(d[k], np.float32) for k in ("x_mean", "x_std", "u_mean", "u_std")})
 
 
@@ -112,7 +112,7 @@ class Windows:
     def __len__(self) -> int:
         return len(self.hist)
 
-    def select(self, mask: np.ndarray) -> "Windows":
+    def select(self, mask: np.ndarray) -> Windows:
         return Windows(self.hist[mask], None if self.fut is None else self.fut[mask], self.log_id[mask],
                        self.agent_id[mask], self.frame[mask], dict(self.skipped))
 
@@ -142,7 +142,8 @@ def _tracks(frame, source) -> list[tuple[str, np.ndarray, np.ndarray, np.ndarray
 
 
 def features(contender: np.ndarray, other: np.ndarray) -> np.ndarray:
-    """Per-frame features (T, F) of :data:`FEATURE_NAMES` from two tracks (T, 6) of x, y, heading, speed, accel, steer."""
+    """Per-frame features (T, F) of :data:`FEATURE_NAMES` from two tracks (T, 6) of x, y, heading, speed, accel,
+    steer."""
     x_c, y_c = contender[:, 0], contender[:, 1]
     return np.column_stack([
         y_c, contender[:, 2], contender[:, 3], contender[:, 4], contender[:, 5],
@@ -440,7 +441,8 @@ def predict_first(params, config: CVAEConfig, norm: Normalizer, hist: np.ndarray
 
 
 def interval(mean: np.ndarray, std: np.ndarray, spec=None, n_std: float = 3.0) -> tuple[np.ndarray, np.ndarray]:
-    """``D_pred = mean +- n_std std`` (N, 2), clipped to the contender's bounds ``spec.steer_bounds_b, accel_bounds_b``."""
+    """``D_pred = mean +- n_std std`` (N, 2), clipped to the contender's bounds ``spec.steer_bounds_b,
+    accel_bounds_b``."""
     from loganalytics.spec import as_spec
 
     spec = as_spec(spec)
@@ -464,7 +466,8 @@ def interval_metrics(lo: np.ndarray, hi: np.ndarray, true: np.ndarray, spec=None
     out: dict[str, Any] = {"n": int(len(true))}
     for j, name in enumerate(CONTROL_NAMES):
         out[f"coverage_{name}"] = float(covered[:, j].mean()) if len(true) else float("nan")
-        out[f"coverage_in_bounds_{name}"] = float(covered[in_bounds[:, j], j].mean()) if in_bounds[:, j].any() else float("nan")
+        inside = in_bounds[:, j]
+        out[f"coverage_in_bounds_{name}"] = float(covered[inside, j].mean()) if inside.any() else float("nan")
         out[f"width_fraction_{name}"] = float(((hi - lo)[:, j] / rng[j]).mean()) if len(true) else float("nan")
     out["coverage_both"] = float(covered.all(axis=1).mean()) if len(true) else float("nan")
     return out
@@ -551,14 +554,17 @@ def load(model_dir: str | Path) -> CVAEModel:
         check_input_file(p)
     meta = jsonfile.load(meta_path)
     if not isinstance(meta, dict) or meta.get("format") != FORMAT:
-        raise InputError(meta_path, f"not a CVAE checkpoint (format {meta.get('format') if isinstance(meta, dict) else None!r}, want {FORMAT!r})")
+        found = meta.get("format") if isinstance(meta, dict) else None
+        raise InputError(meta_path, f"not a CVAE checkpoint (format {found!r}, want {FORMAT!r})")
     if meta.get("format_version") != FORMAT_VERSION:
-        raise InputError(meta_path, f"checkpoint format version {meta.get('format_version')!r}, this tool reads {FORMAT_VERSION}")
+        raise InputError(meta_path,
+                         f"checkpoint format version {meta.get('format_version')!r}, this tool reads {FORMAT_VERSION}")
     if meta.get("checksum") != _meta_checksum(meta):
         raise InputError(meta_path, "checksum mismatch: cvae.json was modified or corrupted")
     blob = params_path.read_bytes()
     if _sha256(blob) != meta.get("params_sha256"):
-        raise InputError(params_path, "checksum mismatch: the parameters do not match cvae.json (modified or corrupted)")
+        raise InputError(params_path,
+                         "checksum mismatch: the parameters do not match cvae.json (modified or corrupted)")
     try:
         config = CVAEConfig.from_dict(meta["config"])
         normalizer = Normalizer.from_dict(meta["normalizer"])
@@ -571,11 +577,13 @@ def load(model_dir: str | Path) -> CVAEModel:
     try:
         params = flax.serialization.from_bytes(template, blob)
     except (ValueError, KeyError, TypeError) as exc:
-        raise InputError(params_path, f"parameters do not fit the recorded config: {' '.join(str(exc).split())[:200]}") from None
+        raise InputError(params_path,
+                         f"parameters do not fit the recorded config: {' '.join(str(exc).split())[:200]}") from None
     shape = lambda a: tuple(np.shape(a) if not hasattr(a, "shape") else a.shape)  # noqa: E731
     try:
         same = jax.tree_util.tree_structure(template) == jax.tree_util.tree_structure(params) and all(
-            shape(a) == shape(b) for a, b in zip(jax.tree_util.tree_leaves(template), jax.tree_util.tree_leaves(params)))
+            shape(a) == shape(b)
+            for a, b in zip(jax.tree_util.tree_leaves(template), jax.tree_util.tree_leaves(params), strict=True))
     except TypeError:
         same = False
     if not same:

@@ -48,7 +48,8 @@ class PairDemos:
 
 def pair_demonstrations(frame, *, ego: int, other: int | None = None, contender: str = "given", predictions=None,
                         sigmas: float = 3.0, spec: ConceptSpec | None = None,
-                        window: tuple[float, float] | None = (20.0, 8.0), source: str | Path | None = None) -> PairDemos:
+                        window: tuple[float, float] | None = (20.0, 8.0),
+                        source: str | Path | None = None) -> PairDemos:
     """Demonstrations of one agent-state frame (module docstring). ``source`` names the file in errors."""
     import polars as pl
 

@@ -98,16 +98,20 @@ def train_cvae_model(demos: Sequence[str | Path], out: str | Path, *, steps: int
                         progress=progress)
     held_out: dict[str, Any] = {}
     if len(test_w):
-        mean, std = cvae.predict_first(result.params, config, result.normalizer, test_w.hist, samples=samples, seed=seed)
+        mean, std = cvae.predict_first(result.params, config, result.normalizer, test_w.hist, samples=samples,
+                                       seed=seed)
         lo, hi = cvae.interval(mean, std)
         held_out = cvae.interval_metrics(lo, hi, test_w.fut[:, 0])
         held_out.update(neg_elbo=cvae.neg_elbo(result.params, config, result.normalizer, test_w, seed), samples=samples,
                         seed=seed, n_std=3.0)
     meta = dict(
         seed=seed,
-        split={"by": "log_id (trial)", "test_fraction": test_fraction, "seed": seed, "train": train_ids, "test": test_ids},
-        training={"steps": steps, "lr": lr, "batch_size": batch_size, "kl_warmup": kl_warmup, "optimizer": "adam (optax)",
-                  "windows": len(train_w), "roles": "each trial twice (each car as the contender)", "final": result.final,
+        split={"by": "log_id (trial)", "test_fraction": test_fraction, "seed": seed, "train": train_ids,
+               "test": test_ids},
+        training={"steps": steps, "lr": lr, "batch_size": batch_size, "kl_warmup": kl_warmup,
+                  "optimizer": "adam (optax)",
+                  "windows": len(train_w), "roles": "each trial twice (each car as the contender)",
+                  "final": result.final,
                   "loss_first_last": [float(result.loss_history[0]), float(result.loss_history[-1])]},
         held_out=held_out,
         data=[{"source": str(m.get("source")), "format": m.get("format"), "content_sha256": m.get("content_sha256")}
@@ -132,14 +136,16 @@ def predict_frame(model, frame, *, samples: int = 64, seed: int = 0, spec=None, 
     from loganalytics.learn import cvae
 
     windows = cvae.build_windows(frame, model.config, future=False, source=source)
-    mean, std = cvae.predict_first(model.params, model.config, model.normalizer, windows.hist, samples=samples, seed=seed)
+    mean, std = cvae.predict_first(model.params, model.config, model.normalizer, windows.hist, samples=samples,
+                                   seed=seed)
     lo, hi = cvae.interval(mean, std, spec, n_std)
     mean, std, lo, hi = (np.asarray(a, np.float64) for a in (mean, std, lo, hi))
     table = pl.DataFrame({
         "log_id": windows.log_id.astype(str), "agent_id": windows.agent_id, "frame": windows.frame,
         "mean_steer": mean[:, 0], "std_steer": std[:, 0], "mean_accel": mean[:, 1], "std_accel": std[:, 1],
         "lo_steer": lo[:, 0], "hi_steer": hi[:, 0], "lo_accel": lo[:, 1], "hi_accel": hi[:, 1],
-    }, schema_overrides={"log_id": pl.String, "agent_id": pl.Int64, "frame": pl.Int64}).sort("log_id", "agent_id", "frame")
+    }, schema_overrides={"log_id": pl.String, "agent_id": pl.Int64, "frame": pl.Int64}).sort(
+        "log_id", "agent_id", "frame")
     counts = {"predicted": table.height, **windows.skipped}
     counts.pop("no_future", None)
     return table, counts
@@ -219,7 +225,7 @@ class PairData:
     def __len__(self) -> int:
         return len(self.states)
 
-    def select(self, mask) -> "PairData":
+    def select(self, mask) -> PairData:
         return PairData(*(getattr(self, f.name)[mask] for f in dataclasses.fields(self)))
 
     def contender(self, mode: str, spec=None):
@@ -256,9 +262,11 @@ def pair_dataset(frame, predictions=None, ego_id: int = HUMAN_ID, contender_id: 
                                                                              "lo_accel", "hi_accel")
         joined = joined.join(pred, on=["log_id", "frame"], how="left")
     else:
-        joined = joined.with_columns(pl.lit(None, pl.Float64).alias(c) for c in ("lo_steer", "hi_steer", "lo_accel", "hi_accel"))
+        joined = joined.with_columns(pl.lit(None, pl.Float64).alias(c)
+                                     for c in ("lo_steer", "hi_steer", "lo_accel", "hi_accel"))
     j = {c: joined[c].cast(pl.Float64).to_numpy() for c in joined.columns if c != "log_id"}  # nulls -> NaN
-    states = np.column_stack([j["x_b"] - j["x"], j["y_b"] - j["y"], j["heading"], j["speed"], j["heading_b"], j["speed_b"]])
+    states = np.column_stack([j["x_b"] - j["x"], j["y_b"] - j["y"], j["heading"], j["speed"], j["heading_b"],
+                              j["speed_b"]])
     return PairData(
         states=states.astype(np.float32),
         u_a=np.column_stack([j["steer"], j["accel"]]).astype(np.float32),

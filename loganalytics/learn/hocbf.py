@@ -130,10 +130,11 @@ def make_batch(states, u_a, *, system: ControlAffineSystem, u_b=None, negatives=
         if n_ub is None and m_b:
             raise ValueError("negatives need their own contender controls (states, u_a, u_b) unless u_b is a box")
         n_lo, n_hi, _ = contender_intervals(n_ub, len(n_states), m_b)
-        parts.append((n_states, n_u, n_lo, n_hi, np.zeros(len(n_states), np.float32), np.ones(len(n_states), np.float32)))
-    cat = [np.concatenate(cols) for cols in zip(*parts)]
+        parts.append((n_states, n_u, n_lo, n_hi, np.zeros(len(n_states), np.float32),
+                      np.ones(len(n_states), np.float32)))
+    cat = [np.concatenate(cols) for cols in zip(*parts, strict=True)]
     keys = ("states", "u_a", "u_b_lo", "u_b_hi", "w_pos", "w_neg")
-    return {k: jnp.asarray(v) for k, v in zip(keys, cat)}, mode
+    return {k: jnp.asarray(v) for k, v in zip(keys, cat, strict=True)}, mode
 
 
 def _as_2d(x, name: str) -> np.ndarray:
@@ -312,7 +313,8 @@ def _init_raw(family: AlphaFamily, degree: int, init, seed: int) -> np.ndarray:
         jitter = np.random.default_rng(seed).normal(0.0, 0.05, raw.shape)
         return (raw + jitter).astype(np.float32)
     if isinstance(init, Mapping):
-        valid = core.validate_params({"family": family.name, **{k: v for k, v in init.items() if k != "family"}}, degree)
+        valid = core.validate_params({"family": family.name,
+                                      **{k: v for k, v in init.items() if k != "family"}}, degree)
         p = np.asarray([valid[f"alpha{i}"] for i in range(1, degree + 1)], np.float32)
         return np.asarray(AlphaFamily.unconstrain(p))
     raise ValueError("init must be None or a parameter mapping {'alpha1': [...], ...} (constrained, positive)")
@@ -403,7 +405,8 @@ def fit_many(
                 if not np.all(np.isfinite(losses[k])):
                     raw = raw.at[k].set(before[k])
                     active[k], status[k] = False, "nonfinite_loss"
-                elif math.isfinite(prev_mean[k]) and abs(prev_mean[k] - chunk_mean[k]) <= tol * max(abs(prev_mean[k]), 1e-12):
+                elif (math.isfinite(prev_mean[k])
+                      and abs(prev_mean[k] - chunk_mean[k]) <= tol * max(abs(prev_mean[k]), 1e-12)):
                     active[k], status[k] = False, "converged"
                 stop_step[k] = done + take
             prev_mean = chunk_mean
@@ -437,7 +440,8 @@ def fit_many(
             "n_negative": int(np.sum(np.asarray(batch["w_neg"]))),
             "init": "default" if c["init"] is None else "given",
             "data": description,
-            "optimizer": "adam (optax.scale_by_adam), full batch" if batch_size is None else f"adam, minibatch {batch_size}",
+            "optimizer": ("adam (optax.scale_by_adam), full batch" if batch_size is None
+                          else f"adam, minibatch {batch_size}"),
             "wall_s": round(wall, 3),
         }
         params["training"] = prov

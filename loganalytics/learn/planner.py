@@ -75,7 +75,8 @@ class Scenario:
                            accel_bounds_a=self.accel_bounds, speed_range=(0.0, self.v_max))
 
     def to_dict(self) -> dict[str, Any]:
-        return {f.name: (list(v) if isinstance(v := getattr(self, f.name), tuple) else v) for f in dataclasses.fields(self)}
+        return {f.name: (list(v) if isinstance(v := getattr(self, f.name), tuple) else v)
+                for f in dataclasses.fields(self)}
 
 
 def car_system(wheelbase: float) -> core.ControlAffineSystem:

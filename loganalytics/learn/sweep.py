@@ -39,7 +39,8 @@ STEEP_REFERENCE = {"family": "linear", "alpha1": [100.0], "alpha2": [100.0]}
 REGION = {"dx": (-20.0, 20.0), "dy": (-8.0, 8.0), "heading": (-0.4 * math.pi, 0.4 * math.pi), "speed": (15.0, 30.0)}
 
 
-def table1_grid(b2: Sequence[float] = TABLE1["b2"], b3: Sequence[float] = TABLE1["b3"], b5: Sequence[float] = TABLE1["b5"],
+def table1_grid(b2: Sequence[float] = TABLE1["b2"], b3: Sequence[float] = TABLE1["b3"],
+                b5: Sequence[float] = TABLE1["b5"],
                 families: Sequence[str] = TABLE1["families"], lr: float = 1e-3) -> list[dict[str, Any]]:
     """Configurations ``{"family", "betas": (1, b2, b3, b2, b5), "lr"}`` of the Table I grid (b4 = b2)."""
     return [{"family": fam, "betas": (1.0, float(x2), float(x3), float(x2), float(x5)), "lr": float(lr)}
@@ -49,8 +50,10 @@ def table1_grid(b2: Sequence[float] = TABLE1["b2"], b3: Sequence[float] = TABLE1
 def region_samples(n: int = 20_000, seed: int = 0, region: Mapping[str, tuple[float, float]] = REGION) -> np.ndarray:
     """Uniform joint states (n, 6) in the reference region (seeded)."""
     rng = np.random.default_rng(seed)
-    lo = np.array([region["dx"][0], region["dy"][0], region["heading"][0], region["speed"][0], region["heading"][0], region["speed"][0]])
-    hi = np.array([region["dx"][1], region["dy"][1], region["heading"][1], region["speed"][1], region["heading"][1], region["speed"][1]])
+    lo = np.array([region["dx"][0], region["dy"][0], region["heading"][0], region["speed"][0], region["heading"][0],
+                   region["speed"][0]])
+    hi = np.array([region["dx"][1], region["dy"][1], region["heading"][1], region["speed"][1], region["heading"][1],
+                   region["speed"][1]])
     return (lo + (hi - lo) * rng.random((n, 6))).astype(np.float32)
 
 
@@ -65,7 +68,8 @@ def _terms_fn(family: str, spec_items: tuple):
     fam, system, barrier = core.alpha_family(family), core.pairwise_system(spec), core.pairwise_barrier(spec)
 
     def one(p, x):
-        return core.constraint_terms(x, barrier, system, [functools.partial(fam.fn, p[0]), functools.partial(fam.fn, p[1])])
+        return core.constraint_terms(x, barrier, system,
+                                     [functools.partial(fam.fn, p[0]), functools.partial(fam.fn, p[1])])
 
     return jax.jit(jax.vmap(one, in_axes=(None, 0)))
 
@@ -83,8 +87,8 @@ def admitted_fraction(params: Mapping[str, Any], samples: np.ndarray, spec=None)
     spec = as_spec(spec)
     p = np.asarray([params["alpha1"], params["alpha2"]], np.float32)
     G, H, c, psi = (np.asarray(a, np.float64) for a in _terms_fn(params["family"], _spec_key(spec))(p, samples))
-    lo_a, hi_a = np.array([spec.steer_bounds_a[0], spec.accel_bounds_a[0]]), np.array([spec.steer_bounds_a[1], spec.accel_bounds_a[1]])
-    lo_b, hi_b = np.array([spec.steer_bounds_b[0], spec.accel_bounds_b[0]]), np.array([spec.steer_bounds_b[1], spec.accel_bounds_b[1]])
+    lo_a, hi_a = np.array([spec.steer_bounds_a, spec.accel_bounds_a], np.float64).T
+    lo_b, hi_b = np.array([spec.steer_bounds_b, spec.accel_bounds_b], np.float64).T
     best_ego = np.maximum(G * lo_a, G * hi_a).sum(1)
     worst_b = np.minimum(H * lo_b, H * hi_b).sum(1)
     return float(np.mean((psi >= 0) & (best_ego + worst_b + c >= 0)))
@@ -143,7 +147,7 @@ def run_sweep(train, test, grid: Sequence[Mapping[str, Any]], *, mode: str = "in
                                  configs=[{"betas": c["betas"], "lr": c.get("lr", 1e-3), "seed": seed} for c in cfgs],
                                  steps=steps, tol=tol, chunk=min(chunk, steps), degree=2, progress=progress,
                                  description=description)
-        fitted += list(zip(cfgs, results))
+        fitted += list(zip(cfgs, results, strict=True))
     rows, params = [], []
     candidates = [(c, r.params, r) for c, r in fitted]
     if include_reference:
@@ -157,9 +161,11 @@ def run_sweep(train, test, grid: Sequence[Mapping[str, Any]], *, mode: str = "in
         rows.append({
             "candidate": cfg.get("name", f"{cfg['family']}-{i:02d}"), "family": cfg["family"],
             "b1": b[0], "b2": b[1], "b3": b[2], "b4": b[3], "b5": b[4], "lr": cfg["lr"],
-            "steps": res.steps if res is not None else 0, "status": res.provenance["status"] if res is not None else "reference",
+            "steps": res.steps if res is not None else 0,
+            "status": res.provenance["status"] if res is not None else "reference",
             "final_loss": res.final_loss if res is not None else math.nan,
-            "alpha1": json.dumps([round(v, 6) for v in p["alpha1"]]), "alpha2": json.dumps([round(v, 6) for v in p["alpha2"]]),
+            "alpha1": json.dumps([round(v, 6) for v in p["alpha1"]]),
+            "alpha2": json.dumps([round(v, 6) for v in p["alpha2"]]),
             "train_sat": ev_train["frac_both"],
             "test_sat_constraint": ev_test["frac_constraint_satisfied"], "test_sat_psi": ev_test["frac_psi_nonneg"],
             "test_sat": ev_test["frac_both"], "test_median_slack": ev_test["median_slack"],

@@ -53,11 +53,11 @@ class StudyConfig:
     scenario: plan.Scenario = plan.Scenario()
 
     @classmethod
-    def full(cls, **changes) -> "StudyConfig":
+    def full(cls, **changes) -> StudyConfig:
         return dataclasses.replace(cls(), **changes)
 
     @classmethod
-    def quick(cls, **changes) -> "StudyConfig":
+    def quick(cls, **changes) -> StudyConfig:
         base = cls(n_demo_rollouts=16, n_replan=6, lr=1e-2, steps=6000, tol=1e-5, chunk=500,
                    grid_shape=(33, 33, 12, 8), slice_shape=(121, 121),
                    scenario=dataclasses.replace(plan.Scenario(), horizon=10.0))

@@ -50,7 +50,8 @@ PANEL_OPTIONS: dict[str, dict[str, Any]] = {
     "summary": {},
     "percentile_table": {"compare": {"type": "object", "required": ["label", "rows"], "properties": {
         "label": {"type": "string"},
-        "rows": {"type": "object", "additionalProperties": {"type": "array", "items": _NUM, "minItems": 6, "maxItems": 6}}}}},
+        "rows": {"type": "object",
+                 "additionalProperties": {"type": "array", "items": _NUM, "minItems": 6, "maxItems": 6}}}}},
     "confusion_table": {"source": {"enum": ["log", "tables"]}},
     "value_histogram": {"bins": {"type": "integer", "minimum": 2, "maximum": 2000},
                         "range": {"type": "array", "items": _NUM, "minItems": 2, "maxItems": 2},
@@ -181,16 +182,22 @@ def build_figures(ctx: Context) -> list[Panel]:
     return out
 
 
-_CSS = """body{font-family:system-ui,-apple-system,Segoe UI,Roboto,sans-serif;margin:24px auto;max-width:1200px;color:#222}
+_CSS = """body{font-family:system-ui,-apple-system,Segoe UI,Roboto,sans-serif;margin:24px auto;max-width:1200px;
+color:#222}
 h1{font-size:1.6em}h2{font-size:1.15em;margin-top:2em;border-bottom:1px solid #ddd;padding-bottom:4px}
-table.la{border-collapse:collapse;font-size:.9em;margin:8px 0}table.la td,table.la th{border:1px solid #ccc;padding:3px 8px;text-align:right}
+table.la{border-collapse:collapse;font-size:.9em;margin:8px 0}
+table.la td,table.la th{border:1px solid #ccc;padding:3px 8px;text-align:right}
 table.la th{background:#f4f4f4}table.la td:first-child,table.la th:first-child{text-align:left}
 .note{color:#666;font-size:.85em}.swatch{display:inline-block;width:.8em;height:.8em;margin-right:.35em;border-radius:2px}
-table.sortable{font-size:.82em}table.sortable th{cursor:pointer}table.sortable td{white-space:nowrap}table.sortable th:after{content:" \\2195";color:#aaa}.scroll{max-height:520px;overflow:auto}"""
+table.sortable{font-size:.82em}table.sortable th{cursor:pointer}table.sortable td{white-space:nowrap}
+table.sortable th:after{content:" \\2195";color:#aaa}.scroll{max-height:520px;overflow:auto}"""
 # click a header of a ``sortable`` table to sort by that column (numbers numerically; again to reverse)
-_SORT_JS = """document.querySelectorAll('table.sortable').forEach(function(t){t.querySelectorAll('th').forEach(function(h,i){
-h.addEventListener('click',function(){var rows=Array.from(t.querySelectorAll('tr')).slice(1);var asc=h.dataset.asc!=='1';
-h.dataset.asc=asc?'1':'0';function key(r){var c=r.children[i];var v=c.dataset.sort!==undefined?c.dataset.sort:c.textContent;
+_SORT_JS = """document.querySelectorAll('table.sortable').forEach(function(t){
+t.querySelectorAll('th').forEach(function(h,i){
+h.addEventListener('click',function(){var rows=Array.from(t.querySelectorAll('tr')).slice(1);
+var asc=h.dataset.asc!=='1';
+h.dataset.asc=asc?'1':'0';
+function key(r){var c=r.children[i];var v=c.dataset.sort!==undefined?c.dataset.sort:c.textContent;
 var n=parseFloat(v.replace(/,/g,''));return isNaN(n)?v:n;}rows.sort(function(a,b){var x=key(a),y=key(b);
 return (x<y?-1:x>y?1:0)*(asc?1:-1);});rows.forEach(function(r){t.appendChild(r);});});});});"""
 

@@ -36,7 +36,7 @@ def _table(header: list[str], rows: list[list[str]], swatches: list[str | None] 
             cells[0] = f'<span class="swatch" style="background:{html.escape(swatches[i])}"></span>{cells[0]}'
         keys = sort_keys[i] if sort_keys else [None] * len(cells)
         out.append("<tr>" + "".join(f"<td>{c}</td>" if k is None else f'<td data-sort="{html.escape(str(k))}">{c}</td>'
-                                    for c, k in zip(cells, keys)) + "</tr>")
+                                    for c, k in zip(cells, keys, strict=True)) + "</tr>")
     return "".join(out) + "</table>"
 
 
@@ -75,11 +75,13 @@ def summary(ctx, spec) -> str:
         trows.append([ctx.style(c)["label"], grid, f"{t.get('horizon')}", f"{inside:,}", f"{frame.height - inside:,}",
                       _share(int(unsafe or 0), int(inside or 0), 3), t["checksum"][:19] + "..."])
         sw.append(ctx.style(c)["color"])
-    parts.append(_table(["concept", "grid", "horizon (s)", "in grid", "outside grid", "unsafe (of in grid)", "table checksum"],
+    parts.append(_table(["concept", "grid", "horizon (s)", "in grid", "outside grid", "unsafe (of in grid)",
+                         "table checksum"],
                         trows, sw))
     egos = frame.select(pl.struct("log_id", "ego_id").n_unique()).item() if frame.height else 0
-    parts.append(f'<p class="note">{frame.height:,} ordered pair states of {egos:,} ego vehicles within the pair window '
-                 f"dx {meta['window']['dx']} m, dy {meta['window']['dy']} m; loganalytics {meta.get('tool_version')}. "
+    parts.append(f'<p class="note">{frame.height:,} ordered pair states of {egos:,} ego vehicles within the pair '
+                 f"window dx {meta['window']['dx']} m, dy {meta['window']['dy']} m; "
+                 f"loganalytics {meta.get('tool_version')}. "
                  "V is the HJ value at t = -T: V &lt; 0 means a collision cannot be ruled out under the concept.</p>")
     return "".join(parts)
 
@@ -180,7 +182,8 @@ def unsafe_over_time(ctx, spec):
             fig.update_yaxes(title_text=st["label"], row=k + 1, col=1, rangemode="tozero")
         else:
             fig.add_trace(trace)
-    fig.update_xaxes(title=spec.get("x_title", "t (s)"), row=len(ctx.concepts) if rows else None, col=1 if rows else None)
+    fig.update_xaxes(title=spec.get("x_title", "t (s)"), row=len(ctx.concepts) if rows else None,
+                     col=1 if rows else None)
     if not rows:
         fig.update_yaxes(title=spec.get("y_title", "unsafe pair states"))
     fig.update_layout(title=f"{spec.get('title', '')}<br><sup>{spec.get('y_title', 'unsafe pair states')} per "
@@ -217,7 +220,7 @@ def table_slice(ctx, spec):
     dy = np.linspace(min(t.lo[1] for t in tabs), max(t.hi[1] for t in tabs), ny)
     DX, DY = np.meshgrid(dx, dy, indexing="ij")
     fig, notes = go.Figure(), []
-    for c, table in zip(ctx.concepts, tabs):
+    for c, table in zip(ctx.concepts, tabs, strict=True):
         fixed = []
         for axis, name in ((2, "theta_a"), (3, "v_a"), (4, "theta_b"), (5, "v_b")):
             value = min(max(want[name], table.lo[axis]), table.hi[axis])
@@ -229,9 +232,10 @@ def table_slice(ctx, spec):
         st = ctx.style(c)
         fig.add_trace(go.Contour(x=dx, y=dy, z=values.T, name=st["label"], showlegend=True, showscale=False,
                                  contours={"start": 0.0, "end": 0.0, "size": 1.0, "coloring": "lines"},
-                                 line={"color": st["color"], "width": st.get("width", 2.5), "dash": st.get("dash", "solid")},
-                                 hoverinfo="skip",
-                                 colorscale=[[0, st["color"]], [1, st["color"]]]))  # "lines" colouring ignores line.color
+                                 line={"color": st["color"], "width": st.get("width", 2.5),
+                                       "dash": st.get("dash", "solid")},
+                                 hoverinfo="skip",  # "lines" colouring ignores line.color: one-colour scale
+                                 colorscale=[[0, st["color"]], [1, st["color"]]]))
     a, b = ctx.tables[ctx.concepts[0]].spec.get("ellipse", (5.4, 2.4))
     ang = np.linspace(0, 2 * np.pi, 121)
     fig.add_trace(go.Scatter(x=a * np.cos(ang), y=b * np.sin(ang), mode="lines", name="collision ellipse (target)",
@@ -258,7 +262,7 @@ def top_egos(ctx, spec):
                .sort([rank_by, "log_id", "ego_id"], descending=[True, False, False]).head(n).collect())
     several = ctx.scored.get_column("log_id").n_unique() > 1 if ctx.scored.height else False
     names = [f"{lid}:{eid}" if several else f"ego {eid}"
-             for lid, eid in zip(per_ego["log_id"].to_list(), per_ego["ego_id"].to_list())]
+             for lid, eid in zip(per_ego["log_id"].to_list(), per_ego["ego_id"].to_list(), strict=True)]
     n_with = (per_frame.group_by(["log_id", "ego_id"]).agg(pl.col(rank_by).sum()).filter(pl.col(rank_by) > 0)
               .select(pl.len()).collect().item())
     fig = go.Figure()
@@ -300,7 +304,8 @@ def breakdown(ctx, spec):
         inside, unsafe = agg[f"in_{c}"].to_numpy(), agg[f"un_{c}"].to_numpy()
         share = np.where(inside > 0, 100.0 * unsafe / np.maximum(inside, 1), np.nan)
         fig.add_trace(go.Bar(x=groups, y=share, name=st["label"], marker_color=st["color"],
-                             text=[f"{u:,} of {i:,}" for u, i in zip(unsafe, inside)], textposition="outside",
+                             text=[f"{u:,} of {i:,}" for u, i in zip(unsafe, inside, strict=True)],
+                             textposition="outside",
                              textangle=-90, textfont={"size": 10}, cliponaxis=False,
                              customdata=np.column_stack([unsafe, inside]),
                              hovertemplate="%{x}: %{y:.2f}% (%{customdata[0]:,} of %{customdata[1]:,})<extra>"
@@ -333,16 +338,16 @@ def episodes(ctx, spec) -> str:
                      f"frame {r['frame_min']} (t = {r['t_min']:.1f} s)", f"{r['duration']:.1f}", r["frames"],
                      f"{r['min_value']:.3f}", r["lane_relation"] or "", _fmt(r["min_ttc"]), _flag(r["oversize"]),
                      _flag(r["contender_left_learned_set"]), _flag(r["ego_left_safe_set"])])
-        keys.append([None] * (3 + several) + [r["t_min"]] + [None] * 9)  # "jump to" sorts by time
+        keys.append([None] * (3 + several) + [r["t_min"]] + [None] * 8)  # "jump to" sorts by time
         sw.append(ctx.style(r["concept"])["color"])
     per = ", ".join(f"{ctx.style(c)['label']} {counts.get(c, 0):,}" for c in wanted)
     note = (f'<p class="note">{ev.height:,} unsafe episodes ({per}); an episode is a maximal run of consecutive '
-            "frames in which one ordered pair is unsafe. Worst first" + (f", the {n:,} worst shown" if ev.height > n
-                                                                        else "") +
-            "; click a header to sort. <b>Jump to</b> is the frame of the episode's minimum on the rerun timeline "
+            "frames in which one ordered pair is unsafe. Worst first"
+            + (f", the {n:,} worst shown" if ev.height > n else "")
+            + "; click a header to sort. <b>Jump to</b> is the frame of the episode's minimum on the rerun timeline "
             "(<code>loganalytics timeline</code>). The last two columns: whether, in the second before the onset, the "
-            "contender's observed control lay outside the learned HOCBF contender set, and the ego's outside HOCBF-HJ's "
-            "safe control set (docs/events.md). Empty cells: not measured, or nothing to look back at.</p>")
+            "contender's observed control lay outside the learned HOCBF contender set, and the ego's outside "
+            "HOCBF-HJ's safe control set (docs/events.md). Empty cells: not measured, or nothing to look back at.</p>")
     if ev.height == 0:
         return note
     return note + '<div class="scroll">' + _table(header, rows, sw, sortable=True, sort_keys=keys) + "</div>"

@@ -58,7 +58,7 @@ def road_layout(agents: pl.DataFrame, adjacent: frozenset[tuple[int, int]] | Non
     width = float(np.median(gaps)) if gaps else DEFAULT_LANE_WIDTH
     lines = [0.5 * (centres[k] + centres[k + 1]) for k in range(len(lanes) - 1) if neighbours(lanes[k], lanes[k + 1])]
     x = agents["x"]
-    return RoadLayout(centres=dict(zip(lanes, centres)), lane_lines=lines,
+    return RoadLayout(centres=dict(zip(lanes, centres, strict=True)), lane_lines=lines,
                       edges=(centres[0] + 0.5 * width, centres[-1] - 0.5 * width),
                       x_range=(float(x.min()) - margin_m, float(x.max()) + margin_m))
 

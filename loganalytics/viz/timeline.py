@@ -152,7 +152,8 @@ def frame_series(scored: pl.DataFrame | pl.LazyFrame, concepts: Sequence[str],
 
 
 def vehicle_minimum(scored: pl.DataFrame | pl.LazyFrame, concept: str) -> pl.DataFrame:
-    """``frame, agent_id, min_value``: each vehicle's lowest V under ``concept`` over the pairs it is in (either role)."""
+    """``frame, agent_id, min_value``: each vehicle's lowest V under ``concept`` over the pairs it is in (either
+    role)."""
     lazy = scored.lazy()
     v = pl.col(value_column(concept))
     roles = [lazy.group_by("frame", pl.col(k).alias("agent_id")).agg(v.min().alias("min_value"))
@@ -221,7 +222,8 @@ def world_rows(data: TimelineData, agents: pl.DataFrame | None) -> pl.DataFrame:
         base = data.egos.with_columns(pl.lit(NOMINAL_SIZE[0]).alias("length"), pl.lit(NOMINAL_SIZE[1]).alias("width"))
     participants = pl.concat([data.unsafe.select("frame", pl.col(k).alias("agent_id")) for k in ("ego_id", "other_id")])
     return (base.join(data.vehicles, on=["frame", "agent_id"], how="left")
-            .join(participants.unique().with_columns(pl.lit(True).alias("unsafe")), on=["frame", "agent_id"], how="left")
+            .join(participants.unique().with_columns(pl.lit(True).alias("unsafe")), on=["frame", "agent_id"],
+                  how="left")
             .with_columns(pl.col("unsafe").fill_null(False)).sort("frame", "agent_id"))
 
 
@@ -284,7 +286,8 @@ def identified(chunks: Sequence[Any]) -> list[Any]:
 def _times(frames: np.ndarray, t: np.ndarray):
     import rerun as rr
 
-    return [rr.TimeColumn("frame", sequence=frames.astype(np.int64)), rr.TimeColumn("time", duration=t.astype(np.float64))]
+    return [rr.TimeColumn("frame", sequence=frames.astype(np.int64)),
+            rr.TimeColumn("time", duration=t.astype(np.float64))]
 
 
 def _counts(block: pl.DataFrame, rows: pl.DataFrame) -> np.ndarray:
@@ -403,7 +406,8 @@ def event_chunks(episodes: pl.DataFrame, label: str) -> list:
     ordered = episodes.sort("frame_start", "ego_id", "other_id")
     if ordered.height == 0:
         return []
-    return [Chunk.from_columns("events/unsafe", _times(ordered["frame_start"].to_numpy(), ordered["t_start"].to_numpy()),
+    return [Chunk.from_columns("events/unsafe",
+                               _times(ordered["frame_start"].to_numpy(), ordered["t_start"].to_numpy()),
                                rr.TextLog.columns(text=episode_texts(ordered, label), level=["WARN"] * ordered.height))]
 
 
@@ -426,7 +430,8 @@ def episode_views(episodes: pl.DataFrame, unsafe: pl.DataFrame, road, n: int = M
     if episodes.height == 0:
         return []
     at_min = episodes.head(n).join(unsafe.select("frame", "ego_id", "other_id", "x_a", "y_a", "dx", "dy"),
-                                   left_on=["frame_min", "ego_id", "other_id"], right_on=["frame", "ego_id", "other_id"],
+                                   left_on=["frame_min", "ego_id", "other_id"],
+                                   right_on=["frame", "ego_id", "other_id"],
                                    how="left")
     views = []
     for k, r in enumerate(at_min.iter_rows(named=True)):
@@ -492,7 +497,8 @@ def recording_chunks(data: TimelineData, meta: Mapping[str, Any], *, log_id: str
     stride = decimation(world.height, max_world_rows)
     all_frames = pl.concat([world.select("frame", "t"), data.series.select("frame", "t")]).unique("frame")
     series = all_frames.join(data.series.drop("t"), on="frame", how="left").with_columns(
-        pl.col("n_pairs").fill_null(0), *(pl.col(c).fill_null(0) for c in data.series.columns if c.startswith("n_unsafe_"))
+        pl.col("n_pairs").fill_null(0),
+        *(pl.col(c).fill_null(0) for c in data.series.columns if c.startswith("n_unsafe_"))
     ).select(data.series.columns).sort("frame")
     if episodes is None:
         episodes = data.episodes(log_id, concept)
@@ -503,8 +509,9 @@ def recording_chunks(data: TimelineData, meta: Mapping[str, Any], *, log_id: str
     note = (f"# loganalytics timeline\n\nlog `{log_id}`; vehicle colours, episodes and unsafe regions under "
             f"**{label}**.\n\nworld positions from "
             f"{'the log' if agents is not None else 'the pair frame (ego centres, nominal 4.5 x 1.8 m boxes)'}; "
-            f"{'every frame' if stride == 1 else f'every {stride}th frame (decimated to about {max_world_rows:,} boxes)'}"
-            f" in the road view; scores and events on every frame. "
+            + ("every frame" if stride == 1
+               else f"every {stride}th frame (decimated to about {max_world_rows:,} boxes)")
+            + f" in the road view; scores and events on every frame. "
             f"{'Lane lines from the lane layout. ' if road is not None else 'No lane ids: no lane lines. '}"
             f"{'Unsafe region: the value table was not available. ' if table is None else ''}"
             f"{f'Unsafe regions on the {n_region:,} frames with the lowest V only. ' if capped else ''}"
@@ -552,7 +559,7 @@ def _pick_log_id(path, available: Sequence[str], wanted: str | None, from_log: S
     return candidates[0]
 
 
-def _concept_table(scored: "ScoredFile", concept: str, notify):
+def _concept_table(scored: ScoredFile, concept: str, notify):
     """The chosen concept's value table, if the scores' tables are at hand and match; else None (with a note)."""
     from loganalytics import report, tables
     from loganalytics.errors import InputError

@@ -116,11 +116,12 @@ def value_table(concept: str = "wc-hj", shift: float = 0.0, seed: int = 0):
     from loganalytics.spec import ConceptSpec
     from loganalytics.tables import ValueTable
 
-    axes = tuple(np.linspace(lo, hi, n) for lo, hi, n in zip(TABLE_LO, TABLE_HI, TABLE_SHAPE))
+    axes = tuple(np.linspace(lo, hi, n) for lo, hi, n in zip(TABLE_LO, TABLE_HI, TABLE_SHAPE, strict=True))
     dx, dy = np.meshgrid(axes[0], axes[1], indexing="ij")
     base = ((dx / 5.4) ** 2 + (dy / 2.4) ** 2 - 1 + shift)[:, :, None, None, None, None]
     values = np.broadcast_to(base, TABLE_SHAPE) + np.random.default_rng(seed).normal(0, 0.1, TABLE_SHAPE)
-    return ValueTable(concept, axes, values.astype(np.float32), ConceptSpec().to_dict(), metadata={"made_by": "tests/fuzz"})
+    return ValueTable(concept, axes, values.astype(np.float32), ConceptSpec().to_dict(),
+                      metadata={"made_by": "tests/fuzz"})
 
 
 def table_file(root: Path) -> Path:
@@ -163,7 +164,8 @@ def scored_parquet(root: Path) -> Path:
     frame = agent_frame()
     tabs = {"wc-hj": value_table("wc-hj", 0.0, 0), "brake": value_table("brake", 0.4, 1)}
     scored = score.score_frame(frame, tabs)
-    meta = score.scored_metadata(tabs, [{"source": "tests/fuzz", "pair_states": scored.height}], score.pair_window(tabs))
+    meta = score.scored_metadata(tabs, [{"source": "tests/fuzz", "pair_states": scored.height}],
+                                 score.pair_window(tabs))
     return score.save_scored(scored, meta, root / "scored.parquet")
 
 

@@ -37,7 +37,7 @@ def _csv_rows(data: bytes) -> tuple[list[str], list[tuple[bytes, dict[str, str]]
     for raw in lines[1:]:
         if raw.strip():
             fields = next(csv.reader([raw.decode("utf-8")]))
-            out.append((raw, dict(zip(names, fields))))
+            out.append((raw, dict(zip(names, fields, strict=False))))
     return names, out
 
 

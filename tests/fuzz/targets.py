@@ -30,12 +30,12 @@ class Target:
     name: str
     build: Callable[[Path], Path]           # writes the valid input, returns its path (file or directory)
     load: Callable[[Path], Any]             # the reader under test
-    check: Callable[[Any, "Original"], None]  # schema check of a successful load (AssertionError if wrong)
+    check: Callable[[Any, Original], None]  # schema check of a successful load (AssertionError if wrong)
     ops: tuple[str, ...] = OPS
     member: str | None = None               # for directory inputs: the file inside that is mutated
     cli: tuple[str, ...] | None = None      # CLI argv template ({path}, {out}) exercising the same reader
 
-    def run(self, path: Path, original: "Original") -> str:
+    def run(self, path: Path, original: Original) -> str:
         try:
             result = self.load(path)
         except InputError as exc:
