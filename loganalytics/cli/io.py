@@ -37,7 +37,7 @@ def register(app: typer.Typer) -> None:
         quiet: bool = typer.Option(False, "--quiet", "-q", hidden=True, help="Same as --no-progress (older scripts)."),
     ) -> None:
         """Import a driving log into the normalized agent-state frame (SI units, road frame)."""
-        from loganalytics import io
+        from loganalytics import compiled, io
         from loganalytics.atomic import check_outputs
         from loganalytics.errors import InputError, printable
         from loganalytics.io.kinematics import Smoothing
@@ -62,6 +62,7 @@ def register(app: typer.Typer) -> None:
                 raise InputError(None, f"--smooth-window: {exc}") from None
         progress = progress and not quiet
         detected = io.detect_format(path) if format == "auto" else format
+        compiled.notice_if_cold(compiled.IMPORT_KERNELS, progress)
         with _status(f"importing {printable(path.name)} ({detected})" if progress else None):
             log = io.import_log(path, detected, **options)
             io.write_frame(log.frame, log.meta, out)
