@@ -1,4 +1,4 @@
-"""High-order control barrier functions (DESIGN.md §4), by JAX autodiff.
+"""High-order control barrier functions (docs/design.md §4), by JAX autodiff.
 
 For a control-affine system ``x' = f(x) + g(x) u_A + h(x) u_B`` and a barrier ``b``, the psi
 chain is ``psi_0 = b`` and ``psi_i = L_f psi_{i-1} + alpha_i(psi_{i-1})`` for ``i < m``, where
@@ -119,7 +119,7 @@ class ControlAffineSystem:
 
 
 def pairwise_system(spec: ConceptSpec | Mapping[str, Any] | None = None) -> ControlAffineSystem:
-    """The 6-D pairwise joint dynamics of DESIGN.md §3 (unsaturated control-affine form)."""
+    """The 6-D pairwise joint dynamics of docs/design.md §3 (unsaturated control-affine form)."""
     spec = as_spec(spec)
     return ControlAffineSystem(
         f=dynamics.f,

@@ -1,4 +1,4 @@
-"""Ordered (ego, contender) pairs of an agent-state frame: the 6-D joint states of DESIGN.md §3.
+"""Ordered (ego, contender) pairs of an agent-state frame: the 6-D joint states of docs/design.md §3.
 
 For every frame of every log, every ordered pair of distinct agents (A = ego, B = contender)
 whose relative position ``dx = x_B - x_A``, ``dy = y_B - y_A`` (road frame, metres) lies in the

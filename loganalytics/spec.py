@@ -1,7 +1,7 @@
 """The concept spec: every physical bound a safety concept depends on.
 
 A :class:`ConceptSpec` is recorded in each value table it produced, so a table is
-self-describing. Units are SI (DESIGN.md §2). Steering is ``w = tan(delta)``.
+self-describing. Units are SI (docs/design.md §2). Steering is ``w = tan(delta)``.
 
 Default values (highway driving, justified from the shipped data; see docs/spec.md):
 

@@ -1,4 +1,4 @@
-"""Pairwise joint dynamics (DESIGN.md §3) and the concept spec."""
+"""Pairwise joint dynamics (docs/design.md §3) and the concept spec."""
 
 import jax.numpy as jnp
 import numpy as np

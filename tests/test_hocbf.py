@@ -21,7 +21,7 @@ def random_states(n, seed=0):
 
 
 def closed_form(s):
-    """Closed-form Lie derivatives of the ellipse barrier for the pair (DESIGN.md §4)."""
+    """Closed-form Lie derivatives of the ellipse barrier for the pair (docs/design.md §4)."""
     dx, dy, tha, va, thb, vb = s.T.astype(np.float64)
     dxd = vb * np.cos(thb) - va * np.cos(tha)
     dyd = vb * np.sin(thb) - va * np.sin(tha)

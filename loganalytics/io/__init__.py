@@ -1,4 +1,4 @@
-"""Driving logs in, normalized agent-state frames out (DESIGN.md §8).
+"""Driving logs in, normalized agent-state frames out (docs/design.md §8).
 
 >>> from loganalytics import io
 >>> log = io.import_log("examples/data/ngsim/i80_0400-0415_emd_reconstructed_cf_pairs_metric_excerpt.csv")

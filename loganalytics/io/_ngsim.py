@@ -1,7 +1,7 @@
 """What the three NGSIM layouts share: checked table parsing and the conversion to the frame.
 
 Each layout reader parses its file into a *core* table, one row per source line, in SI units and
-the road frame of DESIGN.md §2 but still at the FRONT centre of the vehicle:
+the road frame of docs/design.md §2 but still at the FRONT centre of the vehicle:
 
     line (source line, 1-based), log_id, agent_id, frame, x_front, y_front, length, width,
     speed, accel, lane

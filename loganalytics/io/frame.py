@@ -1,4 +1,4 @@
-"""The normalized agent-state frame (DESIGN.md §8) and its parquet form ("frame" format).
+"""The normalized agent-state frame (docs/design.md §8) and its parquet form ("frame" format).
 
 One row per agent per frame, SI units, road frame (x along travel, y to the left, heading
 from +x). Columns and dtypes are :data:`FRAME_SCHEMA`; rows are sorted by

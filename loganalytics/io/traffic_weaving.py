@@ -11,7 +11,7 @@ Three layouts of the same recordings are read (see examples/data/traffic_weaving
 
 Frames. The simulator (VIRES VTD) frame has x along the road, in the direction of travel
 (every recorded ``xd`` is positive), and y lateral; VTD's inertial frame is right-handed
-with z up, so y points to the left of travel, as in DESIGN.md §2. No axis is flipped.
+with z up, so y points to the left of travel, as in docs/design.md §2. No axis is flipped.
 The upper lane (y > -4, centre -1.834 m) is therefore the LEFT lane: ``lane`` is 1 for the
 left lane, 2 for the right lane (y <= -4, centre -6.094 m), null outside the road
 y in [-8, -1] (counted in the metadata). Recorded positions are VTD's reference point
@@ -355,7 +355,7 @@ def read_trials(path: str | Path, layout: str = "auto") -> tuple[list[Trial], st
 
 
 def trials_to_frame(trials: Sequence[Trial], wheelbase: float, centre_offset: float = REF_TO_CENTRE):
-    """Normalized agent-state frame (DESIGN.md §8) of the trials, plus warning counts.
+    """Normalized agent-state frame (docs/design.md §8) of the trials, plus warning counts.
 
     Returns ``(frame, counts)``; ``counts`` has ``off_road_rows`` (lane null) and
     ``low_speed_rows`` (heading held from a moving row, steer 0: see :func:`_fill_low_speed`).

@@ -6,7 +6,7 @@ and the **contender** is agent ``other`` (default: the only other agent of the l
 several others needs ``other``). Rows of the two agents are joined on ``(log_id, frame)``; each
 joined frame is one sample:
 
-- state ``s = (x_B - x_A, y_B - y_A, heading_A, speed_A, heading_B, speed_B)`` (DESIGN.md §3),
+- state ``s = (x_B - x_A, y_B - y_A, heading_A, speed_A, heading_B, speed_B)`` (docs/design.md §3),
 - ``u_A = (steer_A, accel_A)`` from the ego's frame columns (``steer`` = tan delta),
 - the contender's control, by ``contender`` mode:
   ``"given"``: ``u_B = (steer_B, accel_B)`` from its frame columns;

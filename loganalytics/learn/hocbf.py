@@ -1,4 +1,4 @@
-"""Learn HOCBF alpha parameters from demonstrations (paper §IV-B, DESIGN.md §5).
+"""Learn HOCBF alpha parameters from demonstrations (paper §IV-B, docs/design.md §5).
 
 Given demonstrations ``(x_j, u_A_j)`` of a control-affine system ``x' = f + g u_A + h u_B`` and a
 barrier ``b`` of relative degree ``m``, find the parameters ``p`` of ``alpha_1..alpha_m`` such that
@@ -226,7 +226,7 @@ def loss_terms(r, psi, w_pos, w_neg, betas):
 
 
 def hocbf_loss(raw_params, batch, barrier: StateFn, system: ControlAffineSystem, family, betas) -> jax.Array:
-    """The HOCBF learning loss (module docstring; DESIGN.md §5). jit- and grad-able in ``raw_params``.
+    """The HOCBF learning loss (module docstring; docs/design.md §5). jit- and grad-able in ``raw_params``.
 
     ``raw_params`` (m, n_params) unconstrained (softplus) parameters, row i for ``alpha_{i+1}``;
     ``batch`` from :func:`make_batch`; ``betas`` (5,) = (b1, b2, b3, b4, b5).

@@ -1,7 +1,7 @@
 """The HOCBF-CLF QP planner of Xiao & Belta: a simple car reaching a goal around a circular obstacle.
 
 Car state ``x = (px, py, theta, v)`` [m, m, rad, m/s], control ``u = (w, a)`` with ``w = tan delta``
-(DESIGN.md §3). At every step (zero-order hold over ``dt``) the planner solves
+(docs/design.md §3). At every step (zero-order hold over ``dt``) the planner solves
 
     min_{u, delta}  u^T Q u + p_slack delta^2
     s.t.  L_f V + L_g V u + lambda V <= delta                 (CLF, relaxed by the slack delta)
