@@ -186,3 +186,25 @@ def test_a_field_length_beyond_its_record_is_input_error(tmp_path):
     path.write_bytes(mcap_io.MCAP_MAGIC + builder.end() + mcap_io.MCAP_MAGIC)
     with pytest.raises(InputError, match="not a readable MCAP file"):
         io.import_log(path)
+
+
+def test_schema_carries_units_and_files_without_them_still_read(small_log, tmp_path):
+    """Every physical field of the /agents schema names its SI unit; an older file whose schema has
+    none (as written before the units were added) imports to the same frame."""
+    from loganalytics.io import frame as fr
+
+    out = io.write_frame(small_log.frame, small_log.meta, tmp_path / "new.mcap")
+    with open(out, "rb") as fh:
+        schema = json.loads(next(make_reader(fh).iter_messages())[0].data)
+    agent = schema["properties"]["agents"]["items"]["properties"]
+    got = {c: p["unit"] for c, p in {**schema["properties"], **agent}.items() if "unit" in p}
+    assert got == {"t": "s", "x": "m", "y": "m", "heading": "rad", "speed": "m/s", "accel": "m/s^2",
+                   "steer": "tan(delta)", "length": "m", "width": "m"}
+    assert agent["speed"]["description"] == "unit: m/s" and "unit" not in agent["agent_id"]
+    assert small_log.meta["units"] == fr.FRAME_UNITS  # the importers record the same units
+    old = mcap_io.write_table(fr.validate_frame(small_log.frame), tmp_path / "old.mcap", mcap_io.AGENTS_TOPIC,
+                              mcap_io.AGENTS_SCHEMA, rows_key="agents", meta=small_log.meta,
+                              nullable=sorted(fr.NULLABLE))
+    with open(old, "rb") as fh:
+        assert "unit" not in json.dumps(json.loads(next(make_reader(fh).iter_messages())[0].data))
+    assert io.import_log(old).frame.equals(io.import_log(out).frame)

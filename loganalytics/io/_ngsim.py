@@ -283,8 +283,7 @@ def finish(path: Path, core: pl.DataFrame, *, fmt: str, site_of: Mapping[str, st
     meta = {
         "source": str(path),
         "format": fmt,
-        "units": {"x": "m", "y": "m", "t": "s", "heading": "rad", "speed": "m/s", "accel": "m/s^2",
-                  "steer": "tan(delta)", "length": "m", "width": "m"},
+        "units": dict(fr.FRAME_UNITS),
         "source_units": ("ft, ft/s, ft/s^2 (converted with 0.3048 m/ft)" if fmt != "ngsim-tidy"
                          else "SI (m, m/s, m/s^2)"),
         "frame_rate_hz": round(1.0 / dt, 9),

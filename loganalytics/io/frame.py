@@ -42,6 +42,9 @@ FRAME_SCHEMA: dict[str, pl.DataType] = {
     "width": pl.Float64(),  # m
 }
 FRAME_COLUMNS = tuple(FRAME_SCHEMA)
+#: The unit of every physical column (importers record it as ``meta["units"]``; the MCAP schema carries it).
+FRAME_UNITS: dict[str, str] = {"x": "m", "y": "m", "t": "s", "heading": "rad", "speed": "m/s", "accel": "m/s^2",
+                               "steer": "tan(delta)", "length": "m", "width": "m"}
 KEY = ("log_id", "agent_id", "frame")
 NULLABLE = frozenset({"lane"})
 FLOAT_COLUMNS = tuple(c for c, d in FRAME_SCHEMA.items() if d == pl.Float64())

@@ -14,6 +14,9 @@ Layout (readable by the ``mcap`` library and by Foxglove; JSON messages, one jso
   (``/agents.agents[:]{agent_id==39}.speed`` in a Plot panel).
 - ``log_time`` = ``publish_time`` = ``round(t * 1e9)`` ns (``t`` is seconds from the log's first
   frame, so several logs in one file share a time base starting at 0); ``sequence`` = frame.
+- the schema gives every physical field its SI unit (:data:`~.frame.FRAME_UNITS`) as a ``unit``
+  annotation and a ``description`` ("unit: m/s"); the reader never interprets the stored schema, so
+  files written before the units were added read the same;
 - a metadata record ``loganalytics`` with key ``meta``: the import metadata as JSON.
 - chunks zstd-compressed, with message-data CRCs.
 
@@ -45,7 +48,8 @@ META_RECORD = "loganalytics"
 _AGENT_FIELDS = tuple(c for c in fr.FRAME_COLUMNS if c not in ("log_id", "frame", "t"))
 
 
-def _json_type(dtype: pl.DataType, nullable: bool) -> dict[str, Any]:
+def _json_type(dtype: pl.DataType, nullable: bool, unit: str | None = None) -> dict[str, Any]:
+    """The jsonschema of one field; ``unit`` (SI) goes into a ``unit`` annotation and the description."""
     if dtype.is_integer():
         kind = "integer"
     elif dtype.is_float():
@@ -54,24 +58,30 @@ def _json_type(dtype: pl.DataType, nullable: bool) -> dict[str, Any]:
         kind = "boolean"
     else:
         kind = "string"
-    return {"type": [kind, "null"] if nullable else kind}
+    out: dict[str, Any] = {"type": [kind, "null"] if nullable else kind}
+    if unit:
+        out |= {"unit": unit, "description": f"unit: {unit}"}
+    return out
 
 
 def table_schema(schema_name: str, schema: Mapping[str, pl.DataType], group_by: Sequence[str], time_column: str | None,
-                 rows_key: str, nullable: Sequence[str] = ()) -> dict[str, Any]:
+                 rows_key: str, nullable: Sequence[str] = (), units: Mapping[str, str] | None = None) -> dict[str, Any]:
     """The jsonschema of one message of :func:`write_table`: every row field is present; floats
-    and the ``nullable`` columns may be null."""
+    and the ``nullable`` columns may be null; a column in ``units`` carries ``"unit"`` (an
+    annotation, which validation ignores) and a ``description`` naming it."""
     outer = [*group_by, *([time_column] if time_column and time_column not in group_by else [])]
     row_cols = [c for c in schema if c not in outer]
+    units = units or {}
     return {
         "$schema": "https://json-schema.org/draft/2020-12/schema",
         "title": schema_name,
         "type": "object",
         "properties": {
-            **{c: _json_type(schema[c], False) for c in outer},
+            **{c: _json_type(schema[c], False, units.get(c)) for c in outer},
             rows_key: {"type": "array", "items": {
                 "type": "object",
-                "properties": {c: _json_type(schema[c], c in nullable or schema[c].is_float()) for c in row_cols},
+                "properties": {c: _json_type(schema[c], c in nullable or schema[c].is_float(), units.get(c))
+                               for c in row_cols},
                 "required": row_cols,
             }},
         },
@@ -81,11 +91,13 @@ def table_schema(schema_name: str, schema: Mapping[str, pl.DataType], group_by: 
 
 def write_table(frame: pl.DataFrame, path: str | Path, topic: str, schema_name: str, *,
                 group_by: Sequence[str] = ("log_id", "frame"), time_column: str | None = "t", rows_key: str = "rows",
-                meta: Mapping[str, Any] | None = None, nullable: Sequence[str] | None = None) -> Path:
+                meta: Mapping[str, Any] | None = None, nullable: Sequence[str] | None = None,
+                units: Mapping[str, str] | None = None) -> Path:
     """Write ``frame`` to an MCAP file (atomic): one JSON message per ``group_by`` group, in group
     order, ``log_time`` from ``time_column`` (seconds; 0 without one). Scored frames:
     ``write_table(scored, "scores.mcap", "/scores", "loganalytics.ScoredPairs")``. ``nullable``:
-    the row columns the schema lets be null (default: those with a null in ``frame``; floats always)."""
+    the row columns the schema lets be null (default: those with a null in ``frame``; floats always).
+    ``units``: column -> unit, recorded in the schema (e.g. ``{"dx": "m", "v_a": "m/s"}``)."""
     from mcap.writer import CompressionType, Writer
 
     missing = [c for c in (*group_by, *([time_column] if time_column else [])) if c not in frame.columns]
@@ -111,7 +123,7 @@ def write_table(frame: pl.DataFrame, path: str | Path, topic: str, schema_name: 
     if nullable is None:
         counts = frame.null_count().row(0, named=True)
         nullable = [c for c in row_cols if counts[c]]
-    schema = table_schema(schema_name, frame.schema, group_by, time_column, rows_key, nullable)
+    schema = table_schema(schema_name, frame.schema, group_by, time_column, rows_key, nullable, units)
     with atomic_path(path) as tmp, open(tmp, "wb") as fh:
         writer = Writer(fh, compression=CompressionType.ZSTD, enable_data_crcs=True)
         writer.start(profile="", library="loganalytics")
@@ -130,7 +142,7 @@ def write_frame_mcap(frame: pl.DataFrame, meta: Mapping[str, Any], path: str | P
     """The agent-state frame as ``/agents`` messages (see the module docstring)."""
     frame = fr.validate_frame(frame)
     return write_table(frame, path, AGENTS_TOPIC, AGENTS_SCHEMA, rows_key="agents", meta=meta,
-                       nullable=sorted(fr.NULLABLE))
+                       nullable=sorted(fr.NULLABLE), units=fr.FRAME_UNITS)
 
 
 # --------------------------------------------------------------------------------------------

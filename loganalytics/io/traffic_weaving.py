@@ -428,6 +428,7 @@ def _import(path: str | Path, layout: str = "auto", spec=None, centre_offset: fl
             min_steps: int = 1):
     """:func:`read_traffic_weaving` before the plausibility check, as an ImportedLog."""
     from loganalytics.io._ngsim import ImportedLog
+    from loganalytics.io.frame import FRAME_UNITS
     from loganalytics.spec import as_spec
 
     path = Path(path)
@@ -447,8 +448,7 @@ def _import(path: str | Path, layout: str = "auto", spec=None, centre_offset: fl
         "format": FORMAT_NAMES["jld" if layout == "jld-dir" else layout],
         "content_sha256": content_sha256(path, "*.jld"),
         "n_logs": len(trials),
-        "units": {"x": "m", "y": "m", "t": "s", "heading": "rad", "speed": "m/s", "accel": "m/s^2",
-                  "steer": "tan(delta)", "length": "m", "width": "m"},
+        "units": dict(FRAME_UNITS),
         "dt": sorted({t.dt for t in trials}),
         "frame_convention": "VTD simulator frame: x along the road in the direction of travel, y to the left "
                             "(right-handed, z up); no axis flipped",
