@@ -36,6 +36,7 @@ import _data
 from loganalytics import io, pairs, score
 from loganalytics.reach import closed_form
 from loganalytics.reach.closed_form import closed_form_columns
+from loganalytics.score.kernel import as_table_set
 from loganalytics.spec import ConceptSpec, as_spec
 
 HJ_CONCEPTS = ("wc-hj", "hocbf-hj")
@@ -155,8 +156,8 @@ def measure(args, rows: int, n_sample: int, tables, tables_kind: str, blocks: li
     if as_spec(tables["constant"].spec) != spec:
         raise SystemExit("error: the brake and constant tables were built with different concept specs")
     n = sum(b.shape[1] for b in blocks)
-    four = score.as_table_set(tables)
-    two = score.as_table_set({c: tables[c] for c in HJ_CONCEPTS})
+    four = as_table_set(tables)
+    two = as_table_set({c: tables[c] for c in HJ_CONCEPTS})
 
     closed_form_columns(blocks[0][:, :100], spec)  # compile, or load numba's on-disk cache
     four.lookup(blocks[0][:, :100])

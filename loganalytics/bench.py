@@ -27,6 +27,7 @@ BENCHMARKS: dict[str, tuple[str, tuple[str, ...]]] = {
     "scoring": ("bench_scoring.py", ("--part", "throughput")),
     "dask": ("bench_scoring.py", ("--part", "dask")),
     "memory": ("bench_memory.py", ()),
+    "closed_form": ("bench_closed_form.py", ()),
 }
 
 _PACKAGES = ("numpy", "scipy", "polars", "numba", "jax", "jaxlib", "hj-reachability", "dask", "distributed")
