@@ -35,7 +35,7 @@ def _build(backend_call: str, source: Path, out: Path) -> Path:
 
 @pytest.fixture(scope="module")
 def wheel(tmp_path_factory) -> Path:
-    pytest.importorskip("setuptools.command.bdist_wheel", reason="needs setuptools >= 70.1 (the test extra)")
+    pytest.importorskip("setuptools", minversion="77", reason="needs setuptools >= 77 (the test extra; SPDX license)")
     tmp = tmp_path_factory.mktemp("packaging")
     tree = tmp / "tree"
     for name in SOURCES:
