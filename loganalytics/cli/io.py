@@ -22,18 +22,22 @@ def _status(text: str | None):
 def register(app: typer.Typer) -> None:
     @app.command("import")
     def import_command(
-        path: Path = typer.Argument(..., help="Log file: NGSIM (raw .txt, data.transportation.gov CSV, tidy CSV), MCAP, or a frame parquet."),
+        path: Path = typer.Argument(..., help="Log file: NGSIM (raw .txt, data.transportation.gov CSV, tidy CSV), "
+                                    "MCAP, or a frame parquet."),
         out: Path = typer.Option(..., "--out", "-o", help="Output file; .parquet or .mcap (by suffix)."),
-        format: str = typer.Option("auto", "--format", "-f", help="Input layout, or 'auto' to detect it from the content."),
-        site: str = typer.Option(None, "--site", help="NGSIM site for lane meanings (us-101, i-80, lankershim, peachtree)."),
-        window: int = typer.Option(None, "--smooth-window", help="Savitzky-Golay window in samples (odd; default 15 = 1.5 s)."),
+        format: str = typer.Option("auto", "--format", "-f",
+                                   help="Input layout, or 'auto' to detect it from the content."),
+        site: str = typer.Option(None, "--site",
+                                 help="NGSIM site for lane meanings (us-101, i-80, lankershim, peachtree)."),
+        window: int = typer.Option(None, "--smooth-window",
+                                   help="Savitzky-Golay window in samples (odd; default 15 = 1.5 s)."),
         progress: bool = typer.Option(True, "--progress/--no-progress",
                                       help="Show what is being done (stderr) and what was read and written (stdout); "
                                            "--no-progress prints only warnings and errors."),
         quiet: bool = typer.Option(False, "--quiet", "-q", hidden=True, help="Same as --no-progress (older scripts)."),
     ) -> None:
         """Import a driving log into the normalized agent-state frame (SI units, road frame)."""
-        from loganalytics import io
+        from loganalytics import compiled, io
         from loganalytics.atomic import check_outputs
         from loganalytics.errors import InputError, printable
         from loganalytics.io.kinematics import Smoothing
@@ -58,6 +62,7 @@ def register(app: typer.Typer) -> None:
                 raise InputError(None, f"--smooth-window: {exc}") from None
         progress = progress and not quiet
         detected = io.detect_format(path) if format == "auto" else format
+        compiled.notice_if_cold(compiled.IMPORT_KERNELS, progress)
         with _status(f"importing {printable(path.name)} ({detected})" if progress else None):
             log = io.import_log(path, detected, **options)
             io.write_frame(log.frame, log.meta, out)

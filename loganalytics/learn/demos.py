@@ -6,7 +6,7 @@ and the **contender** is agent ``other`` (default: the only other agent of the l
 several others needs ``other``). Rows of the two agents are joined on ``(log_id, frame)``; each
 joined frame is one sample:
 
-- state ``s = (x_B - x_A, y_B - y_A, heading_A, speed_A, heading_B, speed_B)`` (DESIGN.md §3),
+- state ``s = (x_B - x_A, y_B - y_A, heading_A, speed_A, heading_B, speed_B)`` (docs/design.md §3),
 - ``u_A = (steer_A, accel_A)`` from the ego's frame columns (``steer`` = tan delta),
 - the contender's control, by ``contender`` mode:
   ``"given"``: ``u_B = (steer_B, accel_B)`` from its frame columns;
@@ -48,7 +48,8 @@ class PairDemos:
 
 def pair_demonstrations(frame, *, ego: int, other: int | None = None, contender: str = "given", predictions=None,
                         sigmas: float = 3.0, spec: ConceptSpec | None = None,
-                        window: tuple[float, float] | None = (20.0, 8.0), source: str | Path | None = None) -> PairDemos:
+                        window: tuple[float, float] | None = (20.0, 8.0),
+                        source: str | Path | None = None) -> PairDemos:
     """Demonstrations of one agent-state frame (module docstring). ``source`` names the file in errors."""
     import polars as pl
 
