@@ -32,7 +32,8 @@ def test_scorer_matches_direct_table_calls_exactly():
     pair_frame = _random_pairs(20_000, seed=1)
     scored = score.score_pairs(pair_frame, tables)
     states = pair_frame.select(score.STATE_COLUMNS).to_numpy()
-    for c, table in tables.items():
+    for c in ("wc-hj", "hocbf-hj"):
+        table = tables[c]
         want_v, want_in = table.value(states), table.inside(states)
         got_in = scored[score.inside_column(c)].to_numpy()
         np.testing.assert_array_equal(got_in, want_in)
@@ -46,6 +47,35 @@ def test_scorer_matches_direct_table_calls_exactly():
         # independent check of the interpolation itself
         ref = RegularGridInterpolator(table.axes, table.values.astype(np.float64))(states[want_in])
         np.testing.assert_allclose(want_v[want_in], ref, atol=1e-5)
+
+
+def test_brake_and_constant_are_their_closed_forms_at_every_state_not_the_tables():
+    """Brake and Constant ignore their (noisy, small) tables: exact at every finite state, in the grid or not."""
+    from _closed_form_oracles import sampled_min_l
+
+    from loganalytics.reach.closed_form import closed_form_value
+    from loganalytics.spec import ConceptSpec
+
+    tables = all_tables()
+    pair_frame = _random_pairs(20_000, seed=4)
+    scored = score.score_pairs(pair_frame, tables)
+    states = pair_frame.select(score.STATE_COLUMNS).to_numpy()
+    finite = np.isfinite(states).all(axis=1)
+    outside = ~tables["brake"].inside(states) & finite
+    assert outside.sum() > 1000 and (~finite).sum() > 0
+    for c in ("brake", "constant"):
+        got = scored[score.value_column(c)]
+        assert got.dtype == pl.Float32 and got.null_count() == int((~finite).sum())
+        np.testing.assert_array_equal(scored[score.inside_column(c)].to_numpy(), finite)
+        want = closed_form_value(c, states[finite], ConceptSpec())
+        np.testing.assert_allclose(got.to_numpy()[finite], want, atol=1e-5, rtol=1e-6)
+        np.testing.assert_array_equal(scored[score.unsafe_column(c)].to_numpy()[finite].astype(bool),
+                                      got.to_numpy()[finite] < 0)
+        # independent of the closed form: l sampled along the open-loop trajectory, minima refined
+        some = np.flatnonzero(finite)[:300]
+        ref = sampled_min_l(states[some], ConceptSpec(), brake=c == "brake", n_times=2001)
+        np.testing.assert_allclose(got.to_numpy()[some], ref, atol=1e-3)
+        assert not np.allclose(got.to_numpy()[finite], tables[c].value(states[finite]), atol=0.1, equal_nan=True)
 
 
 def test_score_frame_equals_pairs_plus_lookup_and_is_chunk_invariant():

@@ -15,6 +15,9 @@ DIGEST_KEY = b"loganalytics.digest"
 
 STATE_COLUMNS = ("dx", "dy", "theta_a", "v_a", "theta_b", "v_b")
 KEY_COLUMNS = ("log_id", "frame", "ego_id", "other_id")
+#: Per pair state measures beside the concepts (docs/score.md), with their units (None: a flag).
+MEASURE_UNITS = {"ttc": "s", "thw": "s", "drac": "m/s^2", "oversize": None}
+MEASURE_COLUMNS = tuple(MEASURE_UNITS)
 
 
 def suffix(concept: str) -> str:

@@ -6,6 +6,11 @@ the pairs, and :func:`pair_columns` adds the columns computed per pair. Everythi
 run loop, the writer, resume, the cluster) moves those rows without looking inside them, so a
 new per-pair measure is one function called from :func:`pair_columns` (and, if it needs more
 of an agent's state than :data:`AGENT_COLUMNS`, a column added there).
+
+Concepts are evaluated by :func:`concept_methods`: Brake and Constant, which play one fixed
+control, by their exact closed forms (:mod:`loganalytics.reach.closed_form`) at every pair
+state, with no grid (their tables serve the node comparison of Table II only); every other
+concept by one fused multilinear lookup of its table (:meth:`loganalytics.tables.TableSet.lookup`).
 """
 
 from __future__ import annotations
@@ -22,8 +27,13 @@ from loganalytics.score.columns import STATE_COLUMNS, inside_column, unsafe_colu
 if TYPE_CHECKING:  # pragma: no cover
     from loganalytics.tables import TableSet, ValueTable
 
+#: Per-agent columns gathered onto each pair, for the ego (``_a``) and the contender (``_b``).
+SIZE_COLUMNS = ("length", "width")
 #: The agent-frame columns the kernel reads (the run loop keeps only these of an imported log).
-AGENT_COLUMNS = pairs_mod.INPUT_COLUMNS
+AGENT_COLUMNS = (*pairs_mod.INPUT_COLUMNS, *SIZE_COLUMNS)
+#: The concepts scored by their closed form at every state, never by a table (and how that is recorded).
+CLOSED_FORM_CONCEPTS = ("brake", "constant")
+CLOSED_FORM, TABLE_LOOKUP = "closed-form", "table"
 
 
 def pair_window(tables: Mapping[str, "ValueTable"]) -> tuple[tuple[float, float], tuple[float, float]]:
@@ -50,55 +60,169 @@ def as_table_set(tables: Mapping[str, "ValueTable"]) -> "TableSet":
     return tables if isinstance(tables, TableSet) else TableSet(tables)
 
 
+def concept_methods(tables: Mapping[str, "ValueTable"]) -> dict[str, str]:
+    """``{concept: "closed-form" | "table"}``: how each concept of ``tables`` is scored (recorded per concept
+    in the scored file's metadata). A table whose key and concept are Brake or Constant: its closed form."""
+    return {c: CLOSED_FORM if c in CLOSED_FORM_CONCEPTS and t.concept == c else TABLE_LOOKUP
+            for c, t in tables.items()}
+
+
+def table_spec(table: "ValueTable"):
+    """The :class:`~loganalytics.spec.ConceptSpec` a table was built under (its header's ``spec``)."""
+    import dataclasses
+
+    from loganalytics.spec import ConceptSpec
+
+    known = {f.name for f in dataclasses.fields(ConceptSpec)}
+    return ConceptSpec.from_dict({k: v for k, v in table.spec.items() if k in known})
+
+
+class _Plan:
+    """How one table set is scored: the looked-up tables as their own :class:`TableSet` (its fused stack
+    built once) and the closed-form concepts grouped by spec parameters (one kernel pass per group)."""
+
+    def __init__(self, tables: "TableSet"):
+        methods = concept_methods(tables)
+        looked = {c: t for c, t in tables.items() if methods[c] == TABLE_LOOKUP}
+        self.order = list(tables)
+        self.looked = as_table_set(looked) if looked else None
+        from loganalytics.reach.closed_form import kernel_params
+
+        self.exact: dict[tuple[float, ...], tuple[Any, list[str]]] = {}  # kernel parameters -> (spec, concepts)
+        for c in (c for c in tables if methods[c] == CLOSED_FORM):
+            spec = table_spec(tables[c])
+            self.exact.setdefault(kernel_params(spec), (spec, []))[1].append(c)
+        first = next(iter(tables.values()), None)  # every table shares the target set (DESIGN.md §6)
+        self.ellipse = tuple(float(v) for v in table_spec(first).ellipse) if first is not None else (5.4, 2.4)
+
+
+_PLANS: dict[int, tuple[Any, _Plan]] = {}
+
+
+def _plan(tables: "TableSet") -> _Plan:
+    """The :class:`_Plan` of ``tables``, made once per table-set object (kept while it lives)."""
+    import weakref
+
+    key = id(tables)
+    found = _PLANS.get(key)
+    if found is not None and found[0]() is tables:
+        return found[1]
+    plan = _Plan(tables)
+    _PLANS[key] = (weakref.ref(tables, lambda _, key=key: _PLANS.pop(key, None)), plan)
+    return plan
+
+
 def score_pairs(pairs: pl.DataFrame, tables: Mapping[str, "ValueTable"]) -> pl.DataFrame:
-    """``pairs`` (a pair frame, :data:`loganalytics.pairs.PAIR_COLUMNS`) with :func:`pair_columns` added.
+    """``pairs`` (a pair frame, :data:`loganalytics.pairs.PAIR_COLUMNS`, plus ``length_a, width_a,
+    length_b, width_b`` in m when known) with :func:`pair_columns` added. The row order is kept."""
+    sizes = {c: pairs.get_column(c).cast(pl.Float64).to_numpy() for c in _pair_size_columns() if c in pairs.columns}
+    return pairs.with_columns(pair_columns(pairs, _state_rows(pairs), as_table_set(tables), sizes or None))
 
-    The row order is kept.
-    """
-    return pairs.with_columns(pair_columns(pairs, _state_rows(pairs), as_table_set(tables)))
+
+def _pair_size_columns() -> tuple[str, ...]:
+    return tuple(f"{c}_{k}" for k in ("a", "b") for c in SIZE_COLUMNS)
 
 
-def pair_columns(pairs: pl.DataFrame, states: np.ndarray, tables: "TableSet") -> list[pl.Series]:
+def pair_columns(pairs: pl.DataFrame, states: np.ndarray, tables: "TableSet",
+                 sizes: Mapping[str, np.ndarray] | None = None) -> list[pl.Series]:
     """Every column the scorer adds to a block of pairs, each of ``pairs.height`` rows.
 
     ``pairs``: the block's pair frame; ``states``: its (6, N) float64 joint states
-    (:data:`~loganalytics.score.columns.STATE_COLUMNS` as rows, NaN where unknown). This is the
-    one place where per-pair columns are computed; today the concepts' scores.
+    (:data:`~loganalytics.score.columns.STATE_COLUMNS` as rows, NaN where unknown); ``sizes``:
+    ``length_a, width_a, length_b, width_b`` (N,) in m of the ego and the contender. This is the
+    one place where per-pair columns are computed: the concepts' scores
+    (:func:`concept_columns`) and, with ``sizes``, the surrogate safety measures and the
+    oversize flag (:func:`measure_columns`; columns :data:`~loganalytics.score.columns.MEASURE_COLUMNS`).
     """
-    return concept_columns(states, tables)
+    tables = as_table_set(tables)
+    out = concept_columns(states, tables)
+    if sizes is not None:
+        out += measure_columns(pairs, states, sizes, _plan(tables).ellipse)
+    return out
+
+
+def measure_columns(pairs: pl.DataFrame, states: np.ndarray, sizes: Mapping[str, np.ndarray],
+                    ellipse=(5.4, 2.4)) -> list[pl.Series]:
+    """``ttc`` (s), ``thw`` (s), ``drac`` (m/s^2), float32, null where :mod:`loganalytics.ssm` leaves them
+    undefined (every lane relation but a contender ahead in the same lane), and ``oversize`` (bool, either
+    vehicle larger than ``ellipse`` covers, :mod:`loganalytics.geometry`)."""
+    from loganalytics import geometry, ssm
+
+    same = (pairs.get_column("lane_relation") == "same").fill_null(False).to_numpy()
+    ttc, thw, drac = ssm.surrogate_measures(states[0], states[2], states[3], states[4], states[5],
+                                            sizes["length_a"], sizes["length_b"], same)
+    big = geometry.oversize_pair(sizes["length_a"], sizes["width_a"], sizes["length_b"], sizes["width_b"], ellipse)
+    return [*(pl.Series(name, v.astype(np.float32), dtype=pl.Float32, nan_to_null=True)
+              for name, v in zip(ssm.MEASURES, (ttc, thw, drac))),
+            pl.Series("oversize", big, dtype=pl.Boolean)]
 
 
 def concept_columns(states: np.ndarray, tables: "TableSet") -> list[pl.Series]:
-    """``value_/unsafe_/inside_<c>`` for every table of ``tables``, from one fused lookup of ``states`` (6, N).
+    """``value_/unsafe_/inside_<c>`` for every concept of ``tables`` at ``states`` (6, N), in table order.
 
-    ``value`` is float32 and null where the state is outside the grid; ``unsafe`` is
-    ``value < 0`` and null there too; ``inside`` is never null. ``value`` and ``unsafe`` are
-    Arrow arrays over the lookup's own buffers with the inside flags as their validity bitmap:
-    nulls outside the grid without another pass.
+    Table concepts (:func:`concept_methods`): one fused lookup; ``value`` is float32 and null
+    where the state is outside that grid, ``unsafe`` is ``value < 0`` and null there too.
+    Closed-form concepts (Brake, Constant): their exact value at every state (float64 kernel,
+    stored as float32), null only where a coordinate is not finite; ``inside`` is then "the state
+    is finite". ``inside`` is never null. ``value`` and ``unsafe`` are Arrow arrays over the
+    computed buffers with the inside flags as their validity bitmap: nulls without another pass.
     """
     import pyarrow as pa
+
+    from loganalytics.reach.closed_form import closed_form_columns
 
     def masked(kind, n: int, data: np.ndarray, valid) -> pl.Series:
         return pl.from_arrow(pa.Array.from_buffers(kind, n, [valid, pa.py_buffer(data)]))
 
-    values, inside = tables.lookup(states)
+    plan = _plan(tables)
+    found: dict[str, tuple[np.ndarray, np.ndarray]] = {}
+    if plan.looked is not None:
+        values, inside = plan.looked.lookup(states)
+        for k, concept in enumerate(plan.looked):
+            found[concept] = values[k], inside[k] & ~np.isnan(values[k])
+    if plan.exact:
+        states = np.ascontiguousarray(states, dtype=np.float64)
+    for spec, concepts in plan.exact.values():
+        exact = dict(zip(CLOSED_FORM_CONCEPTS, closed_form_columns(states, spec)))
+        for concept in concepts:
+            v = exact[concept].astype(np.float32)
+            found[concept] = v, np.isfinite(v)
     new: list[pl.Series] = []
-    for k, concept in enumerate(tables):
-        ins = inside[k] & ~np.isnan(values[k])
+    for concept in plan.order:
+        v, ins = found[concept]
         valid = pa.py_buffer(np.packbits(ins, bitorder="little"))  # Arrow validity bits: 1 = not null
-        unsafe_bits = np.packbits(values[k] < 0, bitorder="little")
+        unsafe_bits = np.packbits(v < 0, bitorder="little")
         new += [
-            masked(pa.float32(), len(ins), values[k], valid).alias(value_column(concept)),
+            masked(pa.float32(), len(ins), v, valid).alias(value_column(concept)),
             masked(pa.bool_(), len(ins), unsafe_bits, valid).alias(unsafe_column(concept)),
             pl.Series(inside_column(concept), ins, dtype=pl.Boolean),
         ]
     return new
 
 
-def score_block(block: "pairs_mod.PairBlock", tables: "TableSet") -> pl.DataFrame:
-    """The scored rows of one pair block: its pair frame plus :func:`pair_columns`."""
+def block_sizes(block: "pairs_mod.PairBlock", agents: pl.DataFrame | None) -> dict[str, np.ndarray] | None:
+    """``length_a, width_a, length_b, width_b`` (M,) float64 of a block's pairs, gathered from ``agents``: the
+    agent rows the block was made from, sorted by ``log_id, frame, agent_id`` (the rows ``block.ego`` and
+    ``block.other`` index). None when ``agents`` is None or lacks the size columns."""
+    if agents is None or any(c not in agents.columns for c in SIZE_COLUMNS):
+        return None
+    out = {}
+    for c in SIZE_COLUMNS:
+        col = agents.get_column(c).cast(pl.Float64).to_numpy()
+        out[f"{c}_a"], out[f"{c}_b"] = col[block.ego], col[block.other]
+    return out
+
+
+def score_block(block: "pairs_mod.PairBlock", tables: "TableSet", agents: pl.DataFrame | None = None) -> pl.DataFrame:
+    """The scored rows of one pair block: its pair frame plus :func:`pair_columns`. ``agents``: the agent rows
+    it was made from, sorted by :func:`key_order` (for the vehicle sizes; without them no measure columns)."""
     pairs = block.frame()
-    return pairs.with_columns(pair_columns(pairs, block.states, tables))
+    return pairs.with_columns(pair_columns(pairs, block.states, tables, block_sizes(block, agents)))
+
+
+def key_order(rows: pl.DataFrame) -> pl.DataFrame:
+    """Agent rows sorted by ``log_id, frame, agent_id``: the order of the pair join's row indices."""
+    return rows.sort("log_id", "frame", "agent_id")
 
 
 def lane_adjacency(import_meta: Mapping[str, Any] | None) -> dict[str, str] | None:
@@ -132,10 +256,14 @@ def score_chunk(frame_chunk: pl.DataFrame, tables: Mapping[str, "ValueTable"], w
     tables = as_table_set(tables)
     if window is None:
         window = pair_window(tables)
-    parts = [score_block(block, tables)
-             for block in pairs_mod.pair_blocks(frame_chunk, window=window, adjacency=adjacency)]
+    rows = key_order(frame_chunk)
+    parts = [score_block(block, tables, rows)
+             for block in pairs_mod.pair_blocks(rows, window=window, adjacency=adjacency)]
     if not parts:
-        return score_pairs(pairs_mod.empty_pairs(), tables)
+        empty = pairs_mod.empty_pairs()
+        if all(c in frame_chunk.columns for c in SIZE_COLUMNS):
+            empty = empty.with_columns(pl.lit(None, dtype=pl.Float64).alias(c) for c in _pair_size_columns())
+        return score_pairs(empty, tables).drop(_pair_size_columns(), strict=False)
     return parts[0] if len(parts) == 1 else pl.concat(parts, how="vertical")
 
 

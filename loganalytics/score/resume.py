@@ -74,6 +74,14 @@ def _differences(meta: Mapping[str, Any], tables: Mapping[str, "ValueTable"], wi
         reasons.append(f"concepts {meta.get('concepts')} != {list(tables)}")
     elif any(meta["tables"].get(c, {}).get("checksum") != t.checksum for c, t in tables.items()):
         reasons.append("other value tables (checksums differ)")
+    else:
+        from loganalytics.score.kernel import concept_methods
+
+        methods = concept_methods(tables)
+        other = [c for c in tables if meta["tables"][c].get("method", "table") != methods[c]]
+        if other:
+            reasons.append(f"{', '.join(other)} scored another way ({meta['tables'][other[0]].get('method', 'table')}"
+                           f" instead of {methods[other[0]]})")
     if meta.get("window") != {"dx": [dx_lo, dx_hi], "dy": [dy_lo, dy_hi]}:
         reasons.append("another pair window")
     return reasons

@@ -23,9 +23,10 @@ from loganalytics.atomic import atomic_path, check_outputs
 from loganalytics.digest import content_sha256
 from loganalytics.errors import InputError, printable
 from loganalytics.score.chunks import DEFAULT_CHUNK_FRAMES, DEFAULT_MAX_PAIRS, chunk_rows, order_for_chunks, plan_chunks
-from loganalytics.score.columns import KEY_COLUMNS, SCORED_FORMAT, SCORED_FORMAT_VERSION, suffix
+from loganalytics.score.columns import KEY_COLUMNS, MEASURE_UNITS, SCORED_FORMAT, SCORED_FORMAT_VERSION, suffix
 from loganalytics.score.ego import ego_safety
-from loganalytics.score.kernel import as_table_set, empty_scored, pair_window, score_block, score_chunk
+from loganalytics.score.kernel import (as_table_set, concept_methods, empty_scored, key_order, pair_window,
+                                       score_block, score_chunk)
 from loganalytics.score.prepare import LogIds, prepare_log
 from loganalytics.score.resume import PreviousScores
 from loganalytics.score.writer import ChunkWriter, EncodedChunk, encode_chunk, encoder_pool
@@ -47,8 +48,9 @@ def score_parts(rows: pl.DataFrame, tables: Mapping[str, "ValueTable"], window,
     scored in bounded memory. Empty parts are not yielded; concatenated, the parts are ``score_chunk``'s rows.
     """
     tables = as_table_set(tables)
+    rows = key_order(rows)  # the order the blocks' row indices refer to (a chunk of a prepared log already is)
     for block in pairs_mod.pair_blocks(rows, window=window, adjacency=adjacency, chunk_pairs=max_pairs):
-        yield score_block(block, tables)
+        yield score_block(block, tables, rows)
 
 
 def dense_frames_warning(path: str | os.PathLike, dense: Mapping[str, Any]) -> str | None:
@@ -105,9 +107,11 @@ def select_tables(tables_dir: str | os.PathLike | None = None,
     return directory, tables_mod.TableSet({c: found[c] for c in dict.fromkeys(concepts)})
 
 
-def table_record(table: "ValueTable") -> dict[str, Any]:
-    """What the scored file records about a table: checksum and grid."""
+def table_record(table: "ValueTable", method: str = "table") -> dict[str, Any]:
+    """What the scored file records about a table: checksum, grid, and how its concept was scored
+    (``method``: ``"closed-form"``, exact at every pair state, or ``"table"``, interpolated in the grid)."""
     return {
+        "method": method,
         "checksum": table.checksum,
         "grid": {"lo": [float(x) for x in table.lo], "hi": [float(x) for x in table.hi],
                  "shape": [int(n) for n in table.shape]},
@@ -174,6 +178,7 @@ def scored_metadata(tables: Mapping[str, "ValueTable"], logs: list[dict[str, Any
     from loganalytics import __version__
 
     (dx_lo, dx_hi), (dy_lo, dy_hi) = window
+    methods = concept_methods(tables)
     return {
         "format": SCORED_FORMAT,
         "format_version": SCORED_FORMAT_VERSION,
@@ -182,7 +187,8 @@ def scored_metadata(tables: Mapping[str, "ValueTable"], logs: list[dict[str, Any
         "concepts": list(tables),
         "columns": {c: suffix(c) for c in tables},
         "tables_dir": None if tables_dir is None else str(tables_dir),  # as given, like the logs' sources
-        "tables": {c: table_record(t) for c, t in tables.items()},
+        "tables": {c: table_record(t, methods[c]) for c, t in tables.items()},
+        "measures": {m: unit for m, unit in MEASURE_UNITS.items()},
         "window": {"dx": [dx_lo, dx_hi], "dy": [dy_lo, dy_hi]},
         "logs": logs,
         "pair_states": int(sum(r["pair_states"] for r in logs)),

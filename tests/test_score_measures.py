@@ -1,0 +1,115 @@
+"""The scored file of a real I-80 excerpt: exact Brake/Constant at every pair state, the per-state measures
+(ttc, thw, drac, oversize) against plain per-row computations, and what the metadata says about them."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import polars as pl
+import pytest
+
+from loganalytics import score
+from loganalytics.reach.closed_form import closed_form_value
+
+ROOT = Path(__file__).resolve().parents[1]
+I80 = ROOT / "examples/data/ngsim/i80_0400-0415_emd_reconstructed_cf_pairs_metric_excerpt.csv"
+
+
+@pytest.fixture(scope="module")
+def i80(tmp_path_factory):
+    """``(scored rows read back from the file, its metadata, the tables, the agent frame)`` of the excerpt."""
+    from loganalytics import io
+
+    out = tmp_path_factory.mktemp("i80") / "scored.parquet"
+    meta = score.write_scored([I80], out)
+    scored = score.ScoredFile(out)
+    assert scored.meta == meta
+    _, tables = score.select_tables()
+    return scored.read(), meta, tables, io.import_log(I80).frame
+
+
+def test_brake_and_constant_equal_their_closed_forms_at_every_pair_state(i80):
+    from loganalytics.score.kernel import table_spec
+
+    rows, meta, tables, _ = i80
+    states = rows.select(score.STATE_COLUMNS).to_numpy()
+    assert rows.height > 50_000 and np.isfinite(states).all()
+    for c in ("brake", "constant"):
+        assert meta["tables"][c]["method"] == "closed-form"
+        got = rows[score.value_column(c)]
+        assert got.null_count() == 0 and rows[score.inside_column(c)].all()
+        want = closed_form_value(c, states, table_spec(tables[c]))
+        assert np.max(np.abs(got.to_numpy().astype(np.float64) - want)) <= 1e-3
+        assert (rows[score.unsafe_column(c)].to_numpy() == (got.to_numpy() < 0)).all()
+        # the table is not what was scored: interpolated, it misses the closed form by much more somewhere
+        assert np.nanmax(np.abs(tables[c].value(states) - want)) > 0.1
+    for c in ("wc-hj", "hocbf-hj"):
+        assert meta["tables"][c]["method"] == "table"
+
+
+def test_states_outside_the_brake_grid_still_get_the_closed_form():
+    """A pair whose speeds lie beyond every table's speed axis: Brake/Constant values, the HJ concepts null."""
+    from _score_fixtures import all_tables
+
+    tables = all_tables()  # speed axes 0-30 m/s
+    frame = pl.DataFrame({"log_id": "x", "agent_id": [1, 2], "frame": 0, "t": 0.0, "x": [0.0, 8.0], "y": 0.0,
+                          "heading": 0.0, "speed": [40.0, 35.0], "accel": 0.0, "steer": 0.0, "lane": 1,
+                          "length": 4.5, "width": 1.8})
+    rows = score.score_frame(frame, tables).sort("ego_id")
+    assert rows["value_wc_hj"].null_count() == 2 and not rows["inside_wc_hj"].any()
+    states = rows.select(score.STATE_COLUMNS).to_numpy()
+    for c in ("brake", "constant"):
+        np.testing.assert_allclose(rows[score.value_column(c)].to_numpy(), closed_form_value(c, states), atol=1e-5)
+        assert rows[score.inside_column(c)].all()
+
+
+def _reference(row):
+    """Issue 16's definitions, written out per row (lengths joined from the agent frame)."""
+    if row["lane_relation"] != "same" or not row["dx"] > 0:
+        return None, None, None
+    gap = row["dx"] - (row["len_a"] + row["len_b"]) / 2
+    speed = row["v_a"] * math.cos(row["theta_a"])
+    closing = speed - row["v_b"] * math.cos(row["theta_b"])
+    ttc = gap / closing if closing > 0 and gap > 0 else None
+    thw = gap / speed if speed > 0.1 and gap > 0 else None
+    drac = closing ** 2 / (2 * gap) if closing > 0 and gap > 0 else 0.0
+    return ttc, thw, drac
+
+
+def _with_sizes(rows: pl.DataFrame, agents: pl.DataFrame) -> pl.DataFrame:
+    sizes = agents.select("log_id", "frame", "agent_id", "length", "width")
+    for side, key in (("a", "ego_id"), ("b", "other_id")):
+        rows = rows.join(sizes.rename({"agent_id": key, "length": f"len_{side}", "width": f"wid_{side}"}),
+                         on=["log_id", "frame", key], how="left")
+    return rows
+
+
+def test_ttc_thw_drac_equal_a_per_row_computation_on_i80_pairs(i80):
+    rows, meta, _, agents = i80
+    assert meta["measures"] == {"ttc": "s", "thw": "s", "drac": "m/s^2", "oversize": None}
+    got = _with_sizes(rows, agents)
+    assert got["len_a"].null_count() == 0
+    n_defined = {m: 0 for m in ("ttc", "thw", "drac")}
+    for row in got.iter_rows(named=True):
+        for m, want in zip(("ttc", "thw", "drac"), _reference(row)):
+            have = row[m]
+            if want is None:
+                assert have is None, (m, row)
+            else:
+                n_defined[m] += 1
+                assert have is not None and abs(have - want) <= 1e-3 * max(abs(want), 1e-12), (m, row)
+    assert min(n_defined.values()) > 5_000  # every measure was compared, where defined and where closing
+    assert (got["drac"] > 0).sum() > 1_000 and (got["drac"] == 0).sum() > 1_000
+    assert got.filter(pl.col("lane_relation") != "same").select(pl.col("ttc", "thw", "drac").null_count()).sum_horizontal()[0] \
+        == 3 * got.filter(pl.col("lane_relation") != "same").height
+
+
+def test_oversize_is_either_vehicle_beyond_what_the_ellipse_covers(i80):
+    rows, _, _, agents = i80
+    got = _with_sizes(rows, agents)
+    # a = 5.4, b = 2.4 m with a 4.5 x 1.8 m partner: longer than 6.3 m or wider than 3.0 m
+    want = (got["len_a"] > 6.3) | (got["wid_a"] > 3.0) | (got["len_b"] > 6.3) | (got["wid_b"] > 3.0)
+    assert got["oversize"].null_count() == 0 and (got["oversize"] == want).all()
+    assert 0 < got["oversize"].sum() < got.height
