@@ -7,6 +7,10 @@ the same log with one concept, then the stages in-process to show where the time
 chunk planning, the numba pair join, the pair columns, one fused lookup of all concepts (and, as
 its baseline, one ValueTable.lookup pass per concept on the same states), and parquet encoding of the chunks (on one thread; the CLI encodes on every core).
 
+``--baseline-src DIR`` (a checkout of this repository, e.g. the main branch): the same all-concept CLI run
+with that checkout's code first on ``PYTHONPATH``, interleaved with ours (baseline, ours, baseline, ours; the
+faster of each pair counts), so that on a shared machine the ratio of the two is measured under the same load.
+
 ``--part dask``: 4 logs scored through :func:`loganalytics.score.distributed.score_distributed` on a
 local cluster of 1, then 2, single-threaded worker processes (cluster start-up is timed apart),
 and the outputs checked byte for byte against a local ``write_scored`` of the same logs.
@@ -34,12 +38,15 @@ def _sha(path: Path) -> str:
     return hashlib.sha256(path.read_bytes()).hexdigest()
 
 
-def _cli_run(raw: Path, out: Path, tables_dir: Path, concepts: list[str] | None = None) -> dict:
+def _cli_run(raw: Path, out: Path, tables_dir: Path, concepts: list[str] | None = None,
+             source: Path | None = None) -> dict:
+    """One ``loganalytics score`` run in a fresh process; ``source``: a checkout whose code runs instead."""
     argv = ["score", raw, "--tables", tables_dir, "--out", out]
     if concepts:
         argv += ["--concepts", ",".join(concepts)]
     load = os.getloadavg()[0]
-    run = _common.peak_rss_child(_common.loganalytics_cmd(*argv))
+    env = None if source is None else {"PYTHONPATH": str(Path(source).resolve())}
+    run = _common.peak_rss_child(_common.loganalytics_cmd(*argv), env=env)
     return run | {"cpu_s": run["user_s"] + run["sys_s"], "loadavg_1min": load, "meta": _data.scored_meta(out)}
 
 
@@ -63,6 +70,23 @@ def throughput(args, tmp: Path, tables_dir: Path) -> tuple[list[dict], dict]:
           f"{cli['wall_s']:.2f} s wall, {cli['cpu_s']:.2f} s CPU (load {cli['loadavg_1min']:.1f}): "
           f"{e2e_rate / 1e6:.2f} M pair states/s = {e2e_rate * len(concepts) / 1e6:.2f} M concept evaluations/s; "
           f"peak RSS {cli['peak_rss_mib']:.0f} MiB")
+    against = None
+    if args.baseline_src is not None:  # interleaved with ours, so both see the same load
+        _cli_run(warm, tmp / "warm_base.parquet", tables_dir, source=args.baseline_src)  # its own numba cache
+        base = [_cli_run(raw, tmp / "base.parquet", tables_dir, source=args.baseline_src)]
+        again = _cli_run(raw, out, tables_dir)
+        base.append(_cli_run(raw, tmp / "base.parquet", tables_dir, source=args.baseline_src))
+        ours_s = min(cli["wall_s"], again["wall_s"])
+        base_s = min(b["wall_s"] for b in base)
+        against = _common.comparison(
+            f"end-to-end CLI, all {len(concepts)} concepts: wall time of {args.baseline_src} / this checkout, "
+            "same log, interleaved runs", base_s / ours_s, 1.0, ">=", ours_s=ours_s, baseline_s=base_s, unit="x",
+            ours_rate=n_pairs / ours_s, baseline_rate=n_pairs / base_s,
+            loadavg_1min=[b["loadavg_1min"] for b in base] + [cli["loadavg_1min"], again["loadavg_1min"]],
+            baseline_output_bytes=(tmp / "base.parquet").stat().st_size, output_bytes=out.stat().st_size)
+        print(f"baseline {args.baseline_src}: {base_s:.2f} s ({n_pairs / base_s / 1e6:.2f} M pair states/s), "
+              f"this checkout {ours_s:.2f} s ({n_pairs / ours_s / 1e6:.2f} M pair states/s): "
+              f"ratio {base_s / ours_s:.3f}")
     one = _cli_run(raw, tmp / "scored_one.parquet", tables_dir, concepts[:1])
     one_rate = n_pairs / one["wall_s"]
     print(f"loganalytics score --concepts {concepts[0]}: {one['wall_s']:.2f} s wall, {one['cpu_s']:.2f} s CPU: "
@@ -80,7 +104,10 @@ def throughput(args, tmp: Path, tables_dir: Path) -> tuple[list[dict], dict]:
         plan = score.plan_chunks(ordered)
     stages["order + plan"] = sw.record()
     with _common.Stopwatch() as sw:
-        blocks = [b for c in plan for b in pairs.pair_blocks(score.chunk_rows(ordered, c), window=window)]
+        blocks = [(b, score.chunk_rows(ordered, c)) for c in plan
+                  for b in pairs.pair_blocks(score.chunk_rows(ordered, c), window=window)]
+    agent_rows = [r for _, r in blocks]
+    blocks = [b for b, _ in blocks]
     stages["pair join (numba)"] = sw.record()
     with _common.Stopwatch() as sw:
         frames = [b.frame() for b in blocks]
@@ -99,8 +126,9 @@ def throughput(args, tmp: Path, tables_dir: Path) -> tuple[list[dict], dict]:
     separate_s = sw.wall_s
     del row_states
     with _common.Stopwatch() as sw:
-        scored = [f.with_columns(kernel.pair_columns(f, b.states, tables)) for f, b in zip(frames, blocks)]
-    stages["lookup + score columns"] = sw.record()
+        scored = [f.with_columns(kernel.pair_columns(f, b.states, tables, kernel.block_sizes(b, r)))
+                  for f, b, r in zip(frames, blocks, agent_rows)]
+    stages["concepts (lookup + closed forms) + measures + score columns"] = sw.record()
     with _common.Stopwatch() as sw:
         encoded = sum(len(score.encode_chunk(c)) for c in scored)
     stages["parquet encoding (1 thread)"] = sw.record()
@@ -122,7 +150,7 @@ def throughput(args, tmp: Path, tables_dir: Path) -> tuple[list[dict], dict]:
         _common.comparison(f"fused lookup only, {len(concepts)} concepts: pair states/s", n_pairs / lookup_s, TARGET_RATE,
                            ">=", ours_s=lookup_s, baseline_s=separate_s, unit="/s", cpu_s=lookup_cpu,
                            speedup_vs_separate_lookups=separate_s / lookup_s),
-    ]
+    ] + ([against] if against is not None else [])
     metrics = {"agent_rows": n_rows, "pair_states": n_pairs, "pairs_per_agent_row": n_pairs / max(1, n_rows),
                "concepts": concepts, "cli_wall_s": cli["wall_s"], "cli_cpu_s": cli["cpu_s"],
                "cli_loadavg_1min": cli["loadavg_1min"], "cli_peak_rss_mib": cli["peak_rss_mib"],
@@ -186,6 +214,8 @@ def main() -> None:
     p.add_argument("--logs", type=int, default=4, help="logs in the dask comparison (default 4)")
     p.add_argument("--rows-per-log", type=int, default=None, help="rows per dask log (default 250,000)")
     p.add_argument("--tables", type=Path, default=None, help="value tables directory (default: the shipped ones)")
+    p.add_argument("--baseline-src", type=Path, default=None,
+                   help="a checkout whose CLI is timed against this one on the same log (interleaved runs)")
     args = p.parse_args()
     comparisons, metrics = [], {}
     with tempfile.TemporaryDirectory(prefix="bench-scoring-") as tmp:

@@ -88,7 +88,8 @@ def _with_sizes(rows: pl.DataFrame, agents: pl.DataFrame) -> pl.DataFrame:
 
 def test_ttc_thw_drac_equal_a_per_row_computation_on_i80_pairs(i80):
     rows, meta, _, agents = i80
-    assert meta["measures"] == {"ttc": "s", "thw": "s", "drac": "m/s^2", "oversize": None}
+    assert {k: meta["units"][k] for k in ("ttc", "thw", "drac", "oversize")} == \
+        {"ttc": "s", "thw": "s", "drac": "m/s^2", "oversize": None}
     got = _with_sizes(rows, agents)
     assert got["len_a"].null_count() == 0
     n_defined = {m: 0 for m in ("ttc", "thw", "drac")}
@@ -104,6 +105,16 @@ def test_ttc_thw_drac_equal_a_per_row_computation_on_i80_pairs(i80):
     assert (got["drac"] > 0).sum() > 1_000 and (got["drac"] == 0).sum() > 1_000
     assert got.filter(pl.col("lane_relation") != "same").select(pl.col("ttc", "thw", "drac").null_count()).sum_horizontal()[0] \
         == 3 * got.filter(pl.col("lane_relation") != "same").height
+
+
+def test_observed_controls_are_the_agents_own(i80):
+    rows, _, _, agents = i80
+    ctl = agents.select("log_id", "frame", "agent_id", "accel", "steer")
+    got = rows.join(ctl.rename({"agent_id": "ego_id"}), on=["log_id", "frame", "ego_id"]).join(
+        ctl.rename({"agent_id": "other_id", "accel": "accel_o", "steer": "steer_o"}), on=["log_id", "frame", "other_id"])
+    assert got.height == rows.height
+    for mine, theirs in (("accel_a", "accel"), ("steer_a", "steer"), ("accel_b", "accel_o"), ("steer_b", "steer_o")):
+        np.testing.assert_allclose(got[mine].to_numpy(), got[theirs].to_numpy(), rtol=1e-6, atol=1e-7)
 
 
 def test_oversize_is_either_vehicle_beyond_what_the_ellipse_covers(i80):

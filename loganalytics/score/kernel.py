@@ -15,9 +15,11 @@ concept by one fused multilinear lookup of its table (:meth:`loganalytics.tables
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping
 from typing import TYPE_CHECKING, Any
 
+import numba
 import numpy as np
 import polars as pl
 
@@ -27,13 +29,16 @@ from loganalytics.score.columns import STATE_COLUMNS, inside_column, unsafe_colu
 if TYPE_CHECKING:  # pragma: no cover
     from loganalytics.tables import TableSet, ValueTable
 
-#: Per-agent columns gathered onto each pair, for the ego (``_a``) and the contender (``_b``).
+#: Per-agent columns gathered onto each pair, for the ego (``_a``) and the contender (``_b``): the sizes (m)
+#: for the measures, and the observed controls (accel m/s^2, steer tan delta), stored for responsibility.
 SIZE_COLUMNS = ("length", "width")
+CONTROL_COLUMNS = ("accel", "steer")
 #: The agent-frame columns the kernel reads (the run loop keeps only these of an imported log).
-AGENT_COLUMNS = (*pairs_mod.INPUT_COLUMNS, *SIZE_COLUMNS)
+AGENT_COLUMNS = (*pairs_mod.INPUT_COLUMNS, *SIZE_COLUMNS, *CONTROL_COLUMNS)
 #: The concepts scored by their closed form at every state, never by a table (and how that is recorded).
 CLOSED_FORM_CONCEPTS = ("brake", "constant")
 CLOSED_FORM, TABLE_LOOKUP = "closed-form", "table"
+CONTROL_PAIR_COLUMNS = ("accel_a", "steer_a", "accel_b", "steer_b")
 
 
 def pair_window(tables: Mapping[str, "ValueTable"]) -> tuple[tuple[float, float], tuple[float, float]]:
@@ -116,11 +121,14 @@ def score_pairs(pairs: pl.DataFrame, tables: Mapping[str, "ValueTable"]) -> pl.D
     """``pairs`` (a pair frame, :data:`loganalytics.pairs.PAIR_COLUMNS`, plus ``length_a, width_a,
     length_b, width_b`` in m when known) with :func:`pair_columns` added. The row order is kept."""
     sizes = {c: pairs.get_column(c).cast(pl.Float64).to_numpy() for c in _pair_size_columns() if c in pairs.columns}
-    return pairs.with_columns(pair_columns(pairs, _state_rows(pairs), as_table_set(tables), sizes or None))
+    if not all(f"{c}_{k}" in sizes for c in SIZE_COLUMNS for k in "ab"):
+        sizes = {}
+    new = pair_columns(pairs, _state_rows(pairs), as_table_set(tables), sizes or None)
+    return pairs.drop([s.name for s in new], strict=False).with_columns(new)
 
 
 def _pair_size_columns() -> tuple[str, ...]:
-    return tuple(f"{c}_{k}" for k in ("a", "b") for c in SIZE_COLUMNS)
+    return tuple(f"{c}_{k}" for k in ("a", "b") for c in (*SIZE_COLUMNS, *CONTROL_COLUMNS))
 
 
 def pair_columns(pairs: pl.DataFrame, states: np.ndarray, tables: "TableSet",
@@ -129,15 +137,18 @@ def pair_columns(pairs: pl.DataFrame, states: np.ndarray, tables: "TableSet",
 
     ``pairs``: the block's pair frame; ``states``: its (6, N) float64 joint states
     (:data:`~loganalytics.score.columns.STATE_COLUMNS` as rows, NaN where unknown); ``sizes``:
-    ``length_a, width_a, length_b, width_b`` (N,) in m of the ego and the contender. This is the
-    one place where per-pair columns are computed: the concepts' scores
-    (:func:`concept_columns`) and, with ``sizes``, the surrogate safety measures and the
-    oversize flag (:func:`measure_columns`; columns :data:`~loganalytics.score.columns.MEASURE_COLUMNS`).
+    ``length_a, width_a, length_b, width_b`` (N,) in m of the ego and the contender, and optionally
+    their controls ``accel_a, steer_a, accel_b, steer_b``. This is the one place where per-pair
+    columns are computed: the concepts' scores (:func:`concept_columns`) and, with ``sizes``, the
+    surrogate safety measures and the oversize flag (:func:`measure_columns`; columns
+    :data:`~loganalytics.score.columns.MEASURE_COLUMNS`), then the controls as float32 columns.
     """
     tables = as_table_set(tables)
     out = concept_columns(states, tables)
     if sizes is not None:
         out += measure_columns(pairs, states, sizes, _plan(tables).ellipse)
+        out += [pl.Series(name, np.asarray(sizes[name], dtype=np.float32), dtype=pl.Float32)
+                for name in CONTROL_PAIR_COLUMNS if name in sizes]
     return out
 
 
@@ -145,16 +156,45 @@ def measure_columns(pairs: pl.DataFrame, states: np.ndarray, sizes: Mapping[str,
                     ellipse=(5.4, 2.4)) -> list[pl.Series]:
     """``ttc`` (s), ``thw`` (s), ``drac`` (m/s^2), float32, null where :mod:`loganalytics.ssm` leaves them
     undefined (every lane relation but a contender ahead in the same lane), and ``oversize`` (bool, either
-    vehicle larger than ``ellipse`` covers, :mod:`loganalytics.geometry`)."""
+    vehicle larger than ``ellipse`` covers, :mod:`loganalytics.geometry`). One fused numba pass computing
+    :func:`loganalytics.ssm.surrogate_measures` and :func:`loganalytics.geometry.oversize_pair` (tested equal)."""
     from loganalytics import geometry, ssm
 
     same = (pairs.get_column("lane_relation") == "same").fill_null(False).to_numpy()
-    ttc, thw, drac = ssm.surrogate_measures(states[0], states[2], states[3], states[4], states[5],
-                                            sizes["length_a"], sizes["length_b"], same)
-    big = geometry.oversize_pair(sizes["length_a"], sizes["width_a"], sizes["length_b"], sizes["width_b"], ellipse)
-    return [*(pl.Series(name, v.astype(np.float32), dtype=pl.Float32, nan_to_null=True)
-              for name, v in zip(ssm.MEASURES, (ttc, thw, drac))),
-            pl.Series("oversize", big, dtype=pl.Boolean)]
+    n = len(same)
+    out, big = np.empty((3, n), np.float32), np.empty(n, np.bool_)
+    max_length, max_width = geometry.oversize_limits(ellipse)
+    cols = [np.ascontiguousarray(sizes[c], dtype=np.float64) for c in ("length_a", "width_a", "length_b", "width_b")]
+    _measures_kernel(np.ascontiguousarray(states, dtype=np.float64), same, *cols, max_length, max_width,
+                     ssm.MIN_HEADWAY_SPEED, out, big)
+    return [*(_nullable_f32(name, v) for name, v in zip(ssm.MEASURES, out)), pl.Series("oversize", big, dtype=pl.Boolean)]
+
+
+def _nullable_f32(name: str, values: np.ndarray) -> pl.Series:
+    """A float32 series over ``values``' buffer, null where NaN (an Arrow validity bitmap, no copy of the data)."""
+    import pyarrow as pa
+
+    valid = pa.py_buffer(np.packbits(~np.isnan(values), bitorder="little"))
+    return pl.from_arrow(pa.Array.from_buffers(pa.float32(), len(values), [valid, pa.py_buffer(values)])).alias(name)
+
+
+@numba.njit(parallel=True, cache=True, nogil=True)
+def _measures_kernel(states, same, length_a, width_a, length_b, width_b, max_length, max_width, min_speed, out, big):
+    """Per pair k: ``out[:, k] = (ttc, thw, drac)`` (NaN: null) as :func:`loganalytics.ssm.surrogate_measures`
+    defines them, ``big[k]`` the oversize flag of :func:`loganalytics.geometry.oversize_pair`."""
+    for k in numba.prange(states.shape[1]):
+        dx = states[0, k]
+        ahead = same[k] and dx > 0.0
+        gap = dx - 0.5 * (length_a[k] + length_b[k])
+        ego_speed = states[3, k] * math.cos(states[2, k])
+        closing = ego_speed - states[5, k] * math.cos(states[4, k])
+        open_gap = ahead and gap > 0.0
+        approaching = open_gap and closing > 0.0
+        out[0, k] = gap / closing if approaching else np.nan
+        out[1, k] = gap / ego_speed if open_gap and ego_speed > min_speed else np.nan
+        out[2, k] = closing * closing / (2.0 * gap) if approaching else (0.0 if ahead else np.nan)
+        big[k] = (length_a[k] > max_length or width_a[k] > max_width or length_b[k] > max_length
+                  or width_b[k] > max_width)
 
 
 def concept_columns(states: np.ndarray, tables: "TableSet") -> list[pl.Series]:
@@ -201,16 +241,31 @@ def concept_columns(states: np.ndarray, tables: "TableSet") -> list[pl.Series]:
 
 
 def block_sizes(block: "pairs_mod.PairBlock", agents: pl.DataFrame | None) -> dict[str, np.ndarray] | None:
-    """``length_a, width_a, length_b, width_b`` (M,) float64 of a block's pairs, gathered from ``agents``: the
-    agent rows the block was made from, sorted by ``log_id, frame, agent_id`` (the rows ``block.ego`` and
-    ``block.other`` index). None when ``agents`` is None or lacks the size columns."""
+    """``length_a, width_a, length_b, width_b`` (M,) float64 of a block's pairs (and ``accel_a, steer_a,
+    accel_b, steer_b`` where ``agents`` has the controls), gathered from ``agents``: the agent rows the block
+    was made from, sorted by ``log_id, frame, agent_id`` (the rows ``block.ego`` and ``block.other`` index).
+    None when ``agents`` is None or lacks the size columns."""
     if agents is None or any(c not in agents.columns for c in SIZE_COLUMNS):
         return None
-    out = {}
-    for c in SIZE_COLUMNS:
-        col = agents.get_column(c).cast(pl.Float64).to_numpy()
-        out[f"{c}_a"], out[f"{c}_b"] = col[block.ego], col[block.other]
-    return out
+    names = [*SIZE_COLUMNS, *(c for c in CONTROL_COLUMNS if c in agents.columns)]
+    source = np.empty((len(names), agents.height))
+    for i, c in enumerate(names):
+        source[i] = agents.get_column(c).cast(pl.Float64).to_numpy()
+    gathered = np.empty((2 * len(names), len(block)))
+    _gather_kernel(source, np.ascontiguousarray(block.ego, dtype=np.int64),
+                   np.ascontiguousarray(block.other, dtype=np.int64), gathered)
+    return {f"{c}_{side}": gathered[2 * i + j] for i, c in enumerate(names) for j, side in enumerate("ab")}
+
+
+@numba.njit(parallel=True, cache=True, nogil=True)
+def _gather_kernel(source, ego, other, out):
+    """``out[2 i] = source[i, ego]``, ``out[2 i + 1] = source[i, other]``: the agent columns onto the pairs."""
+    m = source.shape[0]
+    for k in numba.prange(ego.shape[0]):
+        i, j = ego[k], other[k]
+        for c in range(m):
+            out[2 * c, k] = source[c, i]
+            out[2 * c + 1, k] = source[c, j]
 
 
 def score_block(block: "pairs_mod.PairBlock", tables: "TableSet", agents: pl.DataFrame | None = None) -> pl.DataFrame:
@@ -261,9 +316,9 @@ def score_chunk(frame_chunk: pl.DataFrame, tables: Mapping[str, "ValueTable"], w
              for block in pairs_mod.pair_blocks(rows, window=window, adjacency=adjacency)]
     if not parts:
         empty = pairs_mod.empty_pairs()
-        if all(c in frame_chunk.columns for c in SIZE_COLUMNS):
+        if all(c in frame_chunk.columns for c in (*SIZE_COLUMNS, *CONTROL_COLUMNS)):
             empty = empty.with_columns(pl.lit(None, dtype=pl.Float64).alias(c) for c in _pair_size_columns())
-        return score_pairs(empty, tables).drop(_pair_size_columns(), strict=False)
+        return score_pairs(empty, tables).drop([f"{c}_{k}" for c in SIZE_COLUMNS for k in "ab"], strict=False)
     return parts[0] if len(parts) == 1 else pl.concat(parts, how="vertical")
 
 

@@ -23,7 +23,7 @@ from loganalytics.atomic import atomic_path, check_outputs
 from loganalytics.digest import content_sha256
 from loganalytics.errors import InputError, printable
 from loganalytics.score.chunks import DEFAULT_CHUNK_FRAMES, DEFAULT_MAX_PAIRS, chunk_rows, order_for_chunks, plan_chunks
-from loganalytics.score.columns import KEY_COLUMNS, MEASURE_UNITS, SCORED_FORMAT, SCORED_FORMAT_VERSION, suffix
+from loganalytics.score.columns import CONTROL_UNITS, KEY_COLUMNS, MEASURE_UNITS, SCORED_FORMAT, SCORED_FORMAT_VERSION, suffix
 from loganalytics.score.ego import ego_safety
 from loganalytics.score.kernel import (as_table_set, concept_methods, empty_scored, key_order, pair_window,
                                        score_block, score_chunk)
@@ -188,7 +188,7 @@ def scored_metadata(tables: Mapping[str, "ValueTable"], logs: list[dict[str, Any
         "columns": {c: suffix(c) for c in tables},
         "tables_dir": None if tables_dir is None else str(tables_dir),  # as given, like the logs' sources
         "tables": {c: table_record(t, methods[c]) for c, t in tables.items()},
-        "measures": {m: unit for m, unit in MEASURE_UNITS.items()},
+        "units": {**MEASURE_UNITS, **CONTROL_UNITS},  # of the per-pair columns beside the concepts
         "window": {"dx": [dx_lo, dx_hi], "dy": [dy_lo, dy_hi]},
         "logs": logs,
         "pair_states": int(sum(r["pair_states"] for r in logs)),
