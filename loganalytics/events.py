@@ -26,7 +26,15 @@ episodes of a concept are its onsets, one row each.
   were true; null when the input lacks the column or no flagged state lies in that window;
   ``lookback_states`` counts the pair states looked at.
 
-Everything is polars expressions over the (lazy) scored rows; no Python loop over rows.
+The per-state flags come from the input when it has them; otherwise, given ``tables`` with a
+HOCBF-HJ table (and its learned parameters), :func:`events` computes them from the scored rows'
+states, observed controls (``steer_a, accel_a, steer_b, accel_b``, stored by the scorer) and
+``value_hocbf_hj``, with :func:`loganalytics.responsibility.state_columns`, at the pair states of
+the lookback windows only (:func:`lookback_rows`, :func:`state_flags`): a few per episode instead
+of every scored state, which keeps scoring at its speed (the safe sets cost about 4 us per state).
+
+Everything is polars expressions over the (lazy) scored rows, and vectorized numpy for the
+flags; no Python loop over rows.
 """
 
 from __future__ import annotations
@@ -129,8 +137,58 @@ def _responsibility(scored: pl.LazyFrame, episodes: pl.LazyFrame, lookback_s: fl
             .with_columns(*missing, pl.col("lookback_states").fill_null(0)))
 
 
+#: The scored columns the per-state flags are computed from (besides KEY, frame, t).
+FLAG_INPUTS = ("dx", "dy", "theta_a", "v_a", "theta_b", "v_b", "steer_a", "accel_a", "steer_b", "accel_b")
+
+
+def lookback_rows(rows: pl.DataFrame | pl.LazyFrame, episodes: pl.DataFrame | pl.LazyFrame,
+                  lookback_s: float = LOOKBACK_S) -> pl.DataFrame:
+    """The rows of ``rows`` (scored rows with ``KEY, frame, t``) that lie in the lookback window
+    ``[t_start - lookback_s, t_start)`` of some episode of the same ordered pair, each row once, in key order.
+    Memory: the matching rows only, so a scored file can be passed one row group at a time."""
+    window = episodes.lazy().select(*KEY, "t_start").unique()
+    inside = ((pl.col("t") < pl.col("t_start") - TIME_SLACK_S)
+              & (pl.col("t") >= pl.col("t_start") - lookback_s - TIME_SLACK_S))
+    names = rows.lazy().collect_schema().names()
+    return (rows.lazy().join(window, on=list(KEY), how="inner").filter(inside).select(names)
+            .unique(subset=[*KEY, "frame"], keep="first").sort("log_id", "frame", "ego_id", "other_id").collect())
+
+
+def state_flags(rows: pl.DataFrame, tables) -> pl.DataFrame:
+    """``rows`` (with :data:`FLAG_INPUTS`, and ``value_hocbf_hj`` when scored) plus the per-state flags
+    ``contender_outside_learned_set`` and ``ego_outside_safe_set`` of HOCBF-HJ
+    (:func:`loganalytics.responsibility.state_columns`, with its default tolerances and margin); null flags
+    when ``tables`` has no HOCBF-HJ table with learned parameters or a row's control is unknown."""
+    from loganalytics import responsibility
+
+    hocbf = tables.get("hocbf-hj") if tables is not None else None
+    missing = [c for c in FLAG_INPUTS if c not in rows.columns]
+    if hocbf is None or not hocbf.params or missing or rows.height == 0:
+        return rows.with_columns(pl.lit(None, dtype=pl.Boolean).alias(c) for c in STATE_FLAGS.values())
+    states = rows.select(FLAG_INPUTS[:6]).cast(pl.Float64).to_numpy()
+    u_a = rows.select("steer_a", "accel_a").cast(pl.Float64).fill_null(float("nan")).to_numpy()
+    u_b = rows.select("steer_b", "accel_b").cast(pl.Float64).fill_null(float("nan")).to_numpy()
+    values = None
+    if "value_hocbf_hj" in rows.columns:
+        values = {"hocbf-hj": rows["value_hocbf_hj"].cast(pl.Float64).fill_null(float("nan")).to_numpy()}
+    flags = responsibility.state_columns({"hocbf-hj": hocbf}, states, u_a, u_b, values)
+    return rows.with_columns(flags.get_column(c) for c in STATE_FLAGS.values())
+
+
+def with_responsibility(episodes: pl.DataFrame, flagged: pl.DataFrame | pl.LazyFrame,
+                        lookback_s: float = LOOKBACK_S) -> pl.DataFrame:
+    """``episodes`` (an :func:`events` frame) with the responsibility columns recomputed from ``flagged``:
+    pair states carrying the per-state flags (e.g. :func:`state_flags` of :func:`lookback_rows`). Row order kept."""
+    if episodes.height == 0:
+        return episodes
+    base = episodes.drop([*STATE_FLAGS, "lookback_states"]).with_row_index("_row")
+    out = _responsibility(flagged.lazy(), base.lazy(), float(lookback_s)).sort("_row").drop("_row")
+    return out.select(EVENT_COLUMNS).collect().cast(EVENT_SCHEMA)
+
+
 def events(scored: pl.DataFrame | pl.LazyFrame, concepts: Sequence[str] | None = None, *,
-           lookback_s: float = LOOKBACK_S, frames: pl.DataFrame | pl.LazyFrame | None = None) -> pl.DataFrame:
+           lookback_s: float = LOOKBACK_S, frames: pl.DataFrame | pl.LazyFrame | None = None,
+           tables=None) -> pl.DataFrame:
     """One row per unsafe episode per concept (see the module docstring), worst first within a concept.
 
     ``scored``: a scored frame (eager, or lazy such as ``pl.scan_parquet`` of a scored file)
@@ -138,7 +196,8 @@ def events(scored: pl.DataFrame | pl.LazyFrame, concepts: Sequence[str] | None =
     ``concepts``: which (default: every ``value_<c>`` column, in column order). Rows are ordered
     by concept (as given), then ``min_value`` ascending, then ``log_id, t_start, ego_id, other_id``.
     ``frames`` (``log_id, frame``): each log's frame sequence, when ``scored`` holds only some of its rows
-    (e.g. only the unsafe ones); default: the frames present in ``scored``.
+    (e.g. only the unsafe ones); default: the frames present in ``scored``. ``tables``: value tables (a
+    mapping with ``"hocbf-hj"``) to compute the per-state responsibility flags from when ``scored`` lacks them.
     """
     if not lookback_s >= 0:
         raise ValueError(f"lookback_s must be >= 0, got {lookback_s}")
@@ -154,22 +213,27 @@ def events(scored: pl.DataFrame | pl.LazyFrame, concepts: Sequence[str] | None =
     frames = frame_index(lazy if frames is None else frames.lazy()).cache()
     order = pl.DataFrame({"concept": concepts, "_order": range(len(concepts))}).lazy()
     episodes = pl.concat([episodes_of(lazy, c, frames) for c in concepts], how="diagonal_relaxed").cache()
-    out = (_responsibility(lazy, episodes, float(lookback_s))
+    flagged = lazy
+    if tables is not None and not all(c in names for c in STATE_FLAGS.values()):
+        needed = [c for c in (*KEY, "frame", "t", *FLAG_INPUTS, "value_hocbf_hj") if c in names]
+        flagged = state_flags(lookback_rows(lazy.select(needed), episodes, float(lookback_s)), tables).lazy()
+    out = (_responsibility(flagged, episodes, float(lookback_s))
            .join(order, on="concept", how="left")
            .sort("_order", "min_value", "log_id", "t_start", "ego_id", "other_id")
            .select(EVENT_COLUMNS))
     return out.collect().cast(EVENT_SCHEMA)
 
 
-COUNT_COLUMNS = ("concept", "pair_states", "unsafe", "unsafe_oversize", "episodes", "episodes_oversize",
+COUNT_COLUMNS = ("concept", "pair_states", "oversize", "unsafe", "unsafe_oversize", "episodes", "episodes_oversize",
                  "contender_left_learned_set", "ego_left_safe_set", "responsibility_unknown")
 
 
 def counts(scored: pl.DataFrame | pl.LazyFrame, episodes: pl.DataFrame, concepts: Sequence[str]) -> pl.DataFrame:
     """Per concept, the counts a report shows beside its shares (columns :data:`COUNT_COLUMNS`).
 
-    ``pair_states``: in the grid; ``unsafe`` / ``unsafe_oversize``: unsafe pair states, all and those with an
-    oversize vehicle (null without an ``oversize`` column); ``episodes`` / ``episodes_oversize``; the episodes
+    ``pair_states``: with a value (in the grid; every finite state for a closed-form concept); ``oversize``:
+    those of them with an oversize vehicle; ``unsafe`` / ``unsafe_oversize``: unsafe pair states, all and those
+    with an oversize vehicle (both oversize counts null without an ``oversize`` column); ``episodes`` / ``episodes_oversize``; the episodes
     whose contender left the learned set, whose ego left the safe set, and whose responsibility is unknown
     (either flag null).
     """
@@ -179,9 +243,13 @@ def counts(scored: pl.DataFrame | pl.LazyFrame, episodes: pl.DataFrame, concepts
     for c in concepts:
         s = _suffix(c)
         unsafe = pl.col(f"unsafe_{s}").fill_null(False)
-        big = (unsafe & pl.col("oversize").fill_null(False)).sum() if "oversize" in names else pl.lit(None)
+        has = "oversize" in names
+        over = pl.col("oversize").fill_null(False) if has else None
+        big = (unsafe & over).sum() if has else pl.lit(None)
+        scored_big = (pl.col(f"value_{s}").is_not_null() & over).sum() if has else pl.lit(None)
         states = lazy.select(pl.col(f"value_{s}").is_not_null().sum().alias("pair_states"),
-                             unsafe.sum().alias("unsafe"), big.alias("unsafe_oversize")).collect()
+                             scored_big.alias("oversize"), unsafe.sum().alias("unsafe"),
+                             big.alias("unsafe_oversize")).collect()
         mine = episodes.filter(pl.col("concept") == c)
         rows.append({"concept": c, **states.row(0, named=True), "episodes": mine.height,
                      "episodes_oversize": int(mine["oversize"].sum() or 0) if mine["oversize"].null_count() < mine.height
@@ -194,5 +262,5 @@ def counts(scored: pl.DataFrame | pl.LazyFrame, episodes: pl.DataFrame, concepts
     return pl.DataFrame(rows, schema=schema) if rows else pl.DataFrame(schema=schema)
 
 
-__all__ = ["COUNT_COLUMNS", "EVENT_COLUMNS", "EVENT_SCHEMA", "LOOKBACK_S", "STATE_FLAGS", "concepts_of", "counts",
-           "episodes_of", "events", "frame_index"]
+__all__ = ["COUNT_COLUMNS", "EVENT_COLUMNS", "EVENT_SCHEMA", "FLAG_INPUTS", "LOOKBACK_S", "STATE_FLAGS", "concepts_of",
+           "counts", "episodes_of", "events", "frame_index", "lookback_rows", "state_flags", "with_responsibility"]

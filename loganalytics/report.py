@@ -5,9 +5,14 @@
   their count ``n`` (paper Table III);
 - :func:`log_confusion`: Table II's safe/unsafe cross-classification against the reference
   (WC-HJ), counted over the log's own pair states inside both grids, in percent;
-- :func:`write_report`: ``percentiles.csv``, ``percentiles.md``, ``confusion.csv`` (the tables'
-  volumetric matrix, :func:`loganalytics.tables.confusion`), ``log_confusion.csv`` and
-  ``dashboard.html`` into one directory, atomically.
+- :func:`write_report`: ``percentiles.csv`` (the concepts' rows, then those of the surrogate
+  safety measures ttc, thw, drac, :func:`loganalytics.ssm.ssm_percentiles`), ``percentiles.md``,
+  ``confusion.csv`` (the tables' volumetric matrix, :func:`loganalytics.tables.confusion`),
+  ``log_confusion.csv``, ``events.csv`` (one row per unsafe episode per concept,
+  :func:`loganalytics.events.events`, with the responsibility columns), ``ttc_share.csv`` (per
+  concept, the share of its episodes whose minimum TTC was below 1.5 s, :func:`loganalytics.ssm.ttc_share`),
+  ``counts.csv`` (pair-state, oversize and episode counts per concept, :func:`loganalytics.events.counts`)
+  and ``dashboard.html`` into one directory, atomically.
 
 The module is also callable: ``loganalytics.report(scored, out)`` is :func:`loganalytics.api.report`.
 """
@@ -28,7 +33,10 @@ from loganalytics.score import inside_column, unsafe_column, value_column
 PERCENTILES = (0, 5, 50, 95, 100)
 PERCENTILE_COLUMNS = ("concept", "mean", *(f"p{q}" for q in PERCENTILES), "n")
 CONFUSION_COLUMNS = ("concept", "ref_safe_safe", "ref_safe_unsafe", "ref_unsafe_safe", "ref_unsafe_unsafe")
-REPORT_FILES = ("percentiles.csv", "percentiles.md", "confusion.csv", "log_confusion.csv", "dashboard.html")
+REPORT_FILES = ("percentiles.csv", "percentiles.md", "confusion.csv", "log_confusion.csv", "events.csv",
+                "ttc_share.csv", "counts.csv", "dashboard.html")
+#: The per-pair measures whose percentiles follow the concepts' in percentiles.csv, with their units.
+MEASURE_LABELS = {"ttc": "TTC (s)", "thw": "THW (s)", "drac": "DRAC (m/s^2)"}
 
 
 def percentile_table(scored: pl.DataFrame | pl.LazyFrame, concepts: Sequence[str]) -> pl.DataFrame:
@@ -99,8 +107,9 @@ def log_confusion(scored: pl.DataFrame | pl.LazyFrame, concepts: Sequence[str],
 
 
 def report_columns(meta: Mapping[str, Any], available: Sequence[str]) -> list[str]:
-    """The scored columns the report reads (keys, time, lanes, per-concept triples)."""
-    want = ["log_id", "frame", "t", "ego_id", "other_id", "ego_lane", "other_lane", "lane_relation"]
+    """The scored columns the report reads (keys, time, lanes, measures, per-concept triples)."""
+    want = ["log_id", "frame", "t", "ego_id", "other_id", "ego_lane", "other_lane", "lane_relation", "ttc", "thw",
+            "drac", "oversize"]
     for c in meta["concepts"]:
         want += [value_column(c), unsafe_column(c), inside_column(c)]
     return [c for c in want if c in available]
@@ -156,18 +165,40 @@ def write_report(scored_path: str | os.PathLike, out_dir: str | os.PathLike, tab
     groups = list(scored_file.row_groups(columns))  # one group converted at a time
     frame = pl.concat(groups, how="vertical", rechunk=False) if groups else scored_file.read(columns)
     del groups
+    episodes = file_events(scored_file, frame, tables)
     return write_frame_report(frame, scored_file.meta, tables, out_dir, definition=definition, png=png,
-                              reference=reference, notify=notify)
+                              reference=reference, notify=notify, episodes=episodes)
+
+
+def file_events(scored_file, frame: pl.DataFrame, tables: Mapping[str, Any]) -> pl.DataFrame:
+    """:func:`loganalytics.events.events` of a scored file whose report columns are ``frame``, with the
+    responsibility flags computed at the pair states of the episodes' lookback windows, read one row group
+    at a time (the states and controls of every row are never in memory together)."""
+    from loganalytics import events as events_mod
+
+    concepts = list(scored_file.concepts)
+    episodes = events_mod.events(frame, concepts)
+    needed = [c for c in ("log_id", "frame", "t", "ego_id", "other_id", *events_mod.FLAG_INPUTS, "value_hocbf_hj")
+              if c in scored_file.columns]
+    if episodes.height == 0 or any(c not in needed for c in events_mod.FLAG_INPUTS):
+        return episodes
+    parts = [events_mod.lookback_rows(group, episodes) for group in scored_file.row_groups(needed)]
+    window = pl.concat(parts, how="vertical") if parts else scored_file.read(needed).head(0)
+    return events_mod.with_responsibility(episodes, events_mod.state_flags(window, tables))
 
 
 def write_frame_report(frame: pl.DataFrame, meta: Mapping[str, Any], tables: Mapping[str, Any],
                        out_dir: str | os.PathLike, *, definition: Mapping[str, Any] | None = None, png: bool = False,
-                       reference: str = "wc-hj", notify=None) -> list[Path]:
+                       reference: str = "wc-hj", notify=None, episodes: pl.DataFrame | None = None) -> list[Path]:
     """Write the report of scored rows ``frame`` (metadata ``meta``, the scored file's, with its
     ``concepts``, ``tables`` and ``window``) made with ``tables`` into ``out_dir``, atomically.
 
-    ``definition``: a loaded dashboard definition (default: the shipped one). See :func:`write_report`.
+    ``definition``: a loaded dashboard definition (default: the shipped one); ``episodes``: the
+    :func:`loganalytics.events.events` table when already computed (default: from ``frame``, with
+    the responsibility flags from ``tables``). See :func:`write_report`.
     """
+    from loganalytics import events as events_mod
+    from loganalytics import ssm
     from loganalytics import tables as tables_mod
     from loganalytics.atomic import atomic_dir
     from loganalytics.viz import dashboard as dash
@@ -175,8 +206,17 @@ def write_frame_report(frame: pl.DataFrame, meta: Mapping[str, Any], tables: Map
     definition = dash.load_definition() if definition is None else definition
     concepts = list(meta["concepts"])
     _check_reference(concepts, reference, None)
+    all_tables = tables
     tables = {c: tables[c] for c in concepts}
     percentiles = percentile_table(frame, concepts)
+    if episodes is None:
+        episodes = events_mod.events(frame, concepts, tables=all_tables)
+    measures = ssm.ssm_percentiles(frame)
+    counts = events_mod.counts(frame, episodes, concepts)
+    share = ssm.ttc_share(episodes).join(pl.DataFrame({"concept": concepts}), on="concept", how="right") \
+        .select("concept", "episodes", "with_ttc", "below", "threshold_s", "share_below") \
+        .with_columns(pl.col("episodes", "with_ttc", "below").fill_null(0),
+                      pl.col("threshold_s").fill_null(ssm.TTC_THRESHOLD_S))
     labels = {c: dash.concept_style(definition, c, i)["label"] for i, c in enumerate(concepts)}
     table_confusion = tables_mod.confusion(tables, reference=reference)
     own_confusion = log_confusion(frame, concepts, reference)
@@ -192,8 +232,12 @@ def write_frame_report(frame: pl.DataFrame, meta: Mapping[str, Any], tables: Map
         umask = os.umask(0)
         os.umask(umask)
         os.chmod(tmp, 0o777 & ~umask)  # mkdtemp makes it private; a report is an ordinary directory
-        (tmp / "percentiles.csv").write_text(_csv(percentiles), encoding="utf-8")
-        (tmp / "percentiles.md").write_text(percentiles_markdown(percentiles, labels), encoding="utf-8")
+        (tmp / "percentiles.csv").write_text(_csv(pl.concat([percentiles, measures])), encoding="utf-8")
+        (tmp / "percentiles.md").write_text(percentiles_markdown(pl.concat([percentiles, measures]),
+                                                                 {**labels, **MEASURE_LABELS}), encoding="utf-8")
+        (tmp / "events.csv").write_text(_csv(episodes), encoding="utf-8")
+        (tmp / "ttc_share.csv").write_text(_csv(share), encoding="utf-8")
+        (tmp / "counts.csv").write_text(_csv(counts), encoding="utf-8")
         (tmp / "confusion.csv").write_text(_csv(table_confusion), encoding="utf-8")
         (tmp / "log_confusion.csv").write_text(_csv(own_confusion), encoding="utf-8")
         (tmp / "dashboard.html").write_text(html, encoding="utf-8")
@@ -210,7 +254,8 @@ def _check_reference(concepts: Sequence[str], reference: str, path: Path | None)
                                f"{', '.join(concepts)}); re-score with it to compare against it")
 
 
-__all__ = ["CONFUSION_COLUMNS", "PERCENTILES", "PERCENTILE_COLUMNS", "REPORT_FILES", "log_confusion",
+__all__ = ["CONFUSION_COLUMNS", "MEASURE_LABELS", "PERCENTILES", "PERCENTILE_COLUMNS", "REPORT_FILES", "file_events",
+           "log_confusion",
            "percentile_table", "percentiles_markdown", "report_columns", "resolve_tables_dir", "write_frame_report",
            "write_report"]
 

@@ -88,12 +88,13 @@ def test_report_files_present_and_well_formed(scored, tmp_path):
     assert sorted(p.name for p in files) == sorted(report.REPORT_FILES)
     pct = pl.read_csv(out / "percentiles.csv")
     assert (out / "percentiles.csv").read_text().splitlines()[0] == "concept,mean,p0,p5,p50,p95,p100,n"
-    assert pct["concept"].to_list() == list(CONCEPTS)
+    assert pct["concept"].to_list() == [*CONCEPTS, "ttc", "thw", "drac"]  # the concepts, then the measures
     frame, _ = score.read_scored(path)
-    assert pct["n"].to_list() == [frame[score.value_column(c)].drop_nulls().len() for c in CONCEPTS]
+    assert pct["n"].to_list() == [frame[score.value_column(c)].drop_nulls().len() for c in CONCEPTS] + \
+        [frame[m].drop_nulls().len() for m in ("ttc", "thw", "drac")]
     assert (pct["p0"] <= pct["p5"]).all() and (pct["p5"] <= pct["p50"]).all() and (pct["p95"] <= pct["p100"]).all()
     md = (out / "percentiles.md").read_text().splitlines()
-    assert len(md) == 2 + len(CONCEPTS) and md[2].startswith("| WC-HJ |")
+    assert len(md) == 2 + len(CONCEPTS) + 3 and md[2].startswith("| WC-HJ |") and md[-3].startswith("| TTC (s) |")
     for name in ("confusion.csv", "log_confusion.csv"):
         c = pl.read_csv(out / name)
         assert c.columns[:5] == list(report.CONFUSION_COLUMNS) and c["concept"][0] == "wc-hj"
@@ -184,4 +185,6 @@ def test_a_log_without_pairs_gives_empty_but_valid_outputs(tmp_path):
     assert frame.height == 0 and score.value_column("wc-hj") in frame.columns
     report.write_report(tmp_path / "s.parquet", tmp_path / "r", tables_dir=tdir)
     pct = pl.read_csv(tmp_path / "r" / "percentiles.csv")
-    assert pct["n"].to_list() == [0] * 4 and pct["mean"].null_count() == 4
+    assert pct["n"].to_list() == [0] * 7 and pct["mean"].null_count() == 7
+    assert pl.read_csv(tmp_path / "r" / "events.csv").height == 0
+    assert pl.read_csv(tmp_path / "r" / "counts.csv")["pair_states"].to_list() == [0] * 4
