@@ -6,7 +6,9 @@ The Python API, at the top level (examples in :mod:`loganalytics.api`):
 - ``load_tables(directory=None) -> TableSet``         the value tables (default: the shipped ones)
 - ``score(log, tables=None) -> polars.DataFrame``     every ordered pair of every frame, scored
 - ``percentiles(scored) -> polars.DataFrame``         paper Table III
+- ``events(scored) -> polars.DataFrame``              one row per unsafe episode per concept
 - ``report(scored, out) -> list[Path]``               the report directory (tables and dashboard)
+- ``timeline(scored, log, save=None, serve=False)``   a rerun timeline of a scored log
 - ``synthesize(concept, ...) -> ValueTable``          solve a concept into a value table
 
 Submodules (all imported on first use, so ``import loganalytics`` stays light):
@@ -24,7 +26,7 @@ Submodules (all imported on first use, so ``import loganalytics`` stays light):
 - :mod:`loganalytics.viz`       plotly figures and rerun timelines
 - :mod:`loganalytics.resources` where the shipped data is found
 
-``score`` and ``report`` are both: the modules, and (called) the API functions.
+``score``, ``report`` and ``events`` are each both: the module, and (called) the API function.
 """
 
 import importlib
@@ -37,13 +39,15 @@ API = {
     "load_tables": "loganalytics.api:load_tables",
     "score": "loganalytics.api:score",
     "percentiles": "loganalytics.api:percentiles",
+    "events": "loganalytics.api:events",
     "report": "loganalytics.api:report",
+    "timeline": "loganalytics.api:timeline",
     "synthesize": "loganalytics.reach:synthesize",
 }
 
 _SUBMODULES = {
     "spec", "dynamics", "hocbf", "reach", "tables", "io", "pairs", "learn", "score", "report", "viz",
-    "errors", "atomic", "resources", "api",
+    "errors", "atomic", "resources", "api", "events",
 }
 
 __all__ = [*API, "API", "__version__"]

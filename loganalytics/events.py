@@ -43,6 +43,8 @@ from collections.abc import Sequence
 
 import polars as pl
 
+from loganalytics._callable import callable_as
+
 KEY = ("log_id", "ego_id", "other_id")
 LOOKBACK_S = 1.0  # s: the responsibility window before an onset (issue 16)
 TIME_SLACK_S = 1e-6  # s: times are sums of frame steps (0.1 * k is not exact); window edges allow this much
@@ -264,3 +266,5 @@ def counts(scored: pl.DataFrame | pl.LazyFrame, episodes: pl.DataFrame, concepts
 
 __all__ = ["COUNT_COLUMNS", "EVENT_COLUMNS", "EVENT_SCHEMA", "FLAG_INPUTS", "LOOKBACK_S", "STATE_FLAGS", "concepts_of",
            "counts", "episodes_of", "events", "frame_index", "lookback_rows", "state_flags", "with_responsibility"]
+
+callable_as(__name__, "loganalytics.api:events")  # loganalytics.events(scored) is the API's events

@@ -76,3 +76,34 @@ def test_importing_loganalytics_imports_no_heavy_dependency():
             " print(sorted(heavy)); assert callable(la.score) and callable(la.report)")
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60, cwd=REPO)
     assert proc.returncode == 0 and proc.stdout.strip() == "[]", proc.stdout + proc.stderr
+
+
+def test_events_of_a_file_a_frame_and_the_report_agree(tmp_path, capsys):
+    from loganalytics.events import EVENT_SCHEMA
+
+    path = tmp_path / "s.parquet"
+    assert main(["score", str(TIDY), "--out", str(path)]) == 0
+    assert main(["report", str(path), "--out", str(tmp_path / "rep")]) == 0
+    capsys.readouterr()
+    by_file, by_frame = la.events(path), la.events(la.score(TIDY))
+    assert by_file.height > 10 and by_file["lookback_states"].sum() > 0
+    assert by_file.equals(by_frame)
+    csv = pl.read_csv(tmp_path / "rep" / "events.csv", schema_overrides=EVENT_SCHEMA)
+    assert csv.drop("t_start", "t_end", "duration", "min_value", "t_min", "min_ttc").equals(
+        by_file.drop("t_start", "t_end", "duration", "min_value", "t_min", "min_ttc"))
+    assert la.events is not None and callable(la.events) and la.events.events is not None  # module and function
+
+
+def test_timeline_of_the_api_is_the_cli_s(tmp_path, capsys):
+    pytest.importorskip("rerun")
+    path = tmp_path / "s.parquet"
+    assert main(["score", str(TIDY), "--out", str(path)]) == 0
+    info = la.timeline(path, TIDY, save=tmp_path / "api.rrd", concept="brake")
+    assert info["mode"] == "save" and info["episodes"] > 0
+    assert main(["timeline", str(path), "--log", str(TIDY), "--save", str(tmp_path / "cli.rrd"), "--concept",
+                 "brake"]) == 0
+    assert (f"timeline of log {info['log_id']}: {info['frames']:,} frames, {info['boxes']:,} boxes, "
+            f"{info['episodes']:,} unsafe episodes under brake") in capsys.readouterr().out
+    assert (tmp_path / "api.rrd").stat().st_size > 10_000 and (tmp_path / "cli.rrd").stat().st_size > 10_000
+    with pytest.raises(InputError, match="choose one"):
+        la.timeline(path, save=tmp_path / "x.rrd", serve=True)

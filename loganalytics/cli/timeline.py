@@ -2,15 +2,9 @@
 
 from __future__ import annotations
 
-import os
-import sys
 from pathlib import Path
 
 import typer
-
-
-def _headless() -> bool:
-    return sys.platform.startswith("linux") and not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
 
 
 def register(app: typer.Typer) -> None:
@@ -35,28 +29,22 @@ def register(app: typer.Typer) -> None:
         web_port: int = typer.Option(9090, "--web-port", min=1, max=65535, help="With --serve: the web viewer's port."),
     ) -> None:
         """Write or show a rerun timeline: world/ vehicles, scores/<concept>/ series, events/unsafe onsets."""
-        from loganalytics.atomic import check_outputs
-        from loganalytics.errors import InputError, printable
-        from loganalytics.viz import timeline
-
-        chosen = [m for m, on in (("save", save is not None), ("spawn", spawn), ("serve", serve)) if on]
-        if len(chosen) > 1:
-            raise InputError(None, f"choose one of --save, --spawn, --serve (got {', '.join('--' + m for m in chosen)})")
-        mode = chosen[0] if chosen else ("save" if _headless() else "spawn")
-        if mode == "save" and save is None:
-            save = scored.with_suffix(".rrd")
-        if save is not None and save.suffix != ".rrd":
-            raise InputError(save, "the recording must be a .rrd file")
         import ipaddress
 
+        import loganalytics
+        from loganalytics.errors import InputError, printable
+
+        chosen = [m for m, on in (("save", save is not None), ("spawn", spawn), ("serve", serve)) if on]
+        if len(chosen) > 1:  # the API's checks, phrased with the options' names
+            raise InputError(None, f"choose one of --save, --spawn, --serve (got {', '.join('--' + m for m in chosen)})")
         try:
             ipaddress.ip_address(bind)
         except ValueError:
             raise InputError(None, f"--bind needs an IP address (e.g. 127.0.0.1 or 0.0.0.0), got {bind!r}") from None
-        check_outputs([save], [scored, log])
-        result = timeline.write_timeline(scored, log=log, log_id=log_id, concept=concept, format=format, mode=mode,
-                                         out=save, max_world_rows=max_world_rows, bind=bind, grpc_port=grpc_port,
-                                         web_port=web_port, notify=lambda msg: typer.echo(printable(msg), err=True))
+        result = loganalytics.timeline(scored, log, save=save, serve=serve, spawn=spawn, log_id=log_id, concept=concept,
+                                       format=format, max_world_rows=max_world_rows, bind=bind, grpc_port=grpc_port,
+                                       web_port=web_port, notify=lambda msg: typer.echo(printable(msg), err=True))
+        mode, save = result["mode"], result["out"]
         where = {"save": f"-> {save}", "spawn": "-> viewer", "serve": "served"}[mode]
         decim = "" if result["stride"] == 1 else f", road view every {result['stride']}th frame"
         typer.echo(printable(f"timeline of log {result['log_id']}: {result['frames']:,} frames, {result['boxes']:,} "
