@@ -65,7 +65,7 @@ def test_resume_rescoring_only_changed_logs_equals_a_fresh_run(tmp_path, fleet, 
     capsys.readouterr()
 
 
-def test_resume_with_other_tables_rescores_everything(tmp_path, fleet, monkeypatch, capsys):
+def test_resume_with_other_tables_is_refused(tmp_path, fleet, monkeypatch, capsys):
     from loganalytics import tables as tables_mod
     from loganalytics.cli import main
 
@@ -76,10 +76,13 @@ def test_resume_with_other_tables_rescores_everything(tmp_path, fleet, monkeypat
     other.mkdir()
     tables_mod.save(corpus.value_table("wc-hj", 0.1, 5), other)
     tables_mod.save(corpus.value_table("brake", 0.4, 1), other)
+    before = out.read_bytes()
+    capsys.readouterr()
     calls = _imports(monkeypatch)
-    assert main(["score", *map(str, logs), "--tables", str(other), "--out", str(out), "--resume"]) == 0
-    assert sorted(calls) == ["log0.parquet", "log1.parquet", "log2.parquet"]
-    assert "cannot reuse" in capsys.readouterr().err
+    assert main(["score", *map(str, logs), "--tables", str(other), "--out", str(out), "--resume"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert calls == [] and out.read_bytes() == before  # nothing imported, the file kept
+    assert len(err) == 1 and err[0].startswith("error:") and "checksums differ" in err[0]
 
 
 @pytest.mark.slow

@@ -120,3 +120,39 @@ def test_default_concepts_are_every_table_of_the_default_directory(setup, tmp_pa
     meta = score.read_scored_metadata(out)
     assert meta["concepts"] == ["wc-hj", "hocbf-hj", "brake", "constant"]
     assert meta["tables_dir"] == str(tdir.resolve())
+
+
+@pytest.mark.parametrize("change", ["concepts", "tables", "window", "method"])
+def test_resume_against_a_file_scored_differently_is_refused(setup, tmp_path, capsys, change):
+    """Exit 2, one error: line naming why, the existing file untouched; the same command resumes fine."""
+    from _score_fixtures import l_table
+
+    from loganalytics import tables as tables_mod
+
+    root, tdir, log = setup
+    out = tmp_path / "s.parquet"
+    base = ["score", str(log), "--out", str(out), "--concepts", "wc-hj,brake"]
+    assert main([*base, "--tables", str(tdir)]) == 0
+    assert main([*base, "--tables", str(tdir), "--resume"]) == 0  # the same command: reused
+    if change == "method":  # a file whose Brake was interpolated in its table (as before the closed forms)
+        scored = score.ScoredFile(out)
+        meta = {**scored.meta, "tables": {c: {**r, "method": "table"} for c, r in scored.meta["tables"].items()}}
+        score.save_scored(scored.read(), meta, out)
+    before = out.read_bytes()
+    capsys.readouterr()
+    argv = {"concepts": ["score", str(log), "--out", str(out), "--concepts", "wc-hj", "--tables", str(tdir)],
+            "tables": [*base, "--tables", str(tables_mod.save(l_table("wc-hj", 0.7), tmp_path / "t").parent)],
+            "window": [*base, "--tables", str(tdir)],
+            "method": [*base, "--tables", str(tdir)]}[change]
+    if change == "tables":
+        tables_mod.save(l_table("brake", 0.1), tmp_path / "t")
+    if change == "window":
+        meta = score.ScoredFile(out).meta
+        score.save_scored(score.ScoredFile(out).read(), {**meta, "window": {"dx": [-5.0, 5.0], "dy": [-1.0, 1.0]}},
+                          out)
+        before = out.read_bytes()
+    assert main([*argv, "--resume"]) == 2
+    err = _err_lines(capsys)
+    assert len(err) == 1 and err[0].startswith("error:") and "cannot resume" in err[0], err
+    want = {"concepts": "concepts", "tables": "checksums differ", "window": "pair window", "method": "brake scored"}
+    assert want[change] in err[0] and out.read_bytes() == before

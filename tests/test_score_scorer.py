@@ -261,17 +261,17 @@ def test_resume_reuses_unchanged_logs_and_rescores_changed_ones(tmp_path):
     got, got_meta = score.read_scored(out)
     want, want_meta = score.read_scored(fresh)
     assert got.equals(want) and got_meta == want_meta
-    # other tables: nothing is reused, with a notice
+    # other tables: refused before anything is scored, the file kept
     other = tmp_path / "other"
     other.mkdir()
     from loganalytics.tables import save
     for c in CONCEPTS:
         save(l_table(c, 0.7), other)
     events.clear()
-    notes = []
-    score.write_scored([a, b], out, tables_dir=other, resume=True, notify=notes.append,
-                       progress=lambda e, info: events.append(e))
-    assert "reuse" not in events and len(notes) == 1 and "checksums differ" in notes[0]
+    before = out.read_bytes()
+    with pytest.raises(InputError, match="cannot resume.*checksums differ"):
+        score.write_scored([a, b], out, tables_dir=other, resume=True, progress=lambda e, info: events.append(e))
+    assert events == [] and out.read_bytes() == before
 
 
 def test_lane_relation_follows_the_site_layout_from_the_import_metadata():

@@ -1,8 +1,11 @@
 """``score --resume``: reuse the rows of logs an existing scored file already holds.
 
-A log is reused when its input file has the same content hash as one recorded in the file and
-the file was made by the same tool version with the same concepts, tables and pair window;
-its row groups (one log each) are then copied instead of re-scored.
+A log is reused when its input file has the same content hash as one recorded in the file; its
+row groups (one log each) are then copied instead of re-scored. The file must have been made by
+the same tool version with the same concepts, tables (by checksum), scoring method per concept
+and pair window: a file made otherwise is refused (:class:`InputError`, exit 2), not silently
+replaced, since resuming against it means the command differs from the one that wrote it. A
+file that cannot be read as a scored file is rescored whole, with a notice.
 """
 
 from __future__ import annotations
@@ -34,18 +37,19 @@ class PreviousScores:
 
     @classmethod
     def open(cls, path: "Path", tables: Mapping[str, "ValueTable"], window, notify=None) -> "PreviousScores | None":
-        """The file as a source of reusable logs, or ``None`` (with a notice) when it was made differently
-        or cannot be read."""
+        """The file as a source of reusable logs; ``None`` (with a notice) when it cannot be read as a scored
+        file. :class:`InputError` when it was made with other tables, concepts, methods, window or version."""
         try:
             scored = ScoredFile(path)
-            reasons = _differences(scored.meta, tables, window)
-            if not reasons:
-                return cls(scored)
         except InputError as exc:
-            reasons = [exc.message]
-        if notify:
-            notify(f"note: --resume cannot reuse {printable(path.name)}: {'; '.join(reasons)}; scoring every log")
-        return None
+            if notify:
+                notify(f"note: --resume cannot reuse {printable(path.name)}: {exc.message}; scoring every log")
+            return None
+        reasons = _differences(scored.meta, tables, window)
+        if reasons:
+            raise InputError(path, f"cannot resume: it was scored differently ({'; '.join(reasons)}); score "
+                                   "without --resume to replace it, or write to another --out")
+        return cls(scored)
 
     def record(self, sha256: str) -> dict[str, Any] | None:
         """The stored record of a file with this content hash, if it was scored here."""
