@@ -82,11 +82,14 @@ def throughput(args, tmp: Path, tables_dir: Path) -> tuple[list[dict], dict]:
             f"end-to-end CLI, all {len(concepts)} concepts: wall time of {args.baseline_src} / this checkout, "
             "same log, interleaved runs", base_s / ours_s, 1.0, ">=", ours_s=ours_s, baseline_s=base_s, unit="x",
             ours_rate=n_pairs / ours_s, baseline_rate=n_pairs / base_s,
+            ours_cpu_s=min(cli["cpu_s"], again["cpu_s"]), baseline_cpu_s=min(b["cpu_s"] for b in base),
+            cpu_ratio=min(b["cpu_s"] for b in base) / min(cli["cpu_s"], again["cpu_s"]),
             loadavg_1min=[b["loadavg_1min"] for b in base] + [cli["loadavg_1min"], again["loadavg_1min"]],
             baseline_output_bytes=(tmp / "base.parquet").stat().st_size, output_bytes=out.stat().st_size)
         print(f"baseline {args.baseline_src}: {base_s:.2f} s ({n_pairs / base_s / 1e6:.2f} M pair states/s), "
               f"this checkout {ours_s:.2f} s ({n_pairs / ours_s / 1e6:.2f} M pair states/s): "
-              f"ratio {base_s / ours_s:.3f}")
+              f"ratio {base_s / ours_s:.3f} (CPU s: {min(b['cpu_s'] for b in base):.2f} / "
+              f"{min(cli['cpu_s'], again['cpu_s']):.2f})")
     one = _cli_run(raw, tmp / "scored_one.parquet", tables_dir, concepts[:1])
     one_rate = n_pairs / one["wall_s"]
     print(f"loganalytics score --concepts {concepts[0]}: {one['wall_s']:.2f} s wall, {one['cpu_s']:.2f} s CPU: "
