@@ -46,7 +46,10 @@ def _cli_run(raw: Path, out: Path, tables_dir: Path, concepts: list[str] | None 
         argv += ["--concepts", ",".join(concepts)]
     load = os.getloadavg()[0]
     env = None if source is None else {"PYTHONPATH": str(Path(source).resolve())}
-    run = _common.peak_rss_child(_common.loganalytics_cmd(*argv), env=env)
+    cmd = _common.loganalytics_cmd(*argv)
+    if source is not None:  # -P: no working directory first on sys.path, so PYTHONPATH's checkout is the one imported
+        cmd.insert(1, "-P")
+    run = _common.peak_rss_child(cmd, env=env)
     return run | {"cpu_s": run["user_s"] + run["sys_s"], "loadavg_1min": load, "meta": _data.scored_meta(out)}
 
 
@@ -129,7 +132,7 @@ def throughput(args, tmp: Path, tables_dir: Path) -> tuple[list[dict], dict]:
     separate_s = sw.wall_s
     del row_states
     with _common.Stopwatch() as sw:
-        scored = [f.with_columns(kernel.pair_columns(f, b.states, tables, kernel.block_sizes(b, r)))
+        scored = [f.with_columns(kernel.pair_columns(f, b.states, tables, kernel.PairAgents.of(b, r)))
                   for f, b, r in zip(frames, blocks, agent_rows)]
     stages["concepts (lookup + closed forms) + measures + score columns"] = sw.record()
     with _common.Stopwatch() as sw:

@@ -119,55 +119,93 @@ def _plan(tables: "TableSet") -> _Plan:
 
 def score_pairs(pairs: pl.DataFrame, tables: Mapping[str, "ValueTable"]) -> pl.DataFrame:
     """``pairs`` (a pair frame, :data:`loganalytics.pairs.PAIR_COLUMNS`, plus ``length_a, width_a,
-    length_b, width_b`` in m when known) with :func:`pair_columns` added. The row order is kept."""
-    sizes = {c: pairs.get_column(c).cast(pl.Float64).to_numpy() for c in _pair_size_columns() if c in pairs.columns}
-    if not all(f"{c}_{k}" in sizes for c in SIZE_COLUMNS for k in "ab"):
-        sizes = {}
-    new = pair_columns(pairs, _state_rows(pairs), as_table_set(tables), sizes or None)
+    length_b, width_b`` in m and optionally ``accel_a, steer_a, accel_b, steer_b`` when known) with
+    :func:`pair_columns` added. The row order is kept."""
+    n = pairs.height
+    sides = None
+    if all(f"{c}_{k}" in pairs.columns for c in SIZE_COLUMNS for k in "ab"):
+        def both(c):  # the ego's values then the contender's: "agent rows" 0..n-1 and n..2n-1
+            return np.concatenate([pairs.get_column(f"{c}_{k}").cast(pl.Float64).to_numpy() for k in "ab"])
+
+        heading = np.concatenate([pairs.get_column(c).cast(pl.Float64).to_numpy() for c in ("theta_a", "theta_b")])
+        speed = np.concatenate([pairs.get_column(c).cast(pl.Float64).to_numpy() for c in ("v_a", "v_b")])
+        controls = all(f"{c}_{k}" in pairs.columns for c in CONTROL_COLUMNS for k in "ab")
+        sides = PairAgents(np.arange(n), np.arange(n, 2 * n), speed * np.cos(heading), both("length"),
+                           both("width"), both("accel") if controls else None, both("steer") if controls else None)
+    new = pair_columns(pairs, _state_rows(pairs), as_table_set(tables), sides)
     return pairs.drop([s.name for s in new], strict=False).with_columns(new)
 
 
-def _pair_size_columns() -> tuple[str, ...]:
-    return tuple(f"{c}_{k}" for k in ("a", "b") for c in (*SIZE_COLUMNS, *CONTROL_COLUMNS))
+class PairAgents:
+    """What the measures read of each pair's two agents: ``ego``, ``other`` (M,) int64 row indices into the
+    per-agent arrays ``vx`` (speed cos heading, m/s), ``length``, ``width`` (m) and the optional
+    ``accel`` (m/s^2), ``steer`` (tan delta), each float64 (rows,)."""
+
+    def __init__(self, ego, other, vx, length, width, accel=None, steer=None):
+        as64 = lambda a: None if a is None else np.ascontiguousarray(a, dtype=np.float64)  # noqa: E731
+        self.ego = np.ascontiguousarray(ego, dtype=np.int64)
+        self.other = np.ascontiguousarray(other, dtype=np.int64)
+        self.vx, self.length, self.width = as64(vx), as64(length), as64(width)
+        self.accel, self.steer = as64(accel), as64(steer)
+
+    @classmethod
+    def of(cls, block: "pairs_mod.PairBlock", agents: pl.DataFrame | None) -> "PairAgents | None":
+        """A block's pairs over ``agents``, the agent rows it was made from sorted by :func:`key_order` (the rows
+        ``block.ego`` and ``block.other`` index); None when ``agents`` is None or lacks the sizes."""
+        if agents is None or any(c not in agents.columns for c in SIZE_COLUMNS):
+            return None
+
+        def col(c):
+            return agents.get_column(c).cast(pl.Float64).to_numpy() if c in agents.columns else None
+
+        controls = all(c in agents.columns for c in CONTROL_COLUMNS)
+        return cls(block.ego, block.other, col("speed") * np.cos(col("heading")), col("length"), col("width"),
+                   col("accel") if controls else None, col("steer") if controls else None)
 
 
 def pair_columns(pairs: pl.DataFrame, states: np.ndarray, tables: "TableSet",
-                 sizes: Mapping[str, np.ndarray] | None = None) -> list[pl.Series]:
+                 agents: PairAgents | None = None) -> list[pl.Series]:
     """Every column the scorer adds to a block of pairs, each of ``pairs.height`` rows.
 
     ``pairs``: the block's pair frame; ``states``: its (6, N) float64 joint states
-    (:data:`~loganalytics.score.columns.STATE_COLUMNS` as rows, NaN where unknown); ``sizes``:
-    ``length_a, width_a, length_b, width_b`` (N,) in m of the ego and the contender, and optionally
-    their controls ``accel_a, steer_a, accel_b, steer_b``. This is the one place where per-pair
-    columns are computed: the concepts' scores (:func:`concept_columns`) and, with ``sizes``, the
-    surrogate safety measures and the oversize flag (:func:`measure_columns`; columns
-    :data:`~loganalytics.score.columns.MEASURE_COLUMNS`), then the controls as float32 columns.
+    (:data:`~loganalytics.score.columns.STATE_COLUMNS` as rows, NaN where unknown); ``agents``: the
+    pairs' two vehicles (:class:`PairAgents`: sizes, and the observed controls when known). This is
+    the one place where per-pair columns are computed: the concepts' scores
+    (:func:`concept_columns`) and, with ``agents``, the surrogate safety measures, the oversize flag
+    and the controls (:func:`measure_columns`; :data:`~loganalytics.score.columns.MEASURE_COLUMNS`,
+    :data:`~loganalytics.score.columns.CONTROL_UNITS`).
     """
     tables = as_table_set(tables)
     out = concept_columns(states, tables)
-    if sizes is not None:
-        out += measure_columns(pairs, states, sizes, _plan(tables).ellipse)
-        out += [pl.Series(name, np.asarray(sizes[name], dtype=np.float32), dtype=pl.Float32)
-                for name in CONTROL_PAIR_COLUMNS if name in sizes]
+    if agents is not None:
+        out += measure_columns(pairs, states, agents, _plan(tables).ellipse)
     return out
 
 
-def measure_columns(pairs: pl.DataFrame, states: np.ndarray, sizes: Mapping[str, np.ndarray],
-                    ellipse=(5.4, 2.4)) -> list[pl.Series]:
+def measure_columns(pairs: pl.DataFrame, states: np.ndarray, agents: PairAgents, ellipse=(5.4, 2.4)) -> list[pl.Series]:
     """``ttc`` (s), ``thw`` (s), ``drac`` (m/s^2), float32, null where :mod:`loganalytics.ssm` leaves them
-    undefined (every lane relation but a contender ahead in the same lane), and ``oversize`` (bool, either
-    vehicle larger than ``ellipse`` covers, :mod:`loganalytics.geometry`). One fused numba pass computing
-    :func:`loganalytics.ssm.surrogate_measures` and :func:`loganalytics.geometry.oversize_pair` (tested equal)."""
+    undefined (every lane relation but a contender ahead in the same lane); ``oversize`` (bool, either
+    vehicle larger than ``ellipse`` covers, :mod:`loganalytics.geometry`); and, when ``agents`` has them,
+    ``accel_a, steer_a, accel_b, steer_b`` (float32). One serial numba pass over the pairs that computes
+    :func:`loganalytics.ssm.surrogate_measures` and :func:`loganalytics.geometry.oversize_pair` (tested equal),
+    reading each vehicle's ``v cos(theta)`` once per agent row instead of once per pair."""
     from loganalytics import geometry, ssm
 
     same = (pairs.get_column("lane_relation") == "same").fill_null(False).to_numpy()
     n = len(same)
+    controls = agents.accel is not None and agents.steer is not None
     out, big = np.empty((3, n), np.float32), np.empty(n, np.bool_)
+    ctl = np.empty((4, n) if controls else (4, 0), np.float32)
+    empty = np.empty(0)
     max_length, max_width = geometry.oversize_limits(ellipse)
-    cols = [np.ascontiguousarray(sizes[c], dtype=np.float64) for c in ("length_a", "width_a", "length_b", "width_b")]
-    _measures_kernel(np.ascontiguousarray(states, dtype=np.float64), same, *cols, max_length, max_width,
-                     ssm.MIN_HEADWAY_SPEED, out, big)
-    return [*(_nullable_f32(name, v) for name, v in zip(ssm.MEASURES, out)), pl.Series("oversize", big, dtype=pl.Boolean)]
+    _measures_kernel(np.ascontiguousarray(states[0], dtype=np.float64), same, agents.ego, agents.other, agents.vx,
+                     agents.length, agents.width, agents.accel if controls else empty,
+                     agents.steer if controls else empty, controls, max_length, max_width, ssm.MIN_HEADWAY_SPEED,
+                     out, big, ctl)
+    cols = [*(_nullable_f32(name, v) for name, v in zip(ssm.MEASURES, out)), pl.Series("oversize", big, dtype=pl.Boolean)]
+    if controls:
+        cols += [pl.Series(name, ctl[i], dtype=pl.Float32) for i, name in enumerate(CONTROL_PAIR_COLUMNS)]
+    return cols
 
 
 def _nullable_f32(name: str, values: np.ndarray) -> pl.Series:
@@ -178,23 +216,28 @@ def _nullable_f32(name: str, values: np.ndarray) -> pl.Series:
     return pl.from_arrow(pa.Array.from_buffers(pa.float32(), len(values), [valid, pa.py_buffer(values)])).alias(name)
 
 
-@numba.njit(parallel=True, cache=True, nogil=True)
-def _measures_kernel(states, same, length_a, width_a, length_b, width_b, max_length, max_width, min_speed, out, big):
-    """Per pair k: ``out[:, k] = (ttc, thw, drac)`` (NaN: null) as :func:`loganalytics.ssm.surrogate_measures`
-    defines them, ``big[k]`` the oversize flag of :func:`loganalytics.geometry.oversize_pair`."""
-    for k in numba.prange(states.shape[1]):
-        dx = states[0, k]
-        ahead = same[k] and dx > 0.0
-        gap = dx - 0.5 * (length_a[k] + length_b[k])
-        ego_speed = states[3, k] * math.cos(states[2, k])
-        closing = ego_speed - states[5, k] * math.cos(states[4, k])
+@numba.njit(cache=True, nogil=True)
+def _measures_kernel(dx, same, ego, other, vx, length, width, accel, steer, controls, max_length, max_width,
+                     min_speed, out, big, ctl):
+    """Per pair k of agents ``i = ego[k]``, ``j = other[k]``: ``out[:, k] = (ttc, thw, drac)`` (NaN: null) as
+    :func:`loganalytics.ssm.surrogate_measures` defines them (``vx``: each agent's ``v cos(theta)``),
+    ``big[k]`` the oversize flag of :func:`loganalytics.geometry.oversize_pair`, and with ``controls``
+    ``ctl[:, k] = (accel[i], steer[i], accel[j], steer[j])``. Serial: the pass is memory-bound, and a
+    parallel one cost more CPU than it saved wall time on a loaded 2-core machine."""
+    for k in range(dx.shape[0]):
+        i, j = ego[k], other[k]
+        ahead = same[k] and dx[k] > 0.0
+        gap = dx[k] - 0.5 * (length[i] + length[j])
+        ego_speed = vx[i]
+        closing = ego_speed - vx[j]
         open_gap = ahead and gap > 0.0
         approaching = open_gap and closing > 0.0
         out[0, k] = gap / closing if approaching else np.nan
         out[1, k] = gap / ego_speed if open_gap and ego_speed > min_speed else np.nan
         out[2, k] = closing * closing / (2.0 * gap) if approaching else (0.0 if ahead else np.nan)
-        big[k] = (length_a[k] > max_length or width_a[k] > max_width or length_b[k] > max_length
-                  or width_b[k] > max_width)
+        big[k] = length[i] > max_length or width[i] > max_width or length[j] > max_length or width[j] > max_width
+        if controls:
+            ctl[0, k], ctl[1, k], ctl[2, k], ctl[3, k] = accel[i], steer[i], accel[j], steer[j]
 
 
 def concept_columns(states: np.ndarray, tables: "TableSet") -> list[pl.Series]:
@@ -240,39 +283,11 @@ def concept_columns(states: np.ndarray, tables: "TableSet") -> list[pl.Series]:
     return new
 
 
-def block_sizes(block: "pairs_mod.PairBlock", agents: pl.DataFrame | None) -> dict[str, np.ndarray] | None:
-    """``length_a, width_a, length_b, width_b`` (M,) float64 of a block's pairs (and ``accel_a, steer_a,
-    accel_b, steer_b`` where ``agents`` has the controls), gathered from ``agents``: the agent rows the block
-    was made from, sorted by ``log_id, frame, agent_id`` (the rows ``block.ego`` and ``block.other`` index).
-    None when ``agents`` is None or lacks the size columns."""
-    if agents is None or any(c not in agents.columns for c in SIZE_COLUMNS):
-        return None
-    names = [*SIZE_COLUMNS, *(c for c in CONTROL_COLUMNS if c in agents.columns)]
-    source = np.empty((len(names), agents.height))
-    for i, c in enumerate(names):
-        source[i] = agents.get_column(c).cast(pl.Float64).to_numpy()
-    gathered = np.empty((2 * len(names), len(block)))
-    _gather_kernel(source, np.ascontiguousarray(block.ego, dtype=np.int64),
-                   np.ascontiguousarray(block.other, dtype=np.int64), gathered)
-    return {f"{c}_{side}": gathered[2 * i + j] for i, c in enumerate(names) for j, side in enumerate("ab")}
-
-
-@numba.njit(parallel=True, cache=True, nogil=True)
-def _gather_kernel(source, ego, other, out):
-    """``out[2 i] = source[i, ego]``, ``out[2 i + 1] = source[i, other]``: the agent columns onto the pairs."""
-    m = source.shape[0]
-    for k in numba.prange(ego.shape[0]):
-        i, j = ego[k], other[k]
-        for c in range(m):
-            out[2 * c, k] = source[c, i]
-            out[2 * c + 1, k] = source[c, j]
-
-
 def score_block(block: "pairs_mod.PairBlock", tables: "TableSet", agents: pl.DataFrame | None = None) -> pl.DataFrame:
     """The scored rows of one pair block: its pair frame plus :func:`pair_columns`. ``agents``: the agent rows
     it was made from, sorted by :func:`key_order` (for the vehicle sizes; without them no measure columns)."""
     pairs = block.frame()
-    return pairs.with_columns(pair_columns(pairs, block.states, tables, block_sizes(block, agents)))
+    return pairs.with_columns(pair_columns(pairs, block.states, tables, PairAgents.of(block, agents)))
 
 
 def key_order(rows: pl.DataFrame) -> pl.DataFrame:
@@ -317,7 +332,8 @@ def score_chunk(frame_chunk: pl.DataFrame, tables: Mapping[str, "ValueTable"], w
     if not parts:
         empty = pairs_mod.empty_pairs()
         if all(c in frame_chunk.columns for c in (*SIZE_COLUMNS, *CONTROL_COLUMNS)):
-            empty = empty.with_columns(pl.lit(None, dtype=pl.Float64).alias(c) for c in _pair_size_columns())
+            empty = empty.with_columns(pl.lit(None, dtype=pl.Float64).alias(f"{c}_{k}")
+                                       for k in "ab" for c in (*SIZE_COLUMNS, *CONTROL_COLUMNS))
         return score_pairs(empty, tables).drop([f"{c}_{k}" for c in SIZE_COLUMNS for k in "ab"], strict=False)
     return parts[0] if len(parts) == 1 else pl.concat(parts, how="vertical")
 
