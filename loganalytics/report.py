@@ -222,7 +222,7 @@ def write_frame_report(frame: pl.DataFrame, meta: Mapping[str, Any], tables: Map
     own_confusion = log_confusion(frame, concepts, reference)
     context = dash.Context(scored=frame, meta=meta, tables=tables, percentiles=percentiles,
                            log_confusion=own_confusion, table_confusion=table_confusion,
-                           definition=definition, reference=reference)
+                           definition=definition, reference=reference, events=episodes, ssm=measures)
     figures = dash.build_figures(context)
     html = dash.render_html(context, figures)
 

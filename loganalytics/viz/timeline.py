@@ -240,9 +240,16 @@ def region_segments(table, state: Sequence[float], grid: tuple[int, int] = REGIO
     dx = np.linspace(table.lo[0], table.hi[0], nx)
     dy = np.linspace(table.lo[1], table.hi[1], ny)
     DX, DY = np.meshgrid(dx, dy, indexing="ij")
-    fixed = [min(max(float(state[k]), table.lo[k]), table.hi[k]) for k in (2, 3, 4, 5)]  # clamp into the grid
+    exact = table.concept in ("brake", "constant")  # scored by their closed forms: drawn by them, unclamped
+    fixed = [float(state[k]) if exact else min(max(float(state[k]), table.lo[k]), table.hi[k]) for k in (2, 3, 4, 5)]
     states = np.column_stack([DX.ravel(), DY.ravel(), *(np.full(DX.size, v) for v in fixed)])
-    values = np.asarray(table.value(states), dtype=np.float64).reshape(DX.shape)
+    if exact:
+        from loganalytics.reach.closed_form import closed_form_value
+        from loganalytics.score.kernel import table_spec
+
+        values = closed_form_value(table.concept, states, table_spec(table)).reshape(DX.shape)
+    else:
+        values = np.asarray(table.value(states), dtype=np.float64).reshape(DX.shape)
     return zero_segments(values, dx, dy)
 
 
