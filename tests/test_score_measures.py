@@ -124,3 +124,38 @@ def test_oversize_is_either_vehicle_beyond_what_the_ellipse_covers(i80):
     want = (got["len_a"] > 6.3) | (got["wid_a"] > 3.0) | (got["len_b"] > 6.3) | (got["wid_b"] > 3.0)
     assert got["oversize"].null_count() == 0 and (got["oversize"] == want).all()
     assert 0 < got["oversize"].sum() < got.height
+
+
+def test_the_scorer_s_measures_equal_the_ssm_and_geometry_functions_on_edge_cases():
+    """Random pairs with every branch: other lanes, behind, overlapping boxes, opening gaps, stopped egos, NaN."""
+    from _score_fixtures import l_table
+
+    from loganalytics import geometry, ssm
+    from loganalytics.score.kernel import PairAgents, as_table_set, pair_columns
+
+    rng = np.random.default_rng(5)
+    n = 20_000
+    pair = pl.DataFrame({
+        "dx": rng.uniform(-20, 20, n), "dy": rng.uniform(-8, 8, n), "theta_a": rng.normal(0, 0.3, n),
+        "v_a": np.where(rng.random(n) < 0.05, rng.uniform(0, 0.2, n), rng.uniform(0, 30, n)),
+        "theta_b": rng.normal(0, 0.3, n), "v_b": rng.uniform(0, 30, n),
+        "length_a": rng.choice([4.5, 12.0, np.nan], n, p=[0.8, 0.15, 0.05]), "width_a": rng.choice([1.8, 3.2], n),
+        "length_b": rng.uniform(3, 20, n), "width_b": 1.8,
+        "lane_relation": rng.choice(["same", "adjacent", "other", None], n, p=[0.6, 0.2, 0.1, 0.1]),
+    })
+    states = pair.select(score.STATE_COLUMNS).to_numpy().T.copy()
+    both = lambda c: np.concatenate([pair[f"{c}_a"].to_numpy(), pair[f"{c}_b"].to_numpy()])  # noqa: E731
+    heading = np.concatenate([pair["theta_a"].to_numpy(), pair["theta_b"].to_numpy()])
+    speed = np.concatenate([pair["v_a"].to_numpy(), pair["v_b"].to_numpy()])
+    agents = PairAgents(np.arange(n), np.arange(n, 2 * n), speed * np.cos(heading), both("length"), both("width"))
+    got = pl.DataFrame(pair_columns(pair, states, as_table_set({"wc-hj": l_table()}), agents))
+    want = ssm.surrogate_measures(pair["dx"], pair["theta_a"], pair["v_a"], pair["theta_b"], pair["v_b"],
+                                  pair["length_a"], pair["length_b"], (pair["lane_relation"] == "same").fill_null(False))
+    for name, w in zip(ssm.MEASURES, want):
+        g = got[name].cast(pl.Float64).fill_null(np.nan).to_numpy()
+        np.testing.assert_array_equal(np.isnan(g), np.isnan(w))
+        np.testing.assert_allclose(g[~np.isnan(w)], w[~np.isnan(w)], rtol=1e-6)
+        assert (~np.isnan(w)).sum() > 500
+    big = geometry.oversize_pair(pair["length_a"], pair["width_a"], pair["length_b"], pair["width_b"])
+    assert (got["oversize"].to_numpy() == big).all() and 0 < big.sum() < n
+    assert "accel_a" not in got.columns  # no controls given: none stored
