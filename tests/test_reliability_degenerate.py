@@ -168,16 +168,21 @@ def test_single_frame_vehicles_are_kept_counted_and_scored(tmp_path, tables):
 
 
 def test_states_outside_every_grid_are_flagged_not_dropped(tables):
-    """Speeds above the grids' 30 m/s and headings beyond +-0.5 rad: null value, inside false."""
+    """Speeds above the grids' 30 m/s and headings beyond +-0.5 rad: null value, inside false (table concepts);
+    Brake and Constant are scored by their closed forms, exact there too."""
     frame = agents([0.0, 6.0, 12.0], [0.0, 0.0, 0.0], [35.0, 10.0, 10.0])
     frame = frame.with_columns(pl.when(pl.col("agent_id") == 3).then(0.9).otherwise(0.0).alias("heading"))
     scored = score.score_frame(frame, tables)
     assert scored.height == 6
     touched = (scored["ego_id"] != 2) | (scored["other_id"] != 2)  # every pair involves vehicle 1 or 3
     assert touched.all()
-    for c in ("wc_hj", "brake"):
-        assert not scored[f"inside_{c}"].any()
-        assert scored[f"value_{c}"].is_null().all() and scored[f"unsafe_{c}"].is_null().all()
+    assert not scored["inside_wc_hj"].any()
+    assert scored["value_wc_hj"].is_null().all() and scored["unsafe_wc_hj"].is_null().all()
+    from loganalytics.reach.closed_form import closed_form_value
+
+    assert scored["inside_brake"].all() and scored["value_brake"].null_count() == 0
+    np.testing.assert_allclose(scored["value_brake"].to_numpy(),
+                               closed_form_value("brake", scored.select(score.STATE_COLUMNS).to_numpy()), atol=1e-5)
 
 
 def test_nan_and_inf_fields(tmp_path, tables, capfd):

@@ -42,14 +42,21 @@ class PreviousScores:
         try:
             scored = ScoredFile(path)
         except InputError as exc:
-            if notify:
-                notify(f"note: --resume cannot reuse {printable(path.name)}: {exc.message}; scoring every log")
-            return None
+            return cls._unreadable(path, exc, notify)
         reasons = _differences(scored.meta, tables, window)
         if reasons:
             raise InputError(path, f"cannot resume: it was scored differently ({'; '.join(reasons)}); score "
                                    "without --resume to replace it, or write to another --out")
-        return cls(scored)
+        try:
+            return cls(scored)  # indexes the row groups by log: reads (and verifies) every log_id chunk
+        except InputError as exc:
+            return cls._unreadable(path, exc, notify)
+
+    @staticmethod
+    def _unreadable(path: "Path", exc: InputError, notify) -> None:
+        if notify:
+            notify(f"note: --resume cannot reuse {printable(path.name)}: {exc.message}; scoring every log")
+        return None
 
     def record(self, sha256: str) -> dict[str, Any] | None:
         """The stored record of a file with this content hash, if it was scored here."""
