@@ -7,9 +7,13 @@ the same log with one concept, then the stages in-process to show where the time
 chunk planning, the numba pair join, the pair columns, one fused lookup of all concepts (and, as
 its baseline, one ValueTable.lookup pass per concept on the same states), and parquet encoding of the chunks (on one thread; the CLI encodes on every core).
 
-``--baseline-src DIR`` (a checkout of this repository, e.g. the main branch): the same all-concept CLI run
-with that checkout's code first on ``PYTHONPATH``, interleaved with ours (baseline, ours, baseline, ours; the
-faster of each pair counts), so that on a shared machine the ratio of the two is measured under the same load.
+``--baseline-src DIR`` (a checkout of this repository, e.g. the main branch; default
+``$LOGANALYTICS_BENCH_BASELINE_SRC``, which ``loganalytics bench --only scoring`` passes through the
+environment): the same all-concept CLI run with that checkout's code first on ``PYTHONPATH``,
+interleaved with ours (baseline, ours, baseline, ours; the faster of each counts), so that on a
+shared machine the ratio of the two is measured under the same load. Brake and Constant are exact
+closed forms in this checkout's scorer (the in-process stage "concepts" times them with the
+table lookups of the other concepts and the per-pair measures).
 
 ``--part dask``: 4 logs scored through :func:`loganalytics.score.distributed.score_distributed` on a
 local cluster of 1, then 2, single-threaded worker processes (cluster start-up is timed apart),
@@ -220,8 +224,9 @@ def main() -> None:
     p.add_argument("--logs", type=int, default=4, help="logs in the dask comparison (default 4)")
     p.add_argument("--rows-per-log", type=int, default=None, help="rows per dask log (default 250,000)")
     p.add_argument("--tables", type=Path, default=None, help="value tables directory (default: the shipped ones)")
-    p.add_argument("--baseline-src", type=Path, default=None,
-                   help="a checkout whose CLI is timed against this one on the same log (interleaved runs)")
+    p.add_argument("--baseline-src", type=Path, default=os.environ.get("LOGANALYTICS_BENCH_BASELINE_SRC") or None,
+                   help="a checkout whose CLI is timed against this one on the same log (interleaved runs) "
+                        "[default: $LOGANALYTICS_BENCH_BASELINE_SRC, so `loganalytics bench --only scoring` passes it]")
     args = p.parse_args()
     comparisons, metrics = [], {}
     with tempfile.TemporaryDirectory(prefix="bench-scoring-") as tmp:

@@ -233,9 +233,10 @@ COUNT_COLUMNS = ("concept", "pair_states", "oversize", "unsafe", "unsafe_oversiz
 def counts(scored: pl.DataFrame | pl.LazyFrame, episodes: pl.DataFrame, concepts: Sequence[str]) -> pl.DataFrame:
     """Per concept, the counts a report shows beside its shares (columns :data:`COUNT_COLUMNS`).
 
-    ``pair_states``: with a value (in the grid; every finite state for a closed-form concept); ``oversize``:
-    those of them with an oversize vehicle; ``unsafe`` / ``unsafe_oversize``: unsafe pair states, all and those
-    with an oversize vehicle (both oversize counts null without an ``oversize`` column); ``episodes`` / ``episodes_oversize``; the episodes
+    ``pair_states``: with a value (in the grid; every finite state for a closed-form concept);
+    ``oversize``: those of them with an oversize vehicle; ``unsafe`` / ``unsafe_oversize``: unsafe pair
+    states, all and those with an oversize vehicle (both oversize counts null without an ``oversize``
+    column); ``episodes`` / ``episodes_oversize``; the episodes
     whose contender left the learned set, whose ego left the safe set, and whose responsibility is unknown
     (either flag null).
     """

@@ -67,7 +67,10 @@ def test_measure_percentiles_ttc_share_and_counts_equal_plain_computations(i80_r
         s = share.filter(pl.col("concept") == c).row(0, named=True)
         below = int((mine["min_ttc"] < 1.5).sum())
         assert s["episodes"] == mine.height and s["below"] == below
-        assert s["share_below"] == pytest.approx(below / mine.height, abs=1e-6) if mine.height else s["share_below"] is None
+        if mine.height:
+            assert s["share_below"] == pytest.approx(below / mine.height, abs=1e-6)
+        else:
+            assert s["share_below"] is None
         k = counts.filter(pl.col("concept") == c).row(0, named=True)
         unsafe = rows[score.unsafe_column(c)].fill_null(False)
         assert k["pair_states"] == rows[score.value_column(c)].is_not_null().sum()
@@ -106,7 +109,8 @@ def _car_following_log(ego_accel, contender_accel, *, v_ego, v_contender, gap, s
 
 
 def _report_episodes(tmp_path, agents) -> pl.DataFrame:
-    """Score the log into a file with the shipped tables, write the report, read events.csv: ego 1's HOCBF-HJ episodes."""
+    """Score the log into a file with the shipped tables, write the report, read events.csv: ego 1's HOCBF-HJ
+    episodes."""
     from _score_fixtures import frame_file
 
     log = frame_file(tmp_path / "log.parquet", agents)

@@ -103,15 +103,16 @@ def test_ttc_thw_drac_equal_a_per_row_computation_on_i80_pairs(i80):
                 assert have is not None and abs(have - want) <= 1e-3 * max(abs(want), 1e-12), (m, row)
     assert min(n_defined.values()) > 5_000  # every measure was compared, where defined and where closing
     assert (got["drac"] > 0).sum() > 1_000 and (got["drac"] == 0).sum() > 1_000
-    assert got.filter(pl.col("lane_relation") != "same").select(pl.col("ttc", "thw", "drac").null_count()).sum_horizontal()[0] \
-        == 3 * got.filter(pl.col("lane_relation") != "same").height
+    off = got.filter(pl.col("lane_relation") != "same")
+    assert off.select(pl.col("ttc", "thw", "drac").null_count()).sum_horizontal()[0] == 3 * off.height
 
 
 def test_observed_controls_are_the_agents_own(i80):
     rows, _, _, agents = i80
     ctl = agents.select("log_id", "frame", "agent_id", "accel", "steer")
     got = rows.join(ctl.rename({"agent_id": "ego_id"}), on=["log_id", "frame", "ego_id"]).join(
-        ctl.rename({"agent_id": "other_id", "accel": "accel_o", "steer": "steer_o"}), on=["log_id", "frame", "other_id"])
+        ctl.rename({"agent_id": "other_id", "accel": "accel_o", "steer": "steer_o"}),
+        on=["log_id", "frame", "other_id"])
     assert got.height == rows.height
     for mine, theirs in (("accel_a", "accel"), ("steer_a", "steer"), ("accel_b", "accel_o"), ("steer_b", "steer_o")):
         np.testing.assert_allclose(got[mine].to_numpy(), got[theirs].to_numpy(), rtol=1e-6, atol=1e-7)
@@ -150,7 +151,8 @@ def test_the_scorer_s_measures_equal_the_ssm_and_geometry_functions_on_edge_case
     agents = PairAgents(np.arange(n), np.arange(n, 2 * n), speed * np.cos(heading), both("length"), both("width"))
     got = pl.DataFrame(pair_columns(pair, states, as_table_set({"wc-hj": l_table()}), agents))
     want = ssm.surrogate_measures(pair["dx"], pair["theta_a"], pair["v_a"], pair["theta_b"], pair["v_b"],
-                                  pair["length_a"], pair["length_b"], (pair["lane_relation"] == "same").fill_null(False))
+                                  pair["length_a"], pair["length_b"],
+                                  (pair["lane_relation"] == "same").fill_null(False))
     for name, w in zip(ssm.MEASURES, want):
         g = got[name].cast(pl.Float64).fill_null(np.nan).to_numpy()
         np.testing.assert_array_equal(np.isnan(g), np.isnan(w))

@@ -15,7 +15,6 @@ concept by one fused multilinear lookup of its table (:meth:`loganalytics.tables
 
 from __future__ import annotations
 
-import math
 from collections.abc import Mapping
 from typing import TYPE_CHECKING, Any
 
@@ -202,7 +201,8 @@ def measure_columns(pairs: pl.DataFrame, states: np.ndarray, agents: PairAgents,
                      agents.length, agents.width, agents.accel if controls else empty,
                      agents.steer if controls else empty, controls, max_length, max_width, ssm.MIN_HEADWAY_SPEED,
                      out, big, ctl)
-    cols = [*(_nullable_f32(name, v) for name, v in zip(ssm.MEASURES, out)), pl.Series("oversize", big, dtype=pl.Boolean)]
+    cols = [*(_nullable_f32(name, v) for name, v in zip(ssm.MEASURES, out)),
+            pl.Series("oversize", big, dtype=pl.Boolean)]
     if controls:
         cols += [pl.Series(name, ctl[i], dtype=pl.Float32) for i, name in enumerate(CONTROL_PAIR_COLUMNS)]
     return cols

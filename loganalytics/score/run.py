@@ -23,7 +23,8 @@ from loganalytics.atomic import atomic_path, check_outputs
 from loganalytics.digest import content_sha256
 from loganalytics.errors import InputError, printable
 from loganalytics.score.chunks import DEFAULT_CHUNK_FRAMES, DEFAULT_MAX_PAIRS, chunk_rows, order_for_chunks, plan_chunks
-from loganalytics.score.columns import CONTROL_UNITS, KEY_COLUMNS, MEASURE_UNITS, SCORED_FORMAT, SCORED_FORMAT_VERSION, suffix
+from loganalytics.score.columns import (CONTROL_UNITS, KEY_COLUMNS, MEASURE_UNITS, SCORED_FORMAT, SCORED_FORMAT_VERSION,
+                                        suffix)
 from loganalytics.score.ego import ego_safety
 from loganalytics.score.kernel import (as_table_set, concept_methods, empty_scored, key_order, pair_window,
                                        score_block, score_chunk)
