@@ -102,3 +102,37 @@ def test_resume_that_meets_a_corrupt_page_fails_and_keeps_the_previous_file(tmp_
         score.write_scored([log], out, tables_dir=tables, resume=True)
     assert out.read_bytes() == before and sorted(p.name for p in tmp_path.glob("*.parquet*")) == [
         "frame.parquet", "fresh.parquet", "s.parquet"]
+
+
+@pytest.mark.parametrize("column", ["ttc", "oversize", "accel_b", "value_brake"])
+def test_the_new_columns_are_covered_by_the_row_digests(tmp_path, column):
+    """A measure, the oversize flag, a control or an exact Brake value rewritten with valid page CRCs (the
+    footer's metadata and digests kept) is refused on read; the other columns still read."""
+    import json
+
+    from _score_fixtures import agent_frame, frame_file, tables_dir
+
+    from loganalytics.digest import chunk_digest
+    from loganalytics.parquet_concat import Concatenator
+    from loganalytics.score.columns import DIGEST_KEY, METADATA_KEY
+    from loganalytics.score.writer import encode_chunk
+
+    log = frame_file(tmp_path / "log.parquet", agent_frame(seed=3))
+    path = score.write_scored([log], tmp_path / "s.parquet", tables_dir=tables_dir(tmp_path / "t")) and \
+        tmp_path / "s.parquet"
+    edit = {"ttc": pl.col("ttc").fill_null(99.0), "oversize": ~pl.col("oversize"),
+            "accel_b": pl.col("accel_b") + 1.0, "value_brake": pl.col("value_brake").abs()}[column]
+    groups = list(score.ScoredFile(path).row_groups())
+    assert sum(g.select((edit != pl.col(column)).fill_null(True).sum()).item() for g in groups) > 0  # a change
+    kv = dict(pq.read_metadata(path).metadata)
+    forged = tmp_path / "forged.parquet"
+    with open(forged, "wb") as fh:
+        cat = Concatenator(fh, chunk_digest)
+        for g in groups:
+            cat.append(encode_chunk(g.with_columns(edit.cast(g.schema[column]).alias(column))))
+        cat.finish({METADATA_KEY: kv[METADATA_KEY], DIGEST_KEY: kv[DIGEST_KEY]})
+    assert json.loads(kv[DIGEST_KEY])["columns"].count(column) == 1
+    file = score.ScoredFile(forged)  # the footer is intact: it opens
+    with pytest.raises(InputError, match=rf"modified after it was written \(row group \d+, column {column}:"):
+        file.read()
+    assert file.read(["log_id", "frame", "dx"]).height == score.ScoredFile(path).read(["dx"]).height
