@@ -28,7 +28,8 @@ episodes of a concept are its onsets, one row each.
 
 The per-state flags come from the input when it has them; otherwise, given ``tables`` with a
 HOCBF-HJ table (and its learned parameters), :func:`events` computes them from the scored rows'
-states, observed controls (``steer_a, accel_a, steer_b, accel_b``, stored by the scorer) and
+states, the ego's observed controls (``accel_a, steer_a``, stored by the scorer), the
+contender's (its own row as ego at the same frame, :func:`contender_controls`) and
 ``value_hocbf_hj``, with :func:`loganalytics.responsibility.state_columns`, at the pair states of
 the lookback windows only (:func:`lookback_rows`, :func:`state_flags`): a few per episode instead
 of every scored state, which keeps scoring at its speed (the safe sets cost about 4 us per state).
@@ -139,8 +140,15 @@ def _responsibility(scored: pl.LazyFrame, episodes: pl.LazyFrame, lookback_s: fl
             .with_columns(*missing, pl.col("lookback_states").fill_null(0)))
 
 
-#: The scored columns the per-state flags are computed from (besides KEY, frame, t).
+#: The scored columns the per-state flags are computed from (besides KEY, frame, t): the state, the ego's
+#: controls, and the contender's (not stored by the scorer: :func:`contender_controls` finds them).
 FLAG_INPUTS = ("dx", "dy", "theta_a", "v_a", "theta_b", "v_b", "steer_a", "accel_a", "steer_b", "accel_b")
+EGO_CONTROLS = ("accel_a", "steer_a")
+
+
+def _in_window(lookback_s: float) -> pl.Expr:
+    return ((pl.col("t") < pl.col("t_start") - TIME_SLACK_S)
+            & (pl.col("t") >= pl.col("t_start") - lookback_s - TIME_SLACK_S))
 
 
 def lookback_rows(rows: pl.DataFrame | pl.LazyFrame, episodes: pl.DataFrame | pl.LazyFrame,
@@ -149,11 +157,32 @@ def lookback_rows(rows: pl.DataFrame | pl.LazyFrame, episodes: pl.DataFrame | pl
     ``[t_start - lookback_s, t_start)`` of some episode of the same ordered pair, each row once, in key order.
     Memory: the matching rows only, so a scored file can be passed one row group at a time."""
     window = episodes.lazy().select(*KEY, "t_start").unique()
-    inside = ((pl.col("t") < pl.col("t_start") - TIME_SLACK_S)
-              & (pl.col("t") >= pl.col("t_start") - lookback_s - TIME_SLACK_S))
     names = rows.lazy().collect_schema().names()
-    return (rows.lazy().join(window, on=list(KEY), how="inner").filter(inside).select(names)
+    return (rows.lazy().join(window, on=list(KEY), how="inner").filter(_in_window(lookback_s)).select(names)
             .unique(subset=[*KEY, "frame"], keep="first").sort("log_id", "frame", "ego_id", "other_id").collect())
+
+
+def contender_controls(rows: pl.DataFrame | pl.LazyFrame, episodes: pl.DataFrame | pl.LazyFrame,
+                       lookback_s: float = LOOKBACK_S) -> pl.DataFrame:
+    """``log_id, frame, ego_id, other_id, accel_b, steer_b``: the contender's observed controls at the states of
+    the episodes' lookback windows, read from the contender's own rows as ego (the reversed pair ``(B, A)`` at
+    the same frame, whose ``accel_a, steer_a`` are B's), as the scorer stores only the ego's. A state whose
+    reversed pair was not scored (outside an asymmetric pair window) has none: its flags stay null. Like
+    :func:`lookback_rows`, it can be applied to one row group at a time and the parts concatenated."""
+    window = (episodes.lazy().select("log_id", pl.col("ego_id").alias("other_id"), pl.col("other_id").alias("ego_id"),
+                                     "t_start").unique())
+    return (rows.lazy().select(*KEY, "frame", "t", *EGO_CONTROLS).join(window, on=list(KEY), how="inner")
+            .filter(_in_window(lookback_s))
+            .select("log_id", "frame", pl.col("other_id").alias("ego_id"), pl.col("ego_id").alias("other_id"),
+                    pl.col("accel_a").alias("accel_b"), pl.col("steer_a").alias("steer_b"))
+            .unique(subset=["log_id", "frame", "ego_id", "other_id"], keep="first").collect())
+
+
+def with_contender_controls(window: pl.DataFrame, controls: pl.DataFrame) -> pl.DataFrame:
+    """``window`` (:func:`lookback_rows`) with ``accel_b, steer_b`` from :func:`contender_controls` (null where
+    the reversed pair has no row); row order kept."""
+    return window.drop("accel_b", "steer_b", strict=False).join(controls, on=["log_id", "frame", "ego_id", "other_id"],
+                                                                 how="left", maintain_order="left")
 
 
 def state_flags(rows: pl.DataFrame, tables) -> pl.DataFrame:
@@ -218,7 +247,10 @@ def events(scored: pl.DataFrame | pl.LazyFrame, concepts: Sequence[str] | None =
     flagged = lazy
     if tables is not None and not all(c in names for c in STATE_FLAGS.values()):
         needed = [c for c in (*KEY, "frame", "t", *FLAG_INPUTS, "value_hocbf_hj") if c in names]
-        flagged = state_flags(lookback_rows(lazy.select(needed), episodes, float(lookback_s)), tables).lazy()
+        window = lookback_rows(lazy.select(needed), episodes, float(lookback_s))
+        if not {"accel_b", "steer_b"} <= set(names) and set(EGO_CONTROLS) <= set(names):
+            window = with_contender_controls(window, contender_controls(lazy, episodes, float(lookback_s)))
+        flagged = state_flags(window, tables).lazy()
     out = (_responsibility(flagged, episodes, float(lookback_s))
            .join(order, on="concept", how="left")
            .sort("_order", "min_value", "log_id", "t_start", "ego_id", "other_id")
@@ -265,7 +297,8 @@ def counts(scored: pl.DataFrame | pl.LazyFrame, episodes: pl.DataFrame, concepts
     return pl.DataFrame(rows, schema=schema) if rows else pl.DataFrame(schema=schema)
 
 
-__all__ = ["COUNT_COLUMNS", "EVENT_COLUMNS", "EVENT_SCHEMA", "FLAG_INPUTS", "LOOKBACK_S", "STATE_FLAGS", "concepts_of",
-           "counts", "episodes_of", "events", "frame_index", "lookback_rows", "state_flags", "with_responsibility"]
+__all__ = ["COUNT_COLUMNS", "EGO_CONTROLS", "EVENT_COLUMNS", "EVENT_SCHEMA", "FLAG_INPUTS", "LOOKBACK_S", "STATE_FLAGS",
+           "concepts_of", "contender_controls", "counts", "episodes_of", "events", "frame_index", "lookback_rows",
+           "state_flags", "with_contender_controls", "with_responsibility"]
 
 callable_as(__name__, "loganalytics.api:events")  # loganalytics.events(scored) is the API's events

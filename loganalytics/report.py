@@ -180,10 +180,20 @@ def file_events(scored_file, frame: pl.DataFrame, tables: Mapping[str, Any]) -> 
     episodes = events_mod.events(frame, concepts)
     needed = [c for c in ("log_id", "frame", "t", "ego_id", "other_id", *events_mod.FLAG_INPUTS, "value_hocbf_hj")
               if c in scored_file.columns]
-    if episodes.height == 0 or any(c not in needed for c in events_mod.FLAG_INPUTS):
+    stored_b = {"accel_b", "steer_b"} <= set(needed)
+    required = (*events_mod.FLAG_INPUTS[:6], *events_mod.EGO_CONTROLS)  # the states and the ego's controls
+    if episodes.height == 0 or any(c not in needed for c in required):
         return episodes
-    parts = [events_mod.lookback_rows(group, episodes) for group in scored_file.row_groups(needed)]
-    window = pl.concat(parts, how="vertical") if parts else scored_file.read(needed).head(0)
+    windows, contender = [], []
+    for group in scored_file.row_groups(needed):  # a dense frame's reversed pair may sit in another group
+        windows.append(events_mod.lookback_rows(group, episodes))
+        if not stored_b:
+            contender.append(events_mod.contender_controls(group, episodes))
+    window = pl.concat(windows, how="vertical") if windows else scored_file.read(needed).head(0)
+    if not stored_b:
+        controls = pl.concat(contender, how="vertical").unique(subset=["log_id", "frame", "ego_id", "other_id"],
+                                                               keep="first")
+        window = events_mod.with_contender_controls(window, controls)
     return events_mod.with_responsibility(episodes, events_mod.state_flags(window, tables))
 
 

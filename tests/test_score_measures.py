@@ -107,15 +107,18 @@ def test_ttc_thw_drac_equal_a_per_row_computation_on_i80_pairs(i80):
     assert off.select(pl.col("ttc", "thw", "drac").null_count()).sum_horizontal()[0] == 3 * off.height
 
 
-def test_observed_controls_are_the_agents_own(i80):
-    rows, _, _, agents = i80
-    ctl = agents.select("log_id", "frame", "agent_id", "accel", "steer")
-    got = rows.join(ctl.rename({"agent_id": "ego_id"}), on=["log_id", "frame", "ego_id"]).join(
-        ctl.rename({"agent_id": "other_id", "accel": "accel_o", "steer": "steer_o"}),
-        on=["log_id", "frame", "other_id"])
+def test_observed_controls_are_the_ego_s_own_and_the_contender_s_are_its_row_as_ego(i80):
+    rows, meta, _, agents = i80
+    assert meta["units"]["accel_a"] == "m/s^2" and meta["units"]["steer_a"] == "tan(delta)"
+    assert "accel_b" not in rows.columns  # the contender's: its own row as ego (loganalytics.events)
+    ctl = agents.select("log_id", "frame", pl.col("agent_id").alias("ego_id"), "accel", "steer")
+    got = rows.join(ctl, on=["log_id", "frame", "ego_id"])
     assert got.height == rows.height
-    for mine, theirs in (("accel_a", "accel"), ("steer_a", "steer"), ("accel_b", "accel_o"), ("steer_b", "steer_o")):
-        np.testing.assert_allclose(got[mine].to_numpy(), got[theirs].to_numpy(), rtol=1e-6, atol=1e-7)
+    np.testing.assert_allclose(got["accel_a"].to_numpy(), got["accel"].to_numpy(), rtol=1e-6, atol=1e-7)
+    np.testing.assert_allclose(got["steer_a"].to_numpy(), got["steer"].to_numpy(), rtol=1e-6, atol=1e-7)
+    # the pair window is symmetric: every pair (A, B) has its reverse (B, A) at the same frame
+    reverse = rows.select("log_id", "frame", pl.col("other_id").alias("ego_id"), pl.col("ego_id").alias("other_id"))
+    assert reverse.join(rows, on=["log_id", "frame", "ego_id", "other_id"], how="anti").height == 0
 
 
 def test_oversize_is_either_vehicle_beyond_what_the_ellipse_covers(i80):

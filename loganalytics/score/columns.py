@@ -18,8 +18,8 @@ KEY_COLUMNS = ("log_id", "frame", "ego_id", "other_id")
 #: Per pair state measures beside the concepts (docs/score.md), with their units (None: a flag).
 MEASURE_UNITS = {"ttc": "s", "thw": "s", "drac": "m/s^2", "oversize": None}
 MEASURE_COLUMNS = tuple(MEASURE_UNITS)
-#: The observed controls of the ego (``_a``) and the contender (``_b``) at each pair state, from the log.
-CONTROL_UNITS = {"accel_a": "m/s^2", "steer_a": "tan(delta)", "accel_b": "m/s^2", "steer_b": "tan(delta)"}
+#: The ego's observed controls at each pair state, from the log (the contender's: its own row as ego).
+CONTROL_UNITS = {"accel_a": "m/s^2", "steer_a": "tan(delta)"}
 
 
 def suffix(concept: str) -> str:

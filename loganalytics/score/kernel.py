@@ -37,7 +37,10 @@ AGENT_COLUMNS = (*pairs_mod.INPUT_COLUMNS, *SIZE_COLUMNS, *CONTROL_COLUMNS)
 #: The concepts scored by their closed form at every state, never by a table (and how that is recorded).
 CLOSED_FORM_CONCEPTS = ("brake", "constant")
 CLOSED_FORM, TABLE_LOOKUP = "closed-form", "table"
-CONTROL_PAIR_COLUMNS = ("accel_a", "steer_a", "accel_b", "steer_b")
+#: The ego's observed controls per pair state. The contender's are not stored: they are its own row as ego at the
+#: same frame (pair (B, A): the pair window is symmetric for the shipped tables), ``events`` joins them from there;
+#: storing them too cost 3-4 % of scoring (they vary on every row, the ego's repeat over its contenders).
+CONTROL_PAIR_COLUMNS = ("accel_a", "steer_a")
 
 
 def pair_window(tables: Mapping[str, "ValueTable"]) -> tuple[tuple[float, float], tuple[float, float]]:
@@ -185,7 +188,7 @@ def measure_columns(pairs: pl.DataFrame, states: np.ndarray, agents: PairAgents,
     """``ttc`` (s), ``thw`` (s), ``drac`` (m/s^2), float32, null where :mod:`loganalytics.ssm` leaves them
     undefined (every lane relation but a contender ahead in the same lane); ``oversize`` (bool, either
     vehicle larger than ``ellipse`` covers, :mod:`loganalytics.geometry`); and, when ``agents`` has them,
-    ``accel_a, steer_a, accel_b, steer_b`` (float32). One serial numba pass over the pairs that computes
+    the ego's ``accel_a, steer_a`` (float32). One serial numba pass over the pairs that computes
     :func:`loganalytics.ssm.surrogate_measures` and :func:`loganalytics.geometry.oversize_pair` (tested equal),
     reading each vehicle's ``v cos(theta)`` once per agent row instead of once per pair."""
     from loganalytics import geometry, ssm
@@ -194,7 +197,7 @@ def measure_columns(pairs: pl.DataFrame, states: np.ndarray, agents: PairAgents,
     n = len(same)
     controls = agents.accel is not None and agents.steer is not None
     out, big = np.empty((3, n), np.float32), np.empty(n, np.bool_)
-    ctl = np.empty((4, n) if controls else (4, 0), np.float32)
+    ctl = np.empty((2, n) if controls else (2, 0), np.float32)
     empty = np.empty(0)
     max_length, max_width = geometry.oversize_limits(ellipse)
     _measures_kernel(np.ascontiguousarray(states[0], dtype=np.float64), same, agents.ego, agents.other, agents.vx,
@@ -222,7 +225,7 @@ def _measures_kernel(dx, same, ego, other, vx, length, width, accel, steer, cont
     """Per pair k of agents ``i = ego[k]``, ``j = other[k]``: ``out[:, k] = (ttc, thw, drac)`` (NaN: null) as
     :func:`loganalytics.ssm.surrogate_measures` defines them (``vx``: each agent's ``v cos(theta)``),
     ``big[k]`` the oversize flag of :func:`loganalytics.geometry.oversize_pair`, and with ``controls``
-    ``ctl[:, k] = (accel[i], steer[i], accel[j], steer[j])``. Serial: the pass is memory-bound, and a
+    ``ctl[:, k] = (accel[i], steer[i])`` (the ego's). Serial: the pass is memory-bound, and a
     parallel one cost more CPU than it saved wall time on a loaded 2-core machine."""
     for k in range(dx.shape[0]):
         i, j = ego[k], other[k]
@@ -237,7 +240,7 @@ def _measures_kernel(dx, same, ego, other, vx, length, width, accel, steer, cont
         out[2, k] = closing * closing / (2.0 * gap) if approaching else (0.0 if ahead else np.nan)
         big[k] = length[i] > max_length or width[i] > max_width or length[j] > max_length or width[j] > max_width
         if controls:
-            ctl[0, k], ctl[1, k], ctl[2, k], ctl[3, k] = accel[i], steer[i], accel[j], steer[j]
+            ctl[0, k], ctl[1, k] = accel[i], steer[i]
 
 
 def concept_columns(states: np.ndarray, tables: "TableSet") -> list[pl.Series]:
