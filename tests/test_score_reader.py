@@ -104,7 +104,7 @@ def test_resume_that_meets_a_corrupt_page_fails_and_keeps_the_previous_file(tmp_
         "frame.parquet", "fresh.parquet", "s.parquet"]
 
 
-@pytest.mark.parametrize("column", ["ttc", "oversize", "accel_b", "value_brake"])
+@pytest.mark.parametrize("column", ["ttc", "oversize", "accel_a", "value_brake"])
 def test_the_new_columns_are_covered_by_the_row_digests(tmp_path, column):
     """A measure, the oversize flag, a control or an exact Brake value rewritten with valid page CRCs (the
     footer's metadata and digests kept) is refused on read; the other columns still read."""
@@ -121,7 +121,7 @@ def test_the_new_columns_are_covered_by_the_row_digests(tmp_path, column):
     path = score.write_scored([log], tmp_path / "s.parquet", tables_dir=tables_dir(tmp_path / "t")) and \
         tmp_path / "s.parquet"
     edit = {"ttc": pl.col("ttc").fill_null(99.0), "oversize": ~pl.col("oversize"),
-            "accel_b": pl.col("accel_b") + 1.0, "value_brake": pl.col("value_brake").abs()}[column]
+            "accel_a": pl.col("accel_a") + 1.0, "value_brake": pl.col("value_brake").abs()}[column]
     groups = list(score.ScoredFile(path).row_groups())
     assert sum(g.select((edit != pl.col(column)).fill_null(True).sum()).item() for g in groups) > 0  # a change
     kv = dict(pq.read_metadata(path).metadata)

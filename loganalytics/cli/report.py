@@ -1,4 +1,5 @@
-"""``loganalytics report``: percentile and confusion tables plus an offline dashboard of a scored file."""
+"""``loganalytics report``: percentile, confusion, episode and count tables plus an offline dashboard of a scored
+file (the work is :func:`loganalytics.report`)."""
 
 from __future__ import annotations
 
@@ -19,7 +20,8 @@ def report_command(
     png: bool = typer.Option(False, "--png", help="Also export each dashboard figure as PNG (needs kaleido and a "
                                                   "Chromium; skipped with a message otherwise)."),
 ) -> None:
-    """Write percentiles.csv/.md (paper Table III form), confusion.csv, log_confusion.csv and dashboard.html."""
+    """Write percentiles.csv/.md (paper Table III form, then TTC/THW/DRAC), confusion.csv, log_confusion.csv,
+    events.csv (unsafe episodes with responsibility), ttc_share.csv, counts.csv and dashboard.html."""
     import contextlib
 
     from rich.console import Console
