@@ -15,6 +15,11 @@ DIGEST_KEY = b"loganalytics.digest"
 
 STATE_COLUMNS = ("dx", "dy", "theta_a", "v_a", "theta_b", "v_b")
 KEY_COLUMNS = ("log_id", "frame", "ego_id", "other_id")
+#: Per pair state measures beside the concepts (docs/score.md), with their units (None: a flag).
+MEASURE_UNITS = {"ttc": "s", "thw": "s", "drac": "m/s^2", "oversize": None}
+MEASURE_COLUMNS = tuple(MEASURE_UNITS)
+#: The ego's observed controls at each pair state, from the log (the contender's: its own row as ego).
+CONTROL_UNITS = {"accel_a": "m/s^2", "steer_a": "tan(delta)"}
 
 
 def suffix(concept: str) -> str:

@@ -1,8 +1,11 @@
 """``score --resume``: reuse the rows of logs an existing scored file already holds.
 
-A log is reused when its input file has the same content hash as one recorded in the file and
-the file was made by the same tool version with the same concepts, tables and pair window;
-its row groups (one log each) are then copied instead of re-scored.
+A log is reused when its input file has the same content hash as one recorded in the file; its
+row groups (one log each) are then copied instead of re-scored. The file must have been made by
+the same tool version with the same concepts, tables (by checksum), scoring method per concept
+and pair window: a file made otherwise is refused (:class:`InputError`, exit 2), not silently
+replaced, since resuming against it means the command differs from the one that wrote it. A
+file that cannot be read as a scored file is rescored whole, with a notice.
 """
 
 from __future__ import annotations
@@ -34,17 +37,25 @@ class PreviousScores:
 
     @classmethod
     def open(cls, path: "Path", tables: Mapping[str, "ValueTable"], window, notify=None) -> "PreviousScores | None":
-        """The file as a source of reusable logs, or ``None`` (with a notice) when it was made differently
-        or cannot be read."""
+        """The file as a source of reusable logs; ``None`` (with a notice) when it cannot be read as a scored
+        file. :class:`InputError` when it was made with other tables, concepts, methods, window or version."""
         try:
             scored = ScoredFile(path)
-            reasons = _differences(scored.meta, tables, window)
-            if not reasons:
-                return cls(scored)
         except InputError as exc:
-            reasons = [exc.message]
+            return cls._unreadable(path, exc, notify)
+        reasons = _differences(scored.meta, tables, window)
+        if reasons:
+            raise InputError(path, f"cannot resume: it was scored differently ({'; '.join(reasons)}); score "
+                                   "without --resume to replace it, or write to another --out")
+        try:
+            return cls(scored)  # indexes the row groups by log: reads (and verifies) every log_id chunk
+        except InputError as exc:
+            return cls._unreadable(path, exc, notify)
+
+    @staticmethod
+    def _unreadable(path: "Path", exc: InputError, notify) -> None:
         if notify:
-            notify(f"note: --resume cannot reuse {printable(path.name)}: {'; '.join(reasons)}; scoring every log")
+            notify(f"note: --resume cannot reuse {printable(path.name)}: {exc.message}; scoring every log")
         return None
 
     def record(self, sha256: str) -> dict[str, Any] | None:
@@ -74,6 +85,14 @@ def _differences(meta: Mapping[str, Any], tables: Mapping[str, "ValueTable"], wi
         reasons.append(f"concepts {meta.get('concepts')} != {list(tables)}")
     elif any(meta["tables"].get(c, {}).get("checksum") != t.checksum for c, t in tables.items()):
         reasons.append("other value tables (checksums differ)")
+    else:
+        from loganalytics.score.kernel import concept_methods
+
+        methods = concept_methods(tables)
+        other = [c for c in tables if meta["tables"][c].get("method", "table") != methods[c]]
+        if other:
+            reasons.append(f"{', '.join(other)} scored another way ({meta['tables'][other[0]].get('method', 'table')}"
+                           f" instead of {methods[other[0]]})")
     if meta.get("window") != {"dx": [dx_lo, dx_hi], "dy": [dy_lo, dy_hi]}:
         reasons.append("another pair window")
     return reasons
