@@ -25,7 +25,8 @@ NOTICE = "note: compiling kernels (first run only, about {seconds} s)"
 #: (modules, seconds a cold first run spends compiling them on the 2-core development machine)
 IMPORT_KERNELS = (("loganalytics.io.kinematics",), 10)  # the Savitzky-Golay heading/steer pass
 SCORE_KERNELS = (("loganalytics.io.kinematics", "loganalytics.pairs", "loganalytics.score.chunks",
-                  "loganalytics.tables.lookup", "loganalytics.tables.stack"), 20)  # + pair join, fused lookup
+                  "loganalytics.score.kernel", "loganalytics.reach.closed_form", "loganalytics.tables.lookup",
+                  "loganalytics.tables.stack"), 20)  # + pair join, fused lookup
 
 
 def _index_path(dispatcher) -> str | None:

@@ -73,9 +73,10 @@ def score_command(
     """Score every ordered vehicle pair of every frame under each concept's value table."""
     from rich.console import Console
 
-    from loganalytics import score
+    from loganalytics import compiled, score
 
     console = Console(stderr=True)
+    compiled.notice_if_cold(compiled.SCORE_KERNELS, progress)
     bar, report = _progress_reporter(console) if progress else (contextlib.nullcontext(), None)
     notify = lambda msg: console.print(printable(msg), markup=False, highlight=False, soft_wrap=True)  # noqa: E731
     with bar:
