@@ -5,7 +5,8 @@
 subprocess (wall time from process start to the renamed parquet, and the child's peak RSS), then
 the same log with one concept, then the stages in-process to show where the time goes: import,
 chunk planning, the numba pair join, the pair columns, one fused lookup of all concepts (and, as
-its baseline, one ValueTable.lookup pass per concept on the same states), and parquet encoding of the chunks (on one thread; the CLI encodes on every core).
+its baseline, one ValueTable.lookup pass per concept on the same states), and parquet encoding of the
+chunks (on one thread; the CLI encodes on every core).
 
 ``--baseline-src DIR`` (a checkout of this repository, e.g. the main branch; default
 ``$LOGANALYTICS_BENCH_BASELINE_SRC``, which ``loganalytics bench --only scoring`` passes through the
@@ -68,7 +69,8 @@ def throughput(args, tmp: Path, tables_dir: Path) -> tuple[list[dict], dict]:
     out = tmp / "scored.parquet"
     # Warm the numba on-disk cache once so the timed run measures scoring, not compilation.
     warm = _data.ngsim_raw(tmp / "warm.txt", 2_000, seed=args.seed + 99)
-    _common.peak_rss_child(_common.loganalytics_cmd("score", warm, "--tables", tables_dir, "--out", tmp / "warm.parquet"))
+    _common.peak_rss_child(_common.loganalytics_cmd("score", warm, "--tables", tables_dir, "--out",
+                                                    tmp / "warm.parquet"))
     cli = _cli_run(raw, out, tables_dir)
     meta = cli["meta"]
     n_pairs, n_rows, concepts = meta["pair_states"], meta["logs"][0]["agent_rows"], meta["concepts"]
@@ -137,7 +139,7 @@ def throughput(args, tmp: Path, tables_dir: Path) -> tuple[list[dict], dict]:
     del row_states
     with _common.Stopwatch() as sw:
         scored = [f.with_columns(kernel.pair_columns(f, b.states, tables, kernel.PairAgents.of(b, r)))
-                  for f, b, r in zip(frames, blocks, agent_rows)]
+                  for f, b, r in zip(frames, blocks, agent_rows, strict=True)]
     stages["concepts (lookup + closed forms) + measures + score columns"] = sw.record()
     with _common.Stopwatch() as sw:
         encoded = sum(len(score.encode_chunk(c)) for c in scored)
@@ -151,13 +153,16 @@ def throughput(args, tmp: Path, tables_dir: Path) -> tuple[list[dict], dict]:
     detail = dict(pair_states=n_pairs, agent_rows=n_rows, cpu_s=cli["cpu_s"], loadavg_1min=cli["loadavg_1min"],
                   peak_rss_mib=cli["peak_rss_mib"])
     rows_out = [
-        _common.comparison(f"end-to-end CLI, all {len(concepts)} concepts: pair states/s (each scored under every concept)",
+        _common.comparison(f"end-to-end CLI, all {len(concepts)} concepts: pair states/s "
+                           "(each scored under every concept)",
                            e2e_rate, TARGET_RATE, ">=", ours_s=cli["wall_s"], unit="/s", **detail),
-        _common.comparison(f"end-to-end CLI, all {len(concepts)} concepts: concept evaluations/s (pair states x concepts)",
+        _common.comparison(f"end-to-end CLI, all {len(concepts)} concepts: concept evaluations/s "
+                           "(pair states x concepts)",
                            e2e_rate * len(concepts), TARGET_RATE, ">=", ours_s=cli["wall_s"], unit="/s", **detail),
         _common.comparison(f"end-to-end CLI, one concept ({concepts[0]}): pair states/s", one_rate, TARGET_RATE, ">=",
                            ours_s=one["wall_s"], unit="/s", cpu_s=one["cpu_s"], peak_rss_mib=one["peak_rss_mib"]),
-        _common.comparison(f"fused lookup only, {len(concepts)} concepts: pair states/s", n_pairs / lookup_s, TARGET_RATE,
+        _common.comparison(f"fused lookup only, {len(concepts)} concepts: pair states/s", n_pairs / lookup_s,
+                           TARGET_RATE,
                            ">=", ours_s=lookup_s, baseline_s=separate_s, unit="/s", cpu_s=lookup_cpu,
                            speedup_vs_separate_lookups=separate_s / lookup_s),
     ] + ([against] if against is not None else [])
@@ -208,7 +213,8 @@ def dask_comparison(args, tmp: Path, tables_dir: Path) -> tuple[list[dict], dict
               f"byte-identical to local: {identical[n]}")
     print(f"local in-process write_scored: {local_s:.2f} s")
     ratio = timings[1]["score_s"] / timings[2]["score_s"]
-    rows_out = [_common.comparison(f"dask: 2 workers vs 1 on {n_logs} logs ({rows:,} rows each)", ratio, TARGET_DASK, ">=",
+    rows_out = [_common.comparison(f"dask: 2 workers vs 1 on {n_logs} logs ({rows:,} rows each)", ratio,
+                                   TARGET_DASK, ">=",
                                    ours_s=timings[2]["score_s"], baseline_s=timings[1]["score_s"], unit="x faster",
                                    byte_identical_to_local=all(identical.values()))]
     metrics = {"n_logs": n_logs, "rows_per_log": rows, "pair_states": local_meta["pair_states"], "timings": timings,

@@ -58,7 +58,7 @@ PathLike = str | os.PathLike
 __all__ = ["events", "load_tables", "percentiles", "report", "score", "timeline"]
 
 
-def load_tables(directory: PathLike | None = None) -> "TableSet":
+def load_tables(directory: PathLike | None = None) -> TableSet:
     """Every value table of ``directory`` (default: the shipped ones), in the paper's concept order.
 
     >>> import loganalytics as la
@@ -71,8 +71,8 @@ def load_tables(directory: PathLike | None = None) -> "TableSet":
     return select_tables(directory)[1]
 
 
-def score(log: "PathLike | ImportedLog | pl.DataFrame | Any", tables: "TableSet | PathLike | None" = None
-          ) -> "pl.DataFrame":
+def score(log: PathLike | ImportedLog | pl.DataFrame | Any, tables: TableSet | PathLike | None = None
+          ) -> pl.DataFrame:
     """The scored frame of a log: one row per ordered pair (ego, contender) per frame in the pair
     window, with ``value_<c>`` (float32), ``unsafe_<c>`` and ``inside_<c>`` for every concept ``c``
     of ``tables`` (the HJ concepts looked up in their grids, null outside; Brake and Constant exact
@@ -101,7 +101,7 @@ def score(log: "PathLike | ImportedLog | pl.DataFrame | Any", tables: "TableSet 
     return score_frame(frame, table_set, adjacency=lane_adjacency(meta))
 
 
-def percentiles(scored: "pl.DataFrame | pl.LazyFrame | PathLike") -> "pl.DataFrame":
+def percentiles(scored: pl.DataFrame | pl.LazyFrame | PathLike) -> pl.DataFrame:
     """Paper Table III: per concept, ``concept, mean, p0, p5, p50, p95, p100, n`` of ``V`` over the
     in-grid pair states of a scored frame (or scored file). See :func:`loganalytics.report.percentile_table`."""
     from loganalytics.report import percentile_table
@@ -110,7 +110,7 @@ def percentiles(scored: "pl.DataFrame | pl.LazyFrame | PathLike") -> "pl.DataFra
     return percentile_table(frame, concepts)
 
 
-def report(scored: "pl.DataFrame | PathLike", out: PathLike, tables: "TableSet | PathLike | None" = None, *,
+def report(scored: pl.DataFrame | PathLike, out: PathLike, tables: TableSet | PathLike | None = None, *,
            dashboard: PathLike | None = None, png: bool = False, reference: str = "wc-hj", notify=None) -> list[Path]:
     """Write the report directory ``out`` (percentiles.csv/.md, confusion.csv, log_confusion.csv,
     dashboard.html; replaced atomically) of a scored file or frame; returns the files written.
@@ -147,8 +147,8 @@ def report(scored: "pl.DataFrame | PathLike", out: PathLike, tables: "TableSet |
                                          notify=notify)
 
 
-def events(scored: "pl.DataFrame | pl.LazyFrame | PathLike", tables: "TableSet | PathLike | None" = None
-           ) -> "pl.DataFrame":
+def events(scored: pl.DataFrame | pl.LazyFrame | PathLike, tables: TableSet | PathLike | None = None
+           ) -> pl.DataFrame:
     """The unsafe-episode table of a scored frame or scored file: one row per maximal run of frames in
     which one ordered pair is unsafe under a concept, worst first per concept, with the responsibility
     columns (:func:`loganalytics.events.events`; columns :data:`loganalytics.events.EVENT_COLUMNS`,
@@ -249,7 +249,7 @@ def _is_path(x: Any) -> bool:
     return isinstance(x, (str, os.PathLike))
 
 
-def _agent_frame(log: Any) -> "tuple[pl.DataFrame, Mapping[str, Any] | None]":
+def _agent_frame(log: Any) -> tuple[pl.DataFrame, Mapping[str, Any] | None]:
     """``(validated polars agent frame, import metadata or None)`` of anything :func:`score` takes."""
     import polars as pl
 
@@ -270,7 +270,7 @@ def _agent_frame(log: Any) -> "tuple[pl.DataFrame, Mapping[str, Any] | None]":
     return validate_frame(log, source="the agent frame"), None
 
 
-def _scored_concepts(frame: "pl.DataFrame | pl.LazyFrame") -> list[str]:
+def _scored_concepts(frame: pl.DataFrame | pl.LazyFrame) -> list[str]:
     """The concepts of a scored frame's ``value_<c>`` columns (the known concepts by name, others by suffix)."""
     from loganalytics.score import scored_suffixes, suffix
     from loganalytics.tables import KNOWN_CONCEPTS
@@ -279,7 +279,7 @@ def _scored_concepts(frame: "pl.DataFrame | pl.LazyFrame") -> list[str]:
     return [names.get(s, s) for s in scored_suffixes(frame.collect_schema().names())]
 
 
-def _scored_frame(scored: Any) -> "tuple[pl.DataFrame | pl.LazyFrame, list[str]]":
+def _scored_frame(scored: Any) -> tuple[pl.DataFrame | pl.LazyFrame, list[str]]:
     """``(rows, concepts)`` of a scored frame or scored file."""
     from loganalytics.score import ScoredFile
 

@@ -99,7 +99,8 @@ def episodes_of(scored: pl.LazyFrame, concept: str, frames: pl.LazyFrame) -> pl.
             .sort(*KEY, "frame"))
     same_pair = pl.all_horizontal(pl.col(k) == pl.col(k).shift(1) for k in KEY)
     starts = (~(same_pair & (pl.col("frame_index") - pl.col("frame_index").shift(1) == 1))).fill_null(True)
-    is_min = pl.col("value") == pl.col("value").min()  # the first frame attaining it (arg_min's tie order is unspecified)
+    # the first frame attaining it (arg_min's tie order is unspecified)
+    is_min = pl.col("value") == pl.col("value").min()
 
     def at_min(column: str) -> pl.Expr:
         return pl.col(column).filter(is_min).first()
@@ -287,8 +288,8 @@ def counts(scored: pl.DataFrame | pl.LazyFrame, episodes: pl.DataFrame, concepts
                              big.alias("unsafe_oversize")).collect()
         mine = episodes.filter(pl.col("concept") == c)
         rows.append({"concept": c, **states.row(0, named=True), "episodes": mine.height,
-                     "episodes_oversize": int(mine["oversize"].sum() or 0) if mine["oversize"].null_count() < mine.height
-                     else None,
+                     "episodes_oversize": (int(mine["oversize"].sum() or 0)
+                                           if mine["oversize"].null_count() < mine.height else None),
                      "contender_left_learned_set": int(mine["contender_left_learned_set"].sum() or 0),
                      "ego_left_safe_set": int(mine["ego_left_safe_set"].sum() or 0),
                      "responsibility_unknown": mine.filter(pl.col("contender_left_learned_set").is_null()

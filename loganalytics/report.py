@@ -90,7 +90,10 @@ def log_confusion(scored: pl.DataFrame | pl.LazyFrame, concepts: Sequence[str],
     for c in order:
         u, both = pl.col(unsafe_column(c)), ref_in & pl.col(inside_column(c))
         n = both.sum()
-        pct = lambda mask: pl.when(n > 0).then(100.0 * (both & mask).sum() / n)  # noqa: E731
+
+        def pct(mask: pl.Expr, n: pl.Expr = n, both: pl.Expr = both) -> pl.Expr:
+            return pl.when(n > 0).then(100.0 * (both & mask).sum() / n)
+
         rows.append(lazy.select(
             pl.lit(c).alias("concept"),
             pct(~ref_u & ~u).alias("ref_safe_safe"),

@@ -61,11 +61,13 @@ def ssm_series(dx, theta_a, v_a, theta_b, v_b, length_a, length_b, same_lane) ->
     """:func:`surrogate_measures` as three Float64 series named ``ttc, thw, drac`` with nulls (not NaN)."""
     return [pl.Series(name, values, dtype=pl.Float64, nan_to_null=True)
             for name, values in zip(MEASURES, surrogate_measures(dx, theta_a, v_a, theta_b, v_b, length_a,
-                                                                 length_b, same_lane))]
+                                                                 length_b, same_lane), strict=True)]
 
 
 def with_ssm(pairs: pl.DataFrame) -> pl.DataFrame:
-    """``pairs`` plus ``ttc, thw, drac``; needs ``dx, theta_a, v_a, theta_b, v_b, length_a, length_b, lane_relation``."""
+    """``pairs`` plus ``ttc, thw, drac``.
+
+    Needs ``dx, theta_a, v_a, theta_b, v_b, length_a, length_b, lane_relation``."""
     missing = [c for c in ("dx", "theta_a", "v_a", "theta_b", "v_b", "length_a", "length_b", "lane_relation")
                if c not in pairs.columns]
     if missing:

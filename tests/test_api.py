@@ -8,9 +8,9 @@ from pathlib import Path
 
 import polars as pl
 import pytest
-from fuzz import corpus
 
 import loganalytics as la
+from fuzz import corpus
 from loganalytics import score as score_mod
 from loganalytics.cli import main
 from loganalytics.errors import InputError

@@ -14,7 +14,7 @@ from loganalytics.viz.timeline import unsafe_onsets
 
 def _seq(rows, concept="wc_hj", **extra):
     """rows: (frame, ego, other, value) with value None for a state outside the grid."""
-    f, e, o, v = zip(*rows)
+    f, e, o, v = zip(*rows, strict=True)
     value = pl.Series(list(v), dtype=pl.Float32)
     return pl.DataFrame({"log_id": "L", "frame": list(f), "t": [0.1 * x for x in f], "ego_id": list(e),
                          "other_id": list(o), f"value_{concept}": value, f"unsafe_{concept}": value < 0, **extra})
@@ -23,16 +23,20 @@ def _seq(rows, concept="wc_hj", **extra):
 def test_gaps_two_pairs_reversed_pair_and_a_one_frame_episode():
     scored = _seq([
         (0, 1, 2, -0.5), (1, 1, 2, -0.9), (2, 1, 2, -0.2), (3, 1, 2, 0.4), (4, 1, 2, -0.1),  # two episodes of (1, 2)
-        (1, 2, 1, -0.3), (2, 2, 1, 0.1),                                                     # the reversed pair: its own
+        (1, 2, 1, -0.3), (2, 2, 1, 0.1),
+        # the reversed pair: its own
         (0, 1, 3, -1.0), (2, 1, 3, -2.0), (3, 1, 3, None), (4, 1, 3, -0.7),                  # absent at 1, outside at 3
         (0, 3, 1, 0.5), (1, 3, 1, None), (2, 3, 1, 0.2),                                     # never unsafe
     ])
     ev = events(scored)
     assert ev.columns == list(EVENT_COLUMNS)
-    got = {(r["ego_id"], r["other_id"], r["frame_start"], r["frame_end"], r["frames"]) for r in ev.iter_rows(named=True)}
+    got = {(r["ego_id"], r["other_id"], r["frame_start"], r["frame_end"], r["frames"])
+           for r in ev.iter_rows(named=True)}
     assert got == {(1, 2, 0, 2, 3), (1, 2, 4, 4, 1), (2, 1, 1, 1, 1), (1, 3, 0, 0, 1), (1, 3, 2, 2, 1), (1, 3, 4, 4, 1)}
-    first = ev.filter((pl.col("ego_id") == 1) & (pl.col("other_id") == 2) & (pl.col("frame_start") == 0)).row(0, named=True)
-    assert first["min_value"] == pytest.approx(-0.9) and first["frame_min"] == 1 and first["t_min"] == pytest.approx(0.1)
+    first = ev.filter((pl.col("ego_id") == 1) & (pl.col("other_id") == 2)
+                      & (pl.col("frame_start") == 0)).row(0, named=True)
+    assert first["min_value"] == pytest.approx(-0.9)
+    assert first["frame_min"] == 1 and first["t_min"] == pytest.approx(0.1)
     assert first["duration"] == pytest.approx(0.2) and first["episode_id"] == "L/wc-hj/1>2@0"
     one = ev.filter(pl.col("episode_id") == "L/wc-hj/1>2@4").row(0, named=True)
     assert one["duration"] == 0.0 and one["frames"] == 1
@@ -109,13 +113,14 @@ def test_responsibility_flags_look_at_the_second_before_the_onset():
     values = [1.0] * 15 + [-0.5] * 5
     contender = [f in (3, 12) for f in frames]
     ego = [f == 15 for f in frames]
-    scored = _seq([(f, 1, 2, v) for f, v in zip(frames, values)],
+    scored = _seq([(f, 1, 2, v) for f, v in zip(frames, values, strict=True)],
                   contender_outside_learned_set=contender, ego_outside_safe_set=ego)
     row = events(scored).row(0, named=True)
     assert row["t_start"] == pytest.approx(1.5)
     assert row["contender_left_learned_set"] is True and row["ego_left_safe_set"] is False
     assert row["lookback_states"] == 10  # frames 5..14
-    no_12 = scored.with_columns(pl.when(pl.col("frame") == 12).then(False).otherwise(pl.col("contender_outside_learned_set"))
+    outside = pl.col("contender_outside_learned_set")
+    no_12 = scored.with_columns(pl.when(pl.col("frame") == 12).then(False).otherwise(outside)
                                 .alias("contender_outside_learned_set"))
     assert events(no_12).row(0, named=True)["contender_left_learned_set"] is False
     # a pair that appears already unsafe has nothing to look back at: unknown, not "no"

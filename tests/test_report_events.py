@@ -29,7 +29,7 @@ def _onsets(rows: pl.DataFrame, concept: str) -> list[tuple]:
     frames = {}
     for lid, f in rows.select("log_id", "frame").unique().sort("log_id", "frame").iter_rows():
         frames.setdefault(lid, []).append(f)
-    prev = {lid: dict(zip(fs[1:], fs[:-1])) for lid, fs in frames.items()}
+    prev = {lid: dict(zip(fs[1:], fs[:-1], strict=True)) for lid, fs in frames.items()}
     unsafe = {(r[0], r[1], r[2], r[3]) for r in rows.filter(pl.col(score.unsafe_column(concept)).fill_null(False))
               .select("log_id", "ego_id", "other_id", "frame").iter_rows()}
     return sorted(k for k in unsafe if (k[0], k[1], k[2], prev[k[0]].get(k[3])) not in unsafe)

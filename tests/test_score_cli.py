@@ -6,8 +6,8 @@ import json
 
 import polars as pl
 import pytest
-from _score_fixtures import agent_frame, frame_file, tables_dir
 
+from _score_fixtures import agent_frame, frame_file, tables_dir
 from loganalytics import score
 from loganalytics.cli import main
 
@@ -126,7 +126,6 @@ def test_default_concepts_are_every_table_of_the_default_directory(setup, tmp_pa
 def test_resume_against_a_file_scored_differently_is_refused(setup, tmp_path, capsys, change):
     """Exit 2, one error: line naming why, the existing file untouched; the same command resumes fine."""
     from _score_fixtures import l_table
-
     from loganalytics import tables as tables_mod
 
     root, tdir, log = setup

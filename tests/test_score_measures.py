@@ -94,7 +94,7 @@ def test_ttc_thw_drac_equal_a_per_row_computation_on_i80_pairs(i80):
     assert got["len_a"].null_count() == 0
     n_defined = {m: 0 for m in ("ttc", "thw", "drac")}
     for row in got.iter_rows(named=True):
-        for m, want in zip(("ttc", "thw", "drac"), _reference(row)):
+        for m, want in zip(("ttc", "thw", "drac"), _reference(row), strict=True):
             have = row[m]
             if want is None:
                 assert have is None, (m, row)
@@ -133,7 +133,6 @@ def test_oversize_is_either_vehicle_beyond_what_the_ellipse_covers(i80):
 def test_the_scorer_s_measures_equal_the_ssm_and_geometry_functions_on_edge_cases():
     """Random pairs with every branch: other lanes, behind, overlapping boxes, opening gaps, stopped egos, NaN."""
     from _score_fixtures import l_table
-
     from loganalytics import geometry, ssm
     from loganalytics.score.kernel import PairAgents, as_table_set, pair_columns
 
@@ -156,7 +155,7 @@ def test_the_scorer_s_measures_equal_the_ssm_and_geometry_functions_on_edge_case
     want = ssm.surrogate_measures(pair["dx"], pair["theta_a"], pair["v_a"], pair["theta_b"], pair["v_b"],
                                   pair["length_a"], pair["length_b"],
                                   (pair["lane_relation"] == "same").fill_null(False))
-    for name, w in zip(ssm.MEASURES, want):
+    for name, w in zip(ssm.MEASURES, want, strict=True):
         g = got[name].cast(pl.Float64).fill_null(np.nan).to_numpy()
         np.testing.assert_array_equal(np.isnan(g), np.isnan(w))
         np.testing.assert_allclose(g[~np.isnan(w)], w[~np.isnan(w)], rtol=1e-6)

@@ -111,7 +111,6 @@ def test_the_new_columns_are_covered_by_the_row_digests(tmp_path, column):
     import json
 
     from _score_fixtures import agent_frame, frame_file, tables_dir
-
     from loganalytics.digest import chunk_digest
     from loganalytics.parquet_concat import Concatenator
     from loganalytics.score.columns import DIGEST_KEY, METADATA_KEY

@@ -7,8 +7,8 @@ import json
 import numpy as np
 import polars as pl
 import pytest
-from _score_fixtures import CONCEPTS, agent_frame, frame_file, tables_dir
 
+from _score_fixtures import CONCEPTS, agent_frame, frame_file, tables_dir
 from loganalytics import report, score
 from loganalytics.errors import InputError
 from loganalytics.viz import dashboard
@@ -125,7 +125,6 @@ def test_report_refuses_a_foreign_directory_and_wrong_tables(scored, tmp_path):
     other = tmp_path / "other_tables"
     other.mkdir()
     from _score_fixtures import l_table
-
     from loganalytics.tables import save
     for c in CONCEPTS:
         save(l_table(c, 2.0), other)

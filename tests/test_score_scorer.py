@@ -8,9 +8,9 @@ import numpy as np
 import polars as pl
 import pyarrow.parquet as pq
 import pytest
-from _score_fixtures import CONCEPTS, agent_frame, all_tables, frame_file, l_table, tables_dir
 from scipy.interpolate import RegularGridInterpolator
 
+from _score_fixtures import CONCEPTS, agent_frame, all_tables, frame_file, l_table, tables_dir
 from loganalytics import pairs, score
 from loganalytics.errors import InputError
 
@@ -22,7 +22,7 @@ def _random_pairs(n: int, seed: int) -> pl.DataFrame:
     hi = np.array([22.0, 9.0, 0.6, 31.0, 0.6, 31.0])
     s = rng.uniform(lo, hi, size=(n, 6))
     s[rng.random(n) < 0.02, rng.integers(0, 6)] = np.nan
-    cols = dict(zip(score.STATE_COLUMNS, s.T))
+    cols = dict(zip(score.STATE_COLUMNS, s.T, strict=True))
     return pl.DataFrame({"log_id": "r", "frame": np.arange(n) // 7, "t": (np.arange(n) // 7) * 0.1,
                          "ego_id": np.arange(n) % 7, "other_id": (np.arange(n) + 1) % 7, **cols})
 
@@ -52,7 +52,6 @@ def test_scorer_matches_direct_table_calls_exactly():
 def test_brake_and_constant_are_their_closed_forms_at_every_state_not_the_tables():
     """Brake and Constant ignore their (noisy, small) tables: exact at every finite state, in the grid or not."""
     from _closed_form_oracles import sampled_min_l
-
     from loganalytics.reach.closed_form import closed_form_value
     from loganalytics.spec import ConceptSpec
 

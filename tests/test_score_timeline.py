@@ -7,15 +7,15 @@ import collections
 import numpy as np
 import polars as pl
 import pytest
-from _score_fixtures import agent_frame, frame_file, tables_dir
 
+from _score_fixtures import agent_frame, frame_file, tables_dir
 from loganalytics import score
 from loganalytics.viz import timeline
 
 
 def _seq(rows):
     """rows: (frame, ego, other, unsafe) with unsafe True/False/None (None: outside the grid)."""
-    f, e, o, u = zip(*rows)
+    f, e, o, u = zip(*rows, strict=True)
     return pl.DataFrame({"log_id": "L", "frame": list(f), "t": [0.1 * x for x in f], "ego_id": list(e),
                          "other_id": list(o), "unsafe_wc_hj": pl.Series(list(u), dtype=pl.Boolean),
                          "value_wc_hj": pl.Series([-1.0 if x else (None if x is None else 1.0) for x in u],
@@ -26,7 +26,8 @@ def test_onsets_on_a_hand_made_sequence():
     scored = _seq([
         (0, 1, 2, True), (1, 1, 2, True), (2, 1, 2, True), (3, 1, 2, False), (4, 1, 2, True),  # onsets 0, 4
         (1, 2, 1, True), (2, 2, 1, False),                                                    # onset 1 (order matters)
-        (0, 1, 3, True), (2, 1, 3, True), (3, 1, 3, None), (4, 1, 3, True),                   # absent at 1, outside at 3
+        (0, 1, 3, True), (2, 1, 3, True), (3, 1, 3, None), (4, 1, 3, True),
+        # absent at 1, outside at 3
         (0, 3, 1, False), (1, 3, 1, None), (2, 3, 1, False),                                  # never unsafe
     ])
     onsets = timeline.unsafe_onsets(scored, "wc-hj")
@@ -227,7 +228,10 @@ def test_saddle_cells_follow_the_centre():
     joined = zero_segments(np.array([[-1.0, 0.5], [0.5, -1.0]]), np.array([0.0, 1.0]), np.array([0.0, 1.0]))
     apart = zero_segments(np.array([[-0.2, 1.0], [1.0, -0.2]]), np.array([0.0, 1.0]), np.array([0.0, 1.0]))
     assert len(joined) == len(apart) == 2
-    corner_cut = lambda seg, x, y: np.all(np.abs(seg.mean(axis=0) - [x, y]) < 0.5)
+
+    def corner_cut(seg, x, y):
+        return np.all(np.abs(seg.mean(axis=0) - [x, y]) < 0.5)
+
     assert any(corner_cut(s, 1, 0) for s in joined) and any(corner_cut(s, 0, 1) for s in joined)
     assert any(corner_cut(s, 0, 0) for s in apart) and any(corner_cut(s, 1, 1) for s in apart)
 

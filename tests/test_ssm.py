@@ -48,7 +48,7 @@ def test_measures_equal_a_per_row_computation_on_i80_pairs(i80_pairs):
     assert got.height > 50_000 and got["length_a"].null_count() == 0
     n_defined = {m: 0 for m in ssm.MEASURES}
     for row in got.iter_rows(named=True):
-        for m, want in zip(ssm.MEASURES, _reference(row)):
+        for m, want in zip(ssm.MEASURES, _reference(row), strict=True):
             have = row[m]
             if want is None:
                 assert have is None, (m, row)

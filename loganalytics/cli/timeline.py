@@ -36,7 +36,8 @@ def register(app: typer.Typer) -> None:
 
         chosen = [m for m, on in (("save", save is not None), ("spawn", spawn), ("serve", serve)) if on]
         if len(chosen) > 1:  # the API's checks, phrased with the options' names
-            raise InputError(None, f"choose one of --save, --spawn, --serve (got {', '.join('--' + m for m in chosen)})")
+            given = ", ".join("--" + m for m in chosen)
+            raise InputError(None, f"choose one of --save, --spawn, --serve (got {given})")
         try:
             ipaddress.ip_address(bind)
         except ValueError:

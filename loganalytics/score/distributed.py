@@ -133,7 +133,7 @@ def _is_comm_error(error: BaseException) -> bool:
 
 
 @contextlib.contextmanager
-def connect(address: str, *, timeout_s: float = CONNECT_TIMEOUT_S) -> Iterator["Client"]:
+def connect(address: str, *, timeout_s: float = CONNECT_TIMEOUT_S) -> Iterator[Client]:
     """A dask ``Client`` for ``address``, closed (with its local cluster, if one was started) on exit.
 
     ``local:N`` starts N worker processes with one thread each, scheduler and workers bound to
@@ -182,10 +182,10 @@ def n_workers(client) -> int:
 
 # -- worker side -------------------------------------------------------------------------------
 @functools.lru_cache(maxsize=4)
-def _worker_tables(tables_dir: str, concepts: tuple[str, ...], checksums: tuple[str, ...]) -> dict[str, "ValueTable"]:
+def _worker_tables(tables_dir: str, concepts: tuple[str, ...], checksums: tuple[str, ...]) -> dict[str, ValueTable]:
     """Load (once per worker process) the tables the client chose, refusing any whose checksum differs."""
     _, tables = select_tables(tables_dir, list(concepts))
-    for concept, want in zip(concepts, checksums):
+    for concept, want in zip(concepts, checksums, strict=True):
         got = tables[concept].checksum
         if got != want:
             raise InputError(tables_dir, f"on worker {os.uname().nodename} (pid {os.getpid()}) the {concept!r} "
@@ -232,7 +232,7 @@ def _score_task(log: PreparedLog, chunk: Chunk, tables_dir: str, concepts: tuple
 
 
 # -- client side -------------------------------------------------------------------------------
-def warm_up(client: "Client", tables: Mapping[str, "ValueTable"], tables_dir: str | os.PathLike) -> dict[str, Any]:
+def warm_up(client: Client, tables: Mapping[str, ValueTable], tables_dir: str | os.PathLike) -> dict[str, Any]:
     """Make every worker load ``tables`` from ``tables_dir`` now (checked by checksum) and compile the lookup.
 
     Fails fast, with one :class:`InputError`, when a worker cannot read the tables or has other
@@ -254,7 +254,7 @@ def warm_up(client: "Client", tables: Mapping[str, "ValueTable"], tables_dir: st
     return found
 
 
-def iter_scored_distributed(paths: Sequence[str | os.PathLike], tables: Mapping[str, "ValueTable"], client: "Client", *,
+def iter_scored_distributed(paths: Sequence[str | os.PathLike], tables: Mapping[str, ValueTable], client: Client, *,
                             tables_dir: str | os.PathLike, format: str = "auto", chunk_frames: int | None = None,
                             window=None, progress=None, in_flight: int | None = None,
                             logs_ahead: int | None = None, per_ego: bool = False, notify=None,
@@ -342,7 +342,7 @@ def iter_scored_distributed(paths: Sequence[str | os.PathLike], tables: Mapping[
 
 
 def score_distributed(paths: Sequence[str | os.PathLike], tables_dir: str | os.PathLike | None = None,
-                      concepts: Sequence[str] | None = None, client: "Client | None" = None, *,
+                      concepts: Sequence[str] | None = None, client: Client | None = None, *,
                       out: str | os.PathLike | None = None, format: str = "auto", chunk_frames: int | None = None,
                       window=None, per_ego: str | os.PathLike | None = None, progress=None,
                       in_flight: int | None = None, notify=None):
@@ -369,7 +369,7 @@ def score_distributed(paths: Sequence[str | os.PathLike], tables_dir: str | os.P
 def write_scored(paths: Sequence[str | os.PathLike], out: str | os.PathLike, tables_dir=None,
                  concepts: Sequence[str] | None = None, format: str = "auto", chunk_frames: int | None = None,
                  window=None, per_ego: str | os.PathLike | None = None, progress=None, *,
-                 cluster: "str | Client", notify=None) -> dict[str, Any]:
+                 cluster: str | Client, notify=None) -> dict[str, Any]:
     """:func:`loganalytics.score.run.write_scored` on a cluster (an address for :func:`connect`, or a client).
 
     What ``write_scored(..., cluster=ADDRESS)`` (``loganalytics score --cluster``) calls; returns the metadata

@@ -43,7 +43,7 @@ CLOSED_FORM, TABLE_LOOKUP = "closed-form", "table"
 CONTROL_PAIR_COLUMNS = ("accel_a", "steer_a")
 
 
-def pair_window(tables: Mapping[str, "ValueTable"]) -> tuple[tuple[float, float], tuple[float, float]]:
+def pair_window(tables: Mapping[str, ValueTable]) -> tuple[tuple[float, float], tuple[float, float]]:
     """``((dx_lo, dx_hi), (dy_lo, dy_hi))`` in m: the union of the tables' dx-dy extents."""
     if not tables:
         raise ValueError("pair_window needs at least one table")
@@ -60,21 +60,21 @@ def _state_rows(pairs: pl.DataFrame) -> np.ndarray:
     return out
 
 
-def as_table_set(tables: Mapping[str, "ValueTable"]) -> "TableSet":
+def as_table_set(tables: Mapping[str, ValueTable]) -> TableSet:
     """``tables`` as a :class:`loganalytics.tables.TableSet` (itself when it is one)."""
     from loganalytics.tables import TableSet
 
     return tables if isinstance(tables, TableSet) else TableSet(tables)
 
 
-def concept_methods(tables: Mapping[str, "ValueTable"]) -> dict[str, str]:
+def concept_methods(tables: Mapping[str, ValueTable]) -> dict[str, str]:
     """``{concept: "closed-form" | "table"}``: how each concept of ``tables`` is scored (recorded per concept
     in the scored file's metadata). A table whose key and concept are Brake or Constant: its closed form."""
     return {c: CLOSED_FORM if c in CLOSED_FORM_CONCEPTS and t.concept == c else TABLE_LOOKUP
             for c, t in tables.items()}
 
 
-def table_spec(table: "ValueTable"):
+def table_spec(table: ValueTable):
     """The :class:`~loganalytics.spec.ConceptSpec` a table was built under (its header's ``spec``)."""
     import dataclasses
 
@@ -88,7 +88,7 @@ class _Plan:
     """How one table set is scored: the looked-up tables as their own :class:`TableSet` (its fused stack
     built once) and the closed-form concepts grouped by spec parameters (one kernel pass per group)."""
 
-    def __init__(self, tables: "TableSet"):
+    def __init__(self, tables: TableSet):
         methods = concept_methods(tables)
         looked = {c: t for c, t in tables.items() if methods[c] == TABLE_LOOKUP}
         self.order = list(tables)
@@ -106,7 +106,7 @@ class _Plan:
 _PLANS: dict[int, tuple[Any, _Plan]] = {}
 
 
-def _plan(tables: "TableSet") -> _Plan:
+def _plan(tables: TableSet) -> _Plan:
     """The :class:`_Plan` of ``tables``, made once per table-set object (kept while it lives)."""
     import weakref
 
@@ -119,7 +119,7 @@ def _plan(tables: "TableSet") -> _Plan:
     return plan
 
 
-def score_pairs(pairs: pl.DataFrame, tables: Mapping[str, "ValueTable"]) -> pl.DataFrame:
+def score_pairs(pairs: pl.DataFrame, tables: Mapping[str, ValueTable]) -> pl.DataFrame:
     """``pairs`` (a pair frame, :data:`loganalytics.pairs.PAIR_COLUMNS`, plus ``length_a, width_a,
     length_b, width_b`` in m and optionally ``accel_a, steer_a, accel_b, steer_b`` when known) with
     :func:`pair_columns` added. The row order is kept."""
@@ -151,7 +151,7 @@ class PairAgents:
         self.accel, self.steer = as64(accel), as64(steer)
 
     @classmethod
-    def of(cls, block: "pairs_mod.PairBlock", agents: pl.DataFrame | None) -> "PairAgents | None":
+    def of(cls, block: pairs_mod.PairBlock, agents: pl.DataFrame | None) -> PairAgents | None:
         """A block's pairs over ``agents``, the agent rows it was made from sorted by :func:`key_order` (the rows
         ``block.ego`` and ``block.other`` index); None when ``agents`` is None or lacks the sizes."""
         if agents is None or any(c not in agents.columns for c in SIZE_COLUMNS):
@@ -165,7 +165,7 @@ class PairAgents:
                    col("accel") if controls else None, col("steer") if controls else None)
 
 
-def pair_columns(pairs: pl.DataFrame, states: np.ndarray, tables: "TableSet",
+def pair_columns(pairs: pl.DataFrame, states: np.ndarray, tables: TableSet,
                  agents: PairAgents | None = None) -> list[pl.Series]:
     """Every column the scorer adds to a block of pairs, each of ``pairs.height`` rows.
 
@@ -204,7 +204,7 @@ def measure_columns(pairs: pl.DataFrame, states: np.ndarray, agents: PairAgents,
                      agents.length, agents.width, agents.accel if controls else empty,
                      agents.steer if controls else empty, controls, max_length, max_width, ssm.MIN_HEADWAY_SPEED,
                      out, big, ctl)
-    cols = [*(_nullable_f32(name, v) for name, v in zip(ssm.MEASURES, out)),
+    cols = [*(_nullable_f32(name, v) for name, v in zip(ssm.MEASURES, out, strict=True)),
             pl.Series("oversize", big, dtype=pl.Boolean)]
     if controls:
         cols += [pl.Series(name, ctl[i], dtype=pl.Float32) for i, name in enumerate(CONTROL_PAIR_COLUMNS)]
@@ -243,7 +243,7 @@ def _measures_kernel(dx, same, ego, other, vx, length, width, accel, steer, cont
             ctl[0, k], ctl[1, k] = accel[i], steer[i]
 
 
-def concept_columns(states: np.ndarray, tables: "TableSet") -> list[pl.Series]:
+def concept_columns(states: np.ndarray, tables: TableSet) -> list[pl.Series]:
     """``value_/unsafe_/inside_<c>`` for every concept of ``tables`` at ``states`` (6, N), in table order.
 
     Table concepts (:func:`concept_methods`): one fused lookup; ``value`` is float32 and null
@@ -269,7 +269,7 @@ def concept_columns(states: np.ndarray, tables: "TableSet") -> list[pl.Series]:
     if plan.exact:
         states = np.ascontiguousarray(states, dtype=np.float64)
     for spec, concepts in plan.exact.values():
-        exact = dict(zip(CLOSED_FORM_CONCEPTS, closed_form_columns(states, spec)))
+        exact = dict(zip(CLOSED_FORM_CONCEPTS, closed_form_columns(states, spec), strict=True))
         for concept in concepts:
             v = exact[concept].astype(np.float32)
             found[concept] = v, np.isfinite(v)
@@ -286,7 +286,7 @@ def concept_columns(states: np.ndarray, tables: "TableSet") -> list[pl.Series]:
     return new
 
 
-def score_block(block: "pairs_mod.PairBlock", tables: "TableSet", agents: pl.DataFrame | None = None) -> pl.DataFrame:
+def score_block(block: pairs_mod.PairBlock, tables: TableSet, agents: pl.DataFrame | None = None) -> pl.DataFrame:
     """The scored rows of one pair block: its pair frame plus :func:`pair_columns`. ``agents``: the agent rows
     it was made from, sorted by :func:`key_order` (for the vehicle sizes; without them no measure columns)."""
     pairs = block.frame()
@@ -318,7 +318,7 @@ def lane_adjacency(import_meta: Mapping[str, Any] | None) -> dict[str, str] | No
     return sites or None
 
 
-def score_chunk(frame_chunk: pl.DataFrame, tables: Mapping[str, "ValueTable"], window=None,
+def score_chunk(frame_chunk: pl.DataFrame, tables: Mapping[str, ValueTable], window=None,
                 adjacency: Mapping[str, str] | None = None) -> pl.DataFrame:
     """Score the agent rows of whole frames: pairs within ``window`` (default: the tables'), sorted by key.
 

@@ -19,8 +19,16 @@ import polars as pl
 
 from loganalytics.digest import content_sha256
 from loganalytics.errors import InputError
-from loganalytics.score.chunks import (DEFAULT_CHUNK_FRAMES, DEFAULT_MAX_PAIRS, Chunk, chunk_rows, dense_frames,
-                                       frame_pair_bounds, order_for_chunks, plan_chunks)
+from loganalytics.score.chunks import (
+    DEFAULT_CHUNK_FRAMES,
+    DEFAULT_MAX_PAIRS,
+    Chunk,
+    chunk_rows,
+    dense_frames,
+    frame_pair_bounds,
+    order_for_chunks,
+    plan_chunks,
+)
 from loganalytics.score.kernel import AGENT_COLUMNS, lane_adjacency
 
 

@@ -57,7 +57,7 @@ class RowDigests:
     columns: tuple[str, ...]
     rows: tuple[int, ...]
     chunks: tuple[tuple[str, ...], ...]  # [row group][column index]
-    schema: "pa.Schema"  # the Arrow schema the record covers (the types every read must give)
+    schema: pa.Schema  # the Arrow schema the record covers (the types every read must give)
 
     def index(self, name: str) -> int:
         return self.columns.index(name)
@@ -125,7 +125,7 @@ class ScoredFile:
         wanted = self._wanted(columns)
         groups = self.group_log_ids() if log_id is not None else None
         which = [i for i in range(self.num_row_groups) if groups is None or log_id in groups[i]]
-        for i, table in zip(which, self._verified_groups(wanted, which)):
+        for i, table in zip(which, self._verified_groups(wanted, which), strict=True):
             group = pl.from_arrow(table)
             if groups is not None and len(groups[i]) > 1:
                 group = group.filter(pl.col("log_id") == log_id)
@@ -138,7 +138,7 @@ class ScoredFile:
                                 for table in self._verified_groups(["log_id"], range(self.num_row_groups))]
         return self._group_logs
 
-    def check_tables(self, tables: Mapping[str, "ValueTable"], tables_dir: str | os.PathLike) -> None:
+    def check_tables(self, tables: Mapping[str, ValueTable], tables_dir: str | os.PathLike) -> None:
         """Refuse ``tables`` (loaded from ``tables_dir``) unless they are the ones it was scored with (by checksum)."""
         for concept in self.concepts:
             if concept not in tables:
@@ -159,7 +159,7 @@ class ScoredFile:
             raise InputError(self.path, f"scored file has no column(s) {', '.join(map(str, unknown))}")
         return list(dict.fromkeys(columns))
 
-    def _verified_groups(self, columns: list[str], which) -> Iterator["pa.Table"]:
+    def _verified_groups(self, columns: list[str], which) -> Iterator[pa.Table]:
         """Read row groups ``which`` (``columns`` of them) and verify each before yielding it as an Arrow
         table without schema metadata: page CRCs and Arrow data (pyarrow), then row count, types and the
         digests of the column chunks read.
@@ -193,7 +193,7 @@ class ScoredFile:
         except ValueError as exc:  # e.g. a mis-decoded (UTF-8) name in a chunk record
             raise InputError(self.path, f"scored file is corrupt ({' '.join(str(exc).split())[:160]})") from None
 
-    def _verify_group(self, source, file_meta, i: int, table: "pa.Table", hashers) -> None:
+    def _verify_group(self, source, file_meta, i: int, table: pa.Table, hashers) -> None:
         """Refuse row group ``i`` unless its rows, types and column chunks' bytes are the ones recorded
         (the chunks are hashed on ``hashers``, a thread pool: hashlib releases the GIL)."""
         digests = self._digests
@@ -214,7 +214,7 @@ class ScoredFile:
             start = chunk.dictionary_page_offset if chunk.has_dictionary_page else chunk.data_page_offset
             chunks.append((name, j, source.read_at(chunk.total_compressed_size, start)))
         got = hashers.map(chunk_digest, [data for _, _, data in chunks])
-        for (name, j, _), digest in zip(chunks, got):
+        for (name, j, _), digest in zip(chunks, got, strict=True):
             if digest != digests.chunks[i][j]:
                 raise self._tampered(f"row group {i}, column {name}: the content digest does not match")
 
@@ -274,7 +274,7 @@ def _read_metadata(path: Path) -> tuple[dict[str, Any], list[str], RowDigests]:
     return meta, names, digests
 
 
-def _row_digests(path: Path, key_values: Mapping[bytes, bytes], metadata: bytes, schema: "pa.Schema",
+def _row_digests(path: Path, key_values: Mapping[bytes, bytes], metadata: bytes, schema: pa.Schema,
                  n_groups: int) -> RowDigests:
     """The file's digest record, validated against this metadata JSON, Arrow schema and footer."""
     from loganalytics import jsonfile
@@ -311,7 +311,7 @@ def _row_digests(path: Path, key_values: Mapping[bytes, bytes], metadata: bytes,
     return RowDigests(tuple(columns), tuple(g[0] for g in groups), tuple(tuple(g[1:]) for g in groups), written)
 
 
-def _arrow_schema(entry: bytes) -> "pa.Schema | None":
+def _arrow_schema(entry: bytes) -> pa.Schema | None:
     """The Arrow schema pyarrow stored under ``ARROW:schema`` (base64 of its IPC form), or None if unreadable."""
     import base64
     import binascii

@@ -36,7 +36,7 @@ class PreviousScores:
             raise InputError(scored.path, "cannot resume: a row group spans several logs (not written by score)")
 
     @classmethod
-    def open(cls, path: "Path", tables: Mapping[str, "ValueTable"], window, notify=None) -> "PreviousScores | None":
+    def open(cls, path: Path, tables: Mapping[str, ValueTable], window, notify=None) -> PreviousScores | None:
         """The file as a source of reusable logs; ``None`` (with a notice) when it cannot be read as a scored
         file. :class:`InputError` when it was made with other tables, concepts, methods, window or version."""
         try:
@@ -53,7 +53,7 @@ class PreviousScores:
             return cls._unreadable(path, exc, notify)
 
     @staticmethod
-    def _unreadable(path: "Path", exc: InputError, notify) -> None:
+    def _unreadable(path: Path, exc: InputError, notify) -> None:
         if notify:
             notify(f"note: --resume cannot reuse {printable(path.name)}: {exc.message}; scoring every log")
         return None
@@ -73,7 +73,7 @@ class PreviousScores:
                                              "--resume") from None
 
 
-def _differences(meta: Mapping[str, Any], tables: Mapping[str, "ValueTable"], window) -> list[str]:
+def _differences(meta: Mapping[str, Any], tables: Mapping[str, ValueTable], window) -> list[str]:
     """Why rows of a file with this metadata would differ from scoring with ``tables`` and ``window`` now."""
     from loganalytics import __version__
 

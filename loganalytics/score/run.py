@@ -23,11 +23,24 @@ from loganalytics.atomic import atomic_path, check_outputs
 from loganalytics.digest import content_sha256
 from loganalytics.errors import InputError, printable
 from loganalytics.score.chunks import DEFAULT_CHUNK_FRAMES, DEFAULT_MAX_PAIRS, chunk_rows, order_for_chunks, plan_chunks
-from loganalytics.score.columns import (CONTROL_UNITS, KEY_COLUMNS, MEASURE_UNITS, SCORED_FORMAT, SCORED_FORMAT_VERSION,
-                                        suffix)
+from loganalytics.score.columns import (
+    CONTROL_UNITS,
+    KEY_COLUMNS,
+    MEASURE_UNITS,
+    SCORED_FORMAT,
+    SCORED_FORMAT_VERSION,
+    suffix,
+)
 from loganalytics.score.ego import ego_safety
-from loganalytics.score.kernel import (as_table_set, concept_methods, empty_scored, key_order, pair_window,
-                                       score_block, score_chunk)
+from loganalytics.score.kernel import (
+    as_table_set,
+    concept_methods,
+    empty_scored,
+    key_order,
+    pair_window,
+    score_block,
+    score_chunk,
+)
 from loganalytics.score.prepare import LogIds, prepare_log
 from loganalytics.score.resume import PreviousScores
 from loganalytics.score.writer import ChunkWriter, EncodedChunk, encode_chunk, encoder_pool
@@ -40,7 +53,7 @@ if TYPE_CHECKING:  # pragma: no cover
 Progress = Callable[[str, Mapping[str, Any]], None]
 
 
-def score_parts(rows: pl.DataFrame, tables: Mapping[str, "ValueTable"], window,
+def score_parts(rows: pl.DataFrame, tables: Mapping[str, ValueTable], window,
                 adjacency: Mapping[str, str] | None = None,
                 max_pairs: int = DEFAULT_MAX_PAIRS) -> Iterator[pl.DataFrame]:
     """The scored rows of a chunk's agent rows (whole frames), in key order, in parts of at most
@@ -74,7 +87,7 @@ def record_warnings(path: str | os.PathLike, record: Mapping[str, Any]) -> list[
     return lines + ([dense] if dense else [])
 
 
-def score_frame(frame: pl.DataFrame, tables: Mapping[str, "ValueTable"], window=None,
+def score_frame(frame: pl.DataFrame, tables: Mapping[str, ValueTable], window=None,
                 chunk_frames: int = DEFAULT_CHUNK_FRAMES, adjacency: Mapping[str, str] | None = None) -> pl.DataFrame:
     """Score a whole agent-state frame in memory (all its logs); see the module docstring for columns."""
     if window is None:
@@ -88,7 +101,7 @@ def score_frame(frame: pl.DataFrame, tables: Mapping[str, "ValueTable"], window=
 
 
 def select_tables(tables_dir: str | os.PathLike | None = None,
-                  concepts: Sequence[str] | None = None) -> tuple[Path, "TableSet"]:
+                  concepts: Sequence[str] | None = None) -> tuple[Path, TableSet]:
     """Load the tables of ``tables_dir`` (default :func:`tables.default_dir`), keep ``concepts``.
 
     Concepts are ordered as listed, or as in the paper (WC-HJ, HOCBF-HJ, Brake, Constant, then
@@ -108,7 +121,7 @@ def select_tables(tables_dir: str | os.PathLike | None = None,
     return directory, tables_mod.TableSet({c: found[c] for c in dict.fromkeys(concepts)})
 
 
-def table_record(table: "ValueTable", method: str = "table") -> dict[str, Any]:
+def table_record(table: ValueTable, method: str = "table") -> dict[str, Any]:
     """What the scored file records about a table: checksum, grid, and how its concept was scored
     (``method``: ``"closed-form"``, exact at every pair state, or ``"table"``, interpolated in the grid)."""
     return {
@@ -120,7 +133,7 @@ def table_record(table: "ValueTable", method: str = "table") -> dict[str, Any]:
     }
 
 
-def iter_scored(paths: Sequence[str | os.PathLike], tables: Mapping[str, "ValueTable"], *, format: str = "auto",
+def iter_scored(paths: Sequence[str | os.PathLike], tables: Mapping[str, ValueTable], *, format: str = "auto",
                 chunk_frames: int = DEFAULT_CHUNK_FRAMES, window=None, progress: Progress | None = None,
                 previous: PreviousScores | None = None, notify: Callable[[str], None] | None = None,
                 max_pairs: int = DEFAULT_MAX_PAIRS) -> Iterator[tuple[dict[str, Any], pl.DataFrame | None]]:
@@ -173,7 +186,7 @@ def iter_scored(paths: Sequence[str | os.PathLike], tables: Mapping[str, "ValueT
         yield record, None
 
 
-def scored_metadata(tables: Mapping[str, "ValueTable"], logs: list[dict[str, Any]], window,
+def scored_metadata(tables: Mapping[str, ValueTable], logs: list[dict[str, Any]], window,
                     tables_dir: Path | None = None) -> dict[str, Any]:
     """The JSON stored under parquet key ``b"loganalytics"`` (see docs/score.md)."""
     from loganalytics import __version__
@@ -208,7 +221,7 @@ def score_logs(paths: Sequence[str | os.PathLike], tables_dir: str | os.PathLike
     return collect_stream(stream, tables, window, directory)
 
 
-def collect_stream(stream: Iterable[tuple[dict[str, Any], "pl.DataFrame | EncodedChunk | None"]], tables, window,
+def collect_stream(stream: Iterable[tuple[dict[str, Any], pl.DataFrame | EncodedChunk | None]], tables, window,
                    directory) -> tuple[pl.DataFrame, dict[str, Any]]:
     """The scored frame (sorted by key) and metadata of a stream like :func:`iter_scored`'s."""
     parts, logs = [], []
