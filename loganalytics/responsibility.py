@@ -225,7 +225,8 @@ def hocbf_safe_controls(table: ValueTable, states, params: Mapping[str, Any] | N
     ``params``: the learned HOCBF parameters (default: those recorded in ``table``); ``learned``: their
     :func:`learned_contender_set` at ``states`` when the caller has it already. Where ``U~_B(s)`` is
     empty the minimum runs over the contender's whole box, as the table's Hamiltonian falls back to
-    WC-HJ there (DESIGN.md §6). States outside the grid: NaN (no control). The terms are those of :func:`loganalytics.tables.controls.safe_controls` (one gradient lookup).
+    WC-HJ there (DESIGN.md §6). States outside the grid: NaN (no control). The terms
+    are those of :func:`loganalytics.tables.controls.safe_controls` (one gradient lookup).
     """
     s = _states(states)
     params = _params(table, params)
