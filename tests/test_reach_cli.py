@@ -25,7 +25,9 @@ def test_closed_form_build_equals_closed_form(tmp_path):
     assert main(["tables", "build", "--concept", "brake", "--method", "closed-form", "--grid", "5,5,3,3,3,3",
                  "--out", str(tmp_path)]) == 0
     table = tables.load(tmp_path / "brake.npz")
+    assert table.chart == "relative"
     mesh = np.stack(np.meshgrid(*table.axes, indexing="ij"), -1).reshape(-1, 6)
+    mesh[:, 5] += mesh[:, 3]  # the stored last axis is dv = v_b - v_a
     np.testing.assert_allclose(table.values.reshape(-1), reach.closed_form_value("brake", mesh, table.spec), atol=1e-6)
 
 

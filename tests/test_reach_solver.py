@@ -13,7 +13,8 @@ from loganalytics.reach.closed_form import brake_value, constant_value
 from loganalytics.spec import ConceptSpec
 
 SPEC = ConceptSpec()
-LO, HI, SHAPE = grids.grid_preset("test")  # 11 x 7 x 5^4 on the shipped domain
+LO, HI, SHAPE = grids.grid_preset("test")  # 11 x 7 x 5^4 on the shipped domain, relative chart (last axis dv)
+PHYS_LO, PHYS_HI = (np.array(b) for b in grids.PHYSICAL_DOMAIN)
 SLACK = {"family": "linear", "alpha1": [1e4], "alpha2": [1e4]}
 
 
@@ -24,7 +25,10 @@ def solved(concept, shape=SHAPE, accuracy="high", params=None, horizon=SPEC.hori
 
 
 def mesh(shape=SHAPE):
-    return np.stack(np.meshgrid(*grids.axes_of(LO, HI, shape), indexing="ij"), -1).reshape(-1, 6)
+    """Physical states of the relative-chart grid's nodes (v_b = v_a + dv), C order."""
+    chart = np.stack(np.meshgrid(*grids.axes_of(LO, HI, shape), indexing="ij"), -1).reshape(-1, 6)
+    chart[:, 5] += chart[:, 3]
+    return chart
 
 
 # --------------------------------------------------------------------------- closed form
@@ -45,7 +49,7 @@ def _rollout_min_l(states, u, n=2000):
 
 def test_closed_forms_match_rollouts():
     rng = np.random.default_rng(0)
-    s = rng.uniform(LO, HI, size=(300, 6))
+    s = rng.uniform(PHYS_LO, PHYS_HI, size=(300, 6))
     np.testing.assert_allclose(constant_value(s, SPEC), _rollout_min_l(s, np.zeros(2, np.float32)), atol=2e-3)
     brake = np.array([0.0, -SPEC.brake_decel], np.float32)
     np.testing.assert_allclose(brake_value(s, SPEC), _rollout_min_l(s, brake), atol=2e-2)

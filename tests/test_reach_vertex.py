@@ -123,8 +123,10 @@ def test_solver_hamiltonian_with_precomputed_terms_equals_the_reference_game():
     from loganalytics import reach
     from loganalytics.spec import ConceptSpec
 
-    hg = reach.make_game("hocbf-hj", ConceptSpec(), {"family": "linear", "alpha1": [2.0], "alpha2": [2.0]})
-    lo, hi, _ = reach.grid_preset("default")
+    # the physical chart: the reference game works on physical states (the chart map has its own test)
+    hg = reach.make_game("hocbf-hj", ConceptSpec(), {"family": "linear", "alpha1": [2.0], "alpha2": [2.0]},
+                         chart="physical")
+    lo, hi = (np.array(b) for b in reach.grids.PHYSICAL_DOMAIN)
     rng = np.random.default_rng(11)
     states = rng.uniform(lo, hi, (4000, 6))
     states[:200, 3] = hi[3]  # ego at the speed limit

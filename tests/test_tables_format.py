@@ -80,7 +80,7 @@ def _header(path):
 @pytest.mark.parametrize("corrupt, message", [
     (lambda p: _rewrite(p, values=np.load(p)["values"] + np.float32(1e-3)), "checksum mismatch"),
     (lambda p: _rewrite(p, header={**_header(p), "metadata": {"edited": True}}), "checksum mismatch"),
-    (lambda p: _rewrite(p, header={**_header(p), "format_version": 2}), "newer"),
+    (lambda p: _rewrite(p, header={**_header(p), "format_version": tables.FORMAT_VERSION + 1}), "newer"),
     (lambda p: _rewrite(p, header={**_header(p), "format_version": "1"}), "unknown value-table format version"),
     (lambda p: _rewrite(p, header={**_header(p), "format": "other"}), "format is 'other'"),
     (lambda p: _rewrite(p, values=np.load(p)["values"].astype(np.float64)), "dtype float64"),

@@ -60,7 +60,8 @@ def register(app: typer.Typer) -> None:
             if "build" in sys.argv else None
         if command is not None:
             table = tables.ValueTable(concept=table.concept, axes=table.axes, values=table.values, spec=table.spec,
-                                      params=table.params, metadata={**table.metadata, "build_command": command})
+                                      params=table.params, metadata={**table.metadata, "build_command": command},
+                                      chart=table.chart)
         path = tables.save(table, out)
         meta = table.metadata
         extra = f", fallback states {meta['fallback_states']}" if "fallback_states" in meta else ""

@@ -4,7 +4,9 @@ At the physical speed limits ``spec.speed_range`` an acceleration that would pus
 speed out of range has no effect (:func:`loganalytics.dynamics.saturate_accel`). For a
 control-affine game that is exactly a state-dependent box: at ``v <= v_min`` the
 acceleration interval becomes ``[0, hi]``, at ``v >= v_max`` it becomes ``[lo, 0]``.
-Everything here works on ONE state (the solver vmaps over the grid).
+Everything here works on ONE state (the solver vmaps over the grid), except
+:func:`drift_magnitudes`, which broadcasts. The dissipation bounds are
+``games.PairwiseGame.partial_max_magnitudes``.
 """
 
 from __future__ import annotations
@@ -55,35 +57,14 @@ def gains(state, grad_value, spec: ConceptSpec):
 
 
 def drift_magnitudes(state):
-    """``|f(s)|`` in the two position rows (m/s), zeros elsewhere: shape (6,)."""
-    th_a, v_a, th_b, v_b = state[2], state[3], state[4], state[5]
+    """``|f(s)|`` in the two position rows (m/s), zeros elsewhere: shape (..., 6) for states (..., 6)."""
+    th_a, v_a, th_b, v_b = state[..., 2], state[..., 3], state[..., 4], state[..., 5]
     zero = jnp.zeros_like(v_a)
     return jnp.stack(
         [
             jnp.abs(v_b * jnp.cos(th_b) - v_a * jnp.cos(th_a)),
             jnp.abs(v_b * jnp.sin(th_b) - v_a * jnp.sin(th_a)),
             zero, zero, zero, zero,
-        ]
-    )
-
-
-def _mag(bounds):
-    return max(abs(bounds[0]), abs(bounds[1]))
-
-
-def game_partial_max_magnitudes(state, spec: ConceptSpec):
-    """Bound on ``|dH/dp_i|`` over the full (unconstrained) control boxes: shape (6,).
-
-    This bounds every concept's Hamiltonian (constrained sets are subsets of the boxes),
-    as DESIGN.md §6 allows for the Lax-Friedrichs dissipation.
-    """
-    v_a, v_b = state[3], state[5]
-    return drift_magnitudes(state) + jnp.stack(
-        [
-            0.0 * v_a, 0.0 * v_a,
-            jnp.abs(v_a) / spec.wheelbase * _mag(spec.steer_bounds_a),
-            jnp.full_like(v_a, _mag(spec.accel_bounds_a)),
-            jnp.abs(v_b) / spec.wheelbase * _mag(spec.steer_bounds_b),
-            jnp.full_like(v_b, _mag(spec.accel_bounds_b)),
-        ]
+        ],
+        axis=-1,
     )

@@ -25,19 +25,19 @@ class FixedControlGame(PairwiseGame):
     def _accel(self):
         return -self.spec.brake_decel if self.brake else 0.0
 
-    def optimal_control_and_disturbance(self, state, time, grad_value):
+    def physical_controls(self, state, time, grad_value):
         u = jnp.array([0.0, self._accel()], jnp.float32)
         return u, u
 
     def hamiltonian(self, state, time, value, grad_value):
+        """``q . s'`` in the game's chart (``q`` the chart gradient); saturation at spec.speed_range."""
         del time, value
-        # pairwise_dynamics applies the speed saturation at spec.speed_range.
-        return grad_value @ self(state, *self.optimal_control_and_disturbance(state, None, None), None)
+        return grad_value @ self(state, *self.physical_controls(state, None, None), None)
 
     def partial_max_magnitudes(self, state, time, value, grad_value_box):
         del time, value, grad_value_box
-        u = self.optimal_control_and_disturbance(state, None, None)[0]
-        return jnp.abs(self(state, u, u, None))  # exact: the control is fixed
+        u = jnp.broadcast_to(self.physical_controls(state, None, None)[0], state.shape[:-1] + (2,))
+        return jnp.abs(self(state, u, u, None))  # exact: the control is fixed (broadcasts over states)
 
 
 def brake_game(spec) -> FixedControlGame:

@@ -1,9 +1,27 @@
-"""WC-HJ: the worst-case pairwise game (DESIGN.md §6, paper eq. hji pde).
+"""WC-HJ: the worst-case pairwise game (DESIGN.md §6, paper eq. hji pde), in a chosen chart.
 
 The ego (A) maximizes and the contender (B) minimizes ``grad V . s'`` over their control
 boxes; the game is control-affine, so both play bang-bang::
 
     H(s, p) = p.f + max_{u_A in U_A} p.g u_A + min_{u_B in U_B} p.h u_B
+
+Charts. The solver's grid is either the physical state ``(dx, dy, theta_A, v_A, theta_B, v_B)``
+(``chart="physical"``) or the relative-speed chart ``(dx, dy, theta_A, v_A, theta_B, dv)``,
+``dv = v_B - v_A`` (``chart="relative"``, what the shipped tables use: without steering the
+game depends on the closing speed alone, so its error no longer depends on the absolute-speed
+spacing). In the relative chart ``d(dv)/dt = a_B - a_A`` and a chart gradient ``q`` equals the
+physical gradient ``p = (q0, q1, q2, q3 - q5, q4, q5)``, so :meth:`PairwiseGame.hamiltonian`
+maps state and gradient to physical ones and every concept's game is written once, physically
+(:meth:`physical_hamiltonian`).
+
+Dissipation. :meth:`PairwiseGame.partial_max_magnitudes` bounds ``|dH/dq_i|`` over the local
+gradient box it is given (local-local Lax-Friedrichs, :func:`local_local_lf`): the candidate
+optimal accelerations follow from the signs the box allows for the physical speed gradients
+(the ego takes the bound the sign of ``p_vA`` picks, the contender the one ``p_vB`` picks), so
+where both play the same extreme acceleration the dv axis gets no dissipation. Games whose
+optimal controls are not the box vertices (HOCBF-HJ) use the full-box bound
+(``GRADIENT_AWARE = False``). Everything is rank-polymorphic (``[..., k]`` indexing): one state
+or a whole grid at once.
 
 Dynamics objects are frozen dataclasses of a :class:`~loganalytics.spec.ConceptSpec`
 (hashable by value), so two games of equal specs share one compiled solver step.
@@ -14,47 +32,146 @@ from __future__ import annotations
 import dataclasses
 
 import hj_reachability as hj
+import jax.numpy as jnp
 
 from loganalytics import dynamics
 from loganalytics.reach import boxes
 from loganalytics.spec import ConceptSpec
 
+CHARTS = ("physical", "relative")
+
+
+def local_local_lf(partial_max_magnitudes, states, time, values, left_grad_values, right_grad_values):
+    """Local-local Lax-Friedrichs coefficients, grid shape + (6,): ``partial_max_magnitudes`` called
+    ONCE on the whole grid with each node's own gradient box ``[min(l, r), max(l, r)]``.
+
+    Same coefficients as ``hj.artificial_dissipation.local_local_lax_friedrichs`` (which vmaps a
+    per-state call and crashed with SIGSEGV on grids of >= 120k nodes here); needs a
+    ``partial_max_magnitudes`` that broadcasts over leading axes.
+    """
+    box = hj.sets.Box(jnp.minimum(left_grad_values, right_grad_values),
+                      jnp.maximum(left_grad_values, right_grad_values))
+    return partial_max_magnitudes(states, time, values, box)
+
+
+def _candidates_max(q_lo, q_hi, lo, hi):
+    """The two candidate maximizers of ``q u`` over ``[lo, hi]`` for ``q`` in ``[q_lo, q_hi]`` (ties: hi)."""
+    return jnp.where(q_hi < 0, lo, hi), jnp.where(q_lo >= 0, hi, lo)
+
+
+def _candidates_min(q_lo, q_hi, lo, hi):
+    """The two candidate minimizers of ``q u`` over ``[lo, hi]`` for ``q`` in ``[q_lo, q_hi]`` (ties: lo)."""
+    return jnp.where(q_lo > 0, lo, hi), jnp.where(q_hi <= 0, hi, lo)
+
+
+def _mag(bounds):
+    return max(abs(bounds[0]), abs(bounds[1]))
+
 
 @dataclasses.dataclass(frozen=True)
 class PairwiseGame(hj.Dynamics):
-    """Base of the pairwise concepts: the joint dynamics and the dissipation bound.
+    """Base of the pairwise concepts: the chart, the joint dynamics and the dissipation bound.
 
-    Subclasses override :meth:`optimal_control_and_disturbance` and, where the optimum
-    value is cheaper than the optimizers, :meth:`hamiltonian`.
+    Subclasses implement :meth:`physical_hamiltonian` and :meth:`physical_controls` on physical
+    states and gradients.
     """
 
     spec: ConceptSpec = ConceptSpec()
+    chart: str = "physical"
+
+    GRADIENT_AWARE = True  # the optimal accelerations are box vertices picked by gradient signs
+
+    # -- chart maps (rank-polymorphic; extra state columns beyond 6 pass through) -------------
+    def to_physical(self, state):
+        """Chart state (..., >= 6) -> physical state (v_B = v_A + dv in the relative chart)."""
+        if self.chart == "relative":
+            return state.at[..., 5].add(state[..., 3])
+        return state
+
+    def grad_to_physical(self, grad_value):
+        """Chart gradient (..., 6) -> physical gradient (p_vA = q_vA - q_dv in the relative chart)."""
+        if self.chart == "relative":
+            return grad_value.at[..., 3].add(-grad_value[..., 5])
+        return grad_value
 
     def __call__(self, state, control, disturbance, time):
-        """Joint state rate (6,) with speed saturation (loganalytics.dynamics.pairwise_dynamics)."""
-        return dynamics.pairwise_dynamics(state, control, disturbance, self.spec)
+        """Chart state rate (..., 6) with speed saturation (loganalytics.dynamics.pairwise_dynamics)."""
+        rate = dynamics.pairwise_dynamics(self.to_physical(state)[..., :6], control, disturbance, self.spec)
+        if self.chart == "relative":
+            rate = rate.at[..., 5].add(-rate[..., 3])
+        return rate
 
     def hamiltonian(self, state, time, value, grad_value):
+        return self.physical_hamiltonian(self.to_physical(state), time, value, self.grad_to_physical(grad_value))
+
+    def optimal_control_and_disturbance(self, state, time, grad_value):
+        return self.physical_controls(self.to_physical(state), time, self.grad_to_physical(grad_value))
+
+    def physical_hamiltonian(self, state, time, value, grad_value):
         del value
-        u_a, u_b = self.optimal_control_and_disturbance(state, time, grad_value)
+        u_a, u_b = self.physical_controls(state, time, grad_value)
         drift, q_a, q_b = boxes.gains(state, grad_value, self.spec)
         return drift + q_a @ u_a + q_b @ u_b
 
     def partial_max_magnitudes(self, state, time, value, grad_value_box):
-        del time, value, grad_value_box
-        return boxes.game_partial_max_magnitudes(state, self.spec)
+        """Bound on ``|dH/dq_i|`` (..., 6) at chart state(s) over the gradient box (see module docstring).
+
+        The position rows are the drift (exact); the heading rows ``|v| / L max|w|``; the speed rows
+        the largest ``|a|`` (and, relative chart, ``|a_B - a_A|``) over the candidate optimal
+        accelerations, inside the speed-saturated boxes.
+        """
+        del time, value
+        spec = self.spec
+        s = self.to_physical(state)
+        v_a, v_b = s[..., 3], s[..., 5]
+        drift = boxes.drift_magnitudes(s[..., :6])
+        lo_a, hi_a = _accel_box(spec.accel_bounds_a, v_a, spec.speed_range)
+        lo_b, hi_b = _accel_box(spec.accel_bounds_b, v_b, spec.speed_range)
+        if self.GRADIENT_AWARE:
+            q_lo, q_hi = grad_value_box.lo, grad_value_box.hi
+            if self.chart == "relative":  # p_vA = q3 - q5 ranges over [q3_lo - q5_hi, q3_hi - q5_lo]
+                pa_lo, pa_hi = q_lo[..., 3] - q_hi[..., 5], q_hi[..., 3] - q_lo[..., 5]
+            else:
+                pa_lo, pa_hi = q_lo[..., 3], q_hi[..., 3]
+            a1, a2 = _candidates_max(pa_lo, pa_hi, lo_a, hi_a)
+            b1, b2 = _candidates_min(q_lo[..., 5], q_hi[..., 5], lo_b, hi_b)
+        else:
+            a1, a2, b1, b2 = lo_a, hi_a, lo_b, hi_b
+        mag_a = jnp.maximum(jnp.abs(a1), jnp.abs(a2))
+        if self.chart == "relative":
+            last = jnp.maximum(jnp.maximum(jnp.abs(b1 - a1), jnp.abs(b1 - a2)),
+                               jnp.maximum(jnp.abs(b2 - a1), jnp.abs(b2 - a2)))
+        else:
+            last = jnp.maximum(jnp.abs(b1), jnp.abs(b2))
+        return drift + jnp.stack(
+            [
+                0.0 * v_a, 0.0 * v_a,
+                jnp.abs(v_a) / spec.wheelbase * _mag(spec.steer_bounds_a),
+                mag_a,
+                jnp.abs(v_b) / spec.wheelbase * _mag(spec.steer_bounds_b),
+                last,
+            ],
+            axis=-1,
+        )
+
+
+def _accel_box(bounds, speed, speed_range):
+    """The speed-saturated acceleration interval ``(lo, hi)`` (broadcast over ``speed``)."""
+    lo = jnp.where(speed <= speed_range[0], 0.0, bounds[0])
+    hi = jnp.where(speed >= speed_range[1], 0.0, bounds[1])
+    return lo, hi
 
 
 @dataclasses.dataclass(frozen=True)
 class WorstCaseGame(PairwiseGame):
     """WC-HJ: ego maximizes, contender minimizes, over the (saturated) control boxes."""
 
-    def optimal_control_and_disturbance(self, state, time, grad_value):
+    def physical_controls(self, state, time, grad_value):
         (lo_a, hi_a), (lo_b, hi_b) = boxes.boxes(state, self.spec)
         _, q_a, q_b = boxes.gains(state, grad_value, self.spec)
         return boxes.box_max(q_a, lo_a, hi_a)[1], boxes.box_min(q_b, lo_b, hi_b)[1]
 
-    def hamiltonian(self, state, time, value, grad_value):
+    def physical_hamiltonian(self, state, time, value, grad_value):
         del time, value
         (lo_a, hi_a), (lo_b, hi_b) = boxes.boxes(state, self.spec)
         drift, q_a, q_b = boxes.gains(state, grad_value, self.spec)

@@ -1,6 +1,8 @@
-"""Grid presets for the pairwise problem (DESIGN.md order: dx, dy, theta_a, v_a, theta_b, v_b).
+"""Grid presets for the pairwise problem, in the relative-speed chart
+``(dx, dy, theta_a, v_a, theta_b, dv = v_b - v_a)`` (see :mod:`loganalytics.reach.games`).
 
 A preset is ``(lo, hi, shape)``: per-axis bounds (m, m, rad, m/s, rad, m/s) and node counts.
+:data:`PHYSICAL_DOMAIN` is the same box with a v_b axis, for comparisons in the physical chart.
 The speed axis is a numerical domain, not a physical wall: speed saturation at
 ``spec.speed_range`` belongs to the dynamics, and states leaving the grid are the solver's
 (extrapolating) boundary condition. Axes are uniform with both end points included, so a
@@ -9,21 +11,26 @@ table's axes equal ``hj.Grid.coordinate_vectors``.
 
 from __future__ import annotations
 
-import math
 from collections.abc import Sequence
 
 import numpy as np
 
 # The shipped domain: dx +-20 m (the paper's Table III window), dy +-8 m (two lanes either
-# side), headings +-0.4 pi (the confusion region of paper Table II), speeds 0-30 m/s.
-_LO = (-20.0, -8.0, -0.4 * math.pi, 0.0, -0.4 * math.pi, 0.0)
-_HI = (20.0, 8.0, 0.4 * math.pi, 30.0, 0.4 * math.pi, 30.0)
+# side), headings +-HEADING_MAX (highway headings stay within +-0.2 rad, traffic-weaving within
+# 0.18; the rest is margin that keeps the heading boundary's extrapolation away from them),
+# v_a 0-45 m/s (the spec's speed range) and dv +-15 m/s (traffic-weaving: |dv| <= 12.3 m/s).
+HEADING_MAX = 0.6
+DV_MAX = 15.0
+CHART = "relative"
+_LO = (-20.0, -8.0, -HEADING_MAX, 0.0, -HEADING_MAX, -DV_MAX)
+_HI = (20.0, 8.0, HEADING_MAX, 45.0, HEADING_MAX, DV_MAX)
+PHYSICAL_DOMAIN = (_LO[:5] + (0.0,), _HI[:5] + (45.0,))
 
 PRESETS: dict[str, tuple[tuple[float, ...], tuple[float, ...], tuple[int, ...]]] = {
     # Tests and smoke runs: seconds on two cores.
     "test": (_LO, _HI, (11, 7, 5, 5, 5, 5)),
     # The shipped tables (value_tables/): see value_tables/README.md for the build time.
-    "default": (_LO, _HI, (31, 13, 7, 7, 7, 7)),
+    "default": (_LO, _HI, (25, 11, 7, 10, 7, 7)),
 }
 
 
@@ -62,10 +69,34 @@ def axes_of(lo, hi, shape) -> tuple[np.ndarray, ...]:
     return tuple(np.linspace(l, h, n) for l, h, n in zip(lo, hi, shape))
 
 
-def hj_grid(lo, hi, shape):
-    """The ``hj_reachability`` grid (no periodic axes: headings span less than 2 pi)."""
-    import hj_reachability as hj
+def constant_extrapolation(x, pad_width: int):
+    """Ghost values equal to the end value (zero normal derivative): a 1-D pad for ``hj.Grid``."""
+    import jax.numpy as jnp
 
+    return jnp.pad(x, ((pad_width, pad_width),), mode="edge")
+
+
+def hj_grid(lo, hi, shape, heading_bc: str = "constant"):
+    """The ``hj_reachability`` grid (no periodic axes: headings span less than 2 pi).
+
+    Boundary ghost values: constant extrapolation (zero normal derivative) on the heading axes.
+    hj's default ``extrapolate_away_from_zero`` and plain linear extrapolation both keep the edge
+    slope, and the contender's steering term ``-|p_thB| v_B / L max|w|`` then feeds on it: the
+    edge value drops, the slope grows, the edge drops faster (V = -3.4 and -13.5 at heading-edge
+    nodes of a 21x9x5x7x5x5 WC-HJ solve, where the exact V >= -1; docs/reach.md). The heading
+    box reaches beyond the analysed headings, so the flat ghosts sit in the margin. Other axes:
+    hj's default. ``heading_bc`` "linear" / "away" / "all-linear" exist for comparisons.
+    """
+    import hj_reachability as hj
+    from hj_reachability import boundary_conditions as bc
+
+    if heading_bc == "all-linear":
+        conds = (bc.extrapolate,) * 6
+    else:
+        heading = {"linear": bc.extrapolate, "away": bc.extrapolate_away_from_zero,
+                   "constant": constant_extrapolation}[heading_bc]
+        conds = (bc.extrapolate_away_from_zero, bc.extrapolate_away_from_zero, heading,
+                 bc.extrapolate_away_from_zero, heading, bc.extrapolate_away_from_zero)
     return hj.Grid.from_lattice_parameters_and_boundary_conditions(
-        hj.sets.Box(np.asarray(lo, np.float32), np.asarray(hi, np.float32)), tuple(shape)
+        hj.sets.Box(np.asarray(lo, np.float32), np.asarray(hi, np.float32)), tuple(shape), boundary_conditions=conds
     )

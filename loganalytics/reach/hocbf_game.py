@@ -19,6 +19,9 @@ terms precomputed per grid node and evaluates the inner LPs' values in closed fo
 (:func:`cut_box_values`); :meth:`HocbfGame.solve_game` is the reference that recomputes
 everything and also returns the optimal controls.
 
+The game is written on physical states and gradients (:meth:`HocbfGame.physical_hamiltonian`);
+the base class maps the solver's chart onto them (:mod:`loganalytics.reach.games`).
+
 Where ``U~_B(s)`` is empty (``s`` lies outside the learned invariant set) the WC-HJ
 Hamiltonian applies; :func:`fallback_mask` marks those states. Everything is written for
 one state; the solver vmaps over the grid, so there are no Python loops over states.
@@ -193,7 +196,10 @@ class HocbfGame(PairwiseGame):
         value, u_a, u_b, empty = constrained_game(q_a, q_b, box_a, box_b, *self.constraint(state))
         return drift + value, u_a, u_b, empty
 
-    def optimal_control_and_disturbance(self, state, time, grad_value):
+    # Its optimal accelerations need not be box vertices: the dissipation uses the full boxes.
+    GRADIENT_AWARE = False
+
+    def physical_controls(self, state, time, grad_value):
         return self.solve_game(state, grad_value)[1:3]
 
     # The solver's hot path. Everything that depends on the state alone -- the constraint, the
@@ -220,8 +226,9 @@ class HocbfGame(PairwiseGame):
         r = jnp.where(valid, c + cand_b @ H, jnp.nan)
         return jnp.concatenate([G, r, start, end])
 
-    def hamiltonian(self, state, time, value, grad_value):
-        """``H(s, p)``; ``state`` is (6,) or (6 + 12,) with :meth:`state_terms` appended."""
+    def physical_hamiltonian(self, state, time, value, grad_value):
+        """``H(s, p)`` at a physical state (6,) or (6 + 12,) with :meth:`state_terms` appended
+        (:meth:`hamiltonian` maps the chart's state and gradient here)."""
         del time, value
         terms = state[6:] if state.shape[0] > 6 else self.state_terms(state)
         state = state[:6]

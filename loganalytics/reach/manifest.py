@@ -4,25 +4,65 @@
 
 One entry per table: file, size, checksum, grid (lo, hi, shape), spec, params (HOCBF-HJ),
 build command, wall time, host, solver settings, closed-form check (Brake / Constant) and the
-fallback count (HOCBF-HJ). Written atomically.
+fallback count (HOCBF-HJ). Written atomically. Paths are recorded relative to the repository
+(the parent of the tables' directory): absolute paths of the build machine in a build command or
+a provenance record are rewritten (:func:`portable`), so the manifest is the same wherever it is built.
 """
 
 from __future__ import annotations
 
 import hashlib
 import json
+import os
+import re
 import sys
 from pathlib import Path
 from typing import Any
 
-_KEEP = ("build_command", "wall_time_s", "host", "device", "accuracy", "scheme", "n_steps", "compile_s", "solve_s",
-         "tool_version", "grid_preset", "fallback_states", "fallback_fraction", "closed_form_check")
+_KEEP = ("build_command", "wall_time_s", "host", "device", "accuracy", "scheme", "dissipation", "heading_boundary",
+         "n_steps", "compile_s", "solve_s", "tool_version", "grid_preset", "fallback_states", "fallback_fraction",
+         "closed_form_check", "verification")
+
+
+_ABS_PATH = re.compile(r"(?<![\w.~:/-])/[^\s'\"]+")
+
+
+def portable(obj: Any, root: Path) -> Any:
+    """``obj`` (plain JSON) with every absolute path in its strings made relative to ``root``.
+
+    A path outside ``root`` (e.g. another checkout of the repository) becomes its longest tail
+    that exists under ``root`` (``/elsewhere/models/cvae`` -> ``models/cvae``), else
+    ``<outside>/<last component>``."""
+    root = Path(os.path.abspath(root))
+
+    def rel(match: re.Match) -> str:
+        path = match.group(0)
+        try:
+            common = os.path.commonpath([str(root), path])
+        except ValueError:
+            common = ""
+        if common == str(root):
+            return os.path.relpath(path, root)
+        parts = [p for p in path.split("/") if p]
+        for k in range(1, len(parts)):
+            if (root.joinpath(*parts[k:])).exists():
+                return "/".join(parts[k:])
+        return "<outside>/" + (parts[-1] if parts else "")
+
+    if isinstance(obj, str):
+        return _ABS_PATH.sub(rel, obj)
+    if isinstance(obj, list):
+        return [portable(x, root) for x in obj]
+    if isinstance(obj, dict):
+        return {k: portable(v, root) for k, v in obj.items()}
+    return obj
 
 
 def manifest(directory: str | Path) -> dict[str, Any]:
     from loganalytics import tables
 
     directory = Path(directory)
+    root = Path(os.path.abspath(directory)).parent
     entries = {}
     for concept, table in sorted(tables.load_dir(directory).items()):
         path = directory / f"{concept}.npz"
@@ -31,8 +71,8 @@ def manifest(directory: str | Path) -> dict[str, Any]:
             "bytes": path.stat().st_size,
             "file_sha256": hashlib.sha256(path.read_bytes()).hexdigest(),
             "checksum": table.checksum,
-            "grid": {"names": list(tables.AXIS_NAMES), "lo": table.lo.tolist(), "hi": table.hi.tolist(),
-                     "shape": list(table.shape)},
+            "grid": {"names": list(table.axis_names), "chart": table.chart, "lo": table.lo.tolist(),
+                     "hi": table.hi.tolist(), "shape": list(table.shape), "nodes": int(table.values.size)},
             "unsafe_fraction": float((table.values < 0).mean()),
             "spec": table.spec,
             "params": table.params,
@@ -50,7 +90,7 @@ def manifest(directory: str | Path) -> dict[str, Any]:
             # False: the shipped HOCBF-HJ table was built from other parameters than the file now holds
             # (rebuild: bash value_tables/build.sh hocbf-hj).
             entries["hocbf-hj"]["params_match_file"] = all(table_params.get(k) == v for k, v in alphas.items())
-    return out
+    return portable(out, root)
 
 
 def write_manifest(directory: str | Path) -> Path:

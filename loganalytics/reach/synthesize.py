@@ -1,8 +1,10 @@
 """Synthesis: solve the backward reachable tube of one concept into a :class:`ValueTable`.
 
 ``V(s, 0) = l(s)`` and ``dV/dt + min(0, H(s, grad V)) = 0`` for ``t`` from 0 to ``-T``
-(DESIGN.md §6), with ``hj_reachability``'s upwind schemes, global Lax-Friedrichs dissipation
-and TVD Runge-Kutta integrators; the table holds ``V(s, -T)``. The solve runs as a loop of
+(DESIGN.md §6), with ``hj_reachability``'s upwind schemes and TVD Runge-Kutta integrators, on a
+grid in the relative-speed chart (:mod:`loganalytics.reach.games`) with our local-local
+Lax-Friedrichs dissipation (:func:`loganalytics.reach.games.local_local_lf`, a gradient-aware
+bound); the table holds ``V(s, -T)``. The solve runs as a loop of
 ``hj.step`` calls over a uniform output-time grid so that the caller sees a progress bar
 per step with an ETA; the step is compiled once per (concept, spec, params, grid shape).
 JAX places the arrays on its default device: a GPU when it sees one, else the CPU.
@@ -47,29 +49,39 @@ def resolve_params(params: "Mapping[str, Any] | str | Path | None") -> dict[str,
     return hocbf.validate_params(params, degree=2)
 
 
-def make_game(concept: str, spec: ConceptSpec, params: Mapping[str, Any] | None = None):
-    """The ``hj.Dynamics`` of a concept: WorstCaseGame, HocbfGame or FixedControlGame."""
+def make_game(concept: str, spec: ConceptSpec, params: Mapping[str, Any] | None = None, chart: str = grids.CHART):
+    """The ``hj.Dynamics`` of a concept in ``chart``: WorstCaseGame, HocbfGame or FixedControlGame."""
     from loganalytics.reach.fixed import FixedControlGame
     from loganalytics.reach.games import WorstCaseGame
     from loganalytics.reach.hocbf_game import AlphaParams, HocbfGame
 
     if concept == "wc-hj":
-        return WorstCaseGame(spec=spec)
+        return WorstCaseGame(spec=spec, chart=chart)
     if concept == "hocbf-hj":
         if params is None:
             raise ValueError("concept 'hocbf-hj' needs learned HOCBF parameters")
-        return HocbfGame(spec=spec, params=AlphaParams.from_mapping(params))
+        return HocbfGame(spec=spec, chart=chart, params=AlphaParams.from_mapping(params))
     if concept in ("brake", "constant"):
-        return FixedControlGame(spec=spec, brake=concept == "brake")
+        return FixedControlGame(spec=spec, chart=chart, brake=concept == "brake")
     raise ValueError(f"unknown concept {concept!r}; choose one of {CONCEPTS}")
 
 
-def solver_settings(accuracy: str):
+DISSIPATIONS = ("local-local", "global")
+
+
+def solver_settings(accuracy: str, dissipation: str = "local-local"):
+    """hj settings: ``dissipation`` "local-local" (ours, per-node gradient boxes) or "global" (hj's GLF)."""
     import hj_reachability as hj
+
+    from loganalytics.reach.games import local_local_lf
 
     if accuracy not in ACCURACIES:
         raise ValueError(f"unknown accuracy {accuracy!r}; choose one of {ACCURACIES}")
-    return hj.SolverSettings.with_accuracy(accuracy, hamiltonian_postprocessor=hj.solver.backwards_reachable_tube)
+    if dissipation not in DISSIPATIONS:
+        raise ValueError(f"unknown dissipation {dissipation!r}; choose one of {DISSIPATIONS}")
+    scheme = local_local_lf if dissipation == "local-local" else hj.artificial_dissipation.global_lax_friedrichs
+    return hj.SolverSettings.with_accuracy(accuracy, hamiltonian_postprocessor=hj.solver.backwards_reachable_tube,
+                                           artificial_dissipation_scheme=scheme)
 
 
 def initial_values(grid, spec: ConceptSpec):
@@ -87,21 +99,24 @@ def solve_tube(
     horizon: float,
     accuracy: str = "high",
     on_step: Callable[[int, int], None] | None = None,
+    dissipation: str = "local-local",
+    heading_bc: str = "constant",
 ) -> tuple[np.ndarray, dict[str, Any]]:
-    """``V(s, -horizon)`` of ``game`` on a grid; returns ``(values float32, timing info)``.
+    """``V(s, -horizon)`` of ``game`` on a grid in ``game.chart``; returns ``(values float32, timing info)``.
 
     ``on_step(done, total)`` is called after each output step (for progress bars).
+    ``dissipation`` and ``heading_bc`` (:func:`solver_settings`, :func:`grids.hj_grid`) exist for comparisons.
     """
     import hj_reachability as hj
     import jax
 
-    grid = grids.hj_grid(lo, hi, shape)
+    grid = grids.hj_grid(lo, hi, shape, heading_bc)
     values = initial_values(grid, game.spec)
     if hasattr(game, "state_terms"):
         # Gradient-independent Hamiltonian terms, once per node, ride along as extra state columns.
-        terms = jax.jit(jax.vmap(game.state_terms))(grid.states.reshape(-1, 6))
+        terms = jax.jit(jax.vmap(lambda s: game.state_terms(game.to_physical(s))))(grid.states.reshape(-1, 6))
         grid = grid.replace(states=jax.numpy.concatenate([grid.states, terms.reshape(grid.shape + (-1,))], -1))
-    settings = solver_settings(accuracy)
+    settings = solver_settings(accuracy, dissipation)
     n_steps = max(1, math.ceil(horizon / STEP_SECONDS - 1e-9))
     times = np.linspace(0.0, -horizon, n_steps + 1)
     step_s = []
@@ -124,6 +139,13 @@ def solve_tube(
         "step_median_s": steady,
         "steady_s": float(sum(step_s[1:])),  # every step after the first (which also compiles)
         "device": str(jax.devices()[0]),
+        "chart": game.chart,
+        "dissipation": {"local-local": "local-local Lax-Friedrichs, gradient-aware bound" if game.GRADIENT_AWARE
+                        else "local-local Lax-Friedrichs, full-box bound",
+                        "global": "global Lax-Friedrichs (hj_reachability)"}[dissipation],
+        "heading_boundary": {"linear": "linear extrapolation", "away": "extrapolate away from zero",
+                             "all-linear": "linear extrapolation (every axis)",
+                             "constant": "constant extrapolation (zero normal derivative)"}[heading_bc],
     }
     return out, info
 
@@ -134,14 +156,22 @@ def fallback_count(game, lo, hi, shape) -> int:
 
     grid = grids.hj_grid(lo, hi, shape)
     states = grid.states.reshape(-1, 6)
-    return int(jax.jit(jax.vmap(game.fallback))(states).sum())
+    return int(jax.jit(jax.vmap(lambda s: game.fallback(game.to_physical(s))))(states).sum())
 
 
-def closed_form_check(concept: str, axes, values: np.ndarray, spec: ConceptSpec) -> dict[str, float]:
+def node_states(axes, chart: str = grids.CHART) -> np.ndarray:
+    """Physical states (M, 6) float64 of a grid's nodes in C order (``axes`` in ``chart``)."""
+    from loganalytics.tables.table import from_chart
+
+    return from_chart(np.stack(np.meshgrid(*axes, indexing="ij"), -1).reshape(-1, 6), chart)
+
+
+def closed_form_check(concept: str, axes, values: np.ndarray, spec: ConceptSpec,
+                      chart: str = grids.CHART) -> dict[str, float]:
     """Solver accuracy of a fixed-control table against its closed form, over all grid points."""
     from loganalytics.reach.closed_form import closed_form_value
 
-    mesh = np.stack(np.meshgrid(*axes, indexing="ij"), -1).reshape(-1, 6)
+    mesh = node_states(axes, chart)
     exact = closed_form_value(concept, mesh, spec)
     err = np.abs(values.reshape(-1).astype(np.float64) - exact)
     far = np.abs(exact) > 0.25
@@ -195,6 +225,9 @@ def synthesize(
     horizon: float | None = None,
     check_closed_form: bool = True,
     method: str = "hj",
+    chart: str = grids.CHART,
+    dissipation: str = "local-local",
+    heading_bc: str = "constant",
 ):
     """Solve one concept into a :class:`loganalytics.tables.ValueTable`.
 
@@ -204,7 +237,9 @@ def synthesize(
     ``horizon`` overrides ``spec.horizon`` (s). Brake and Constant tables record their error
     against the closed form in ``metadata["closed_form_check"]``. ``method="closed-form"``
     (Brake and Constant only) evaluates the exact open-loop value at the grid nodes instead
-    of solving the PDE (seconds instead of minutes).
+    of solving the PDE (seconds instead of minutes). ``chart`` ("relative": the last axis is
+    ``dv = v_b - v_a``, or "physical"), ``dissipation`` and ``heading_bc`` exist for comparisons:
+    a "physical" grid uses :data:`grids.PHYSICAL_DOMAIN` with the preset's node counts.
     """
     from loganalytics import __version__
     from loganalytics.tables import ValueTable
@@ -219,21 +254,25 @@ def synthesize(
     if method == "closed-form" and concept not in ("brake", "constant"):
         raise ValueError(f"concept {concept!r} has no closed form; only 'brake' and 'constant' do")
     lo, hi, shape, label = grids.parse_grid(grid)
+    if chart == "physical":
+        lo, hi = (np.array(b, np.float64) for b in grids.PHYSICAL_DOMAIN)
+    elif chart != "relative":
+        raise ValueError(f"unknown chart {chart!r}; choose 'relative' or 'physical'")
     if method == "closed-form":
-        return _closed_form_table(concept, spec, lo, hi, shape, label)
+        return _closed_form_table(concept, spec, lo, hi, shape, label, chart)
     table_params = resolve_params(params) if concept == "hocbf-hj" else None
-    game = make_game(concept, spec, table_params)
+    game = make_game(concept, spec, table_params, chart)
 
     wall = time.perf_counter()
     with _progress(concept, enabled=progress) as on_step:
-        values, info = solve_tube(game, lo, hi, shape, spec.horizon, accuracy, on_step=on_step)
+        values, info = solve_tube(game, lo, hi, shape, spec.horizon, accuracy, on_step=on_step,
+                                  dissipation=dissipation, heading_bc=heading_bc)
     axes = grids.axes_of(lo, hi, shape)
     metadata: dict[str, Any] = {
         "method": "hj",
         "solver": "hj_reachability " + _hj_version(),
         "scheme": {"low": "first order + RK1", "medium": "ENO2 + RK2", "high": "WENO3 + RK3",
                    "very_high": "WENO5 + RK3"}[accuracy],
-        "dissipation": "global Lax-Friedrichs",
         "hamiltonian_postprocessor": "backwards_reachable_tube (min(0, H))",
         **info,
         "grid_preset": label,
@@ -246,32 +285,33 @@ def synthesize(
         metadata["fallback_states"] = n_fb
         metadata["fallback_fraction"] = n_fb / int(np.prod(shape))
     if concept in ("brake", "constant") and check_closed_form:
-        metadata["closed_form_check"] = closed_form_check(concept, axes, values, spec)
+        metadata["closed_form_check"] = closed_form_check(concept, axes, values, spec, chart)
     metadata["wall_time_s"] = time.perf_counter() - wall
     return ValueTable(concept=concept, axes=axes, values=values, spec=spec.to_dict(), params=table_params,
-                      metadata=metadata)
+                      metadata=metadata, chart=chart)
 
 
-def _closed_form_table(concept, spec, lo, hi, shape, label):
+def _closed_form_table(concept, spec, lo, hi, shape, label, chart):
     from loganalytics import __version__
     from loganalytics.reach.closed_form import closed_form_value
     from loganalytics.tables import ValueTable
 
     wall = time.perf_counter()
     axes = grids.axes_of(lo, hi, shape)
-    mesh = np.stack(np.meshgrid(*axes, indexing="ij"), -1).reshape(-1, 6)
-    values = closed_form_value(concept, mesh, spec).astype(np.float32).reshape(shape)
+    values = closed_form_value(concept, node_states(axes, chart), spec).astype(np.float32).reshape(shape)
     metadata = {
         "method": "closed-form",
         "solver": "analytic min of l over [0, T]" if concept == "constant"
                   else "min of l over 2001 uniform times in [0, T] plus both stopping times",
         "grid_preset": label,
         "grid": {"lo": lo.tolist(), "hi": hi.tolist(), "shape": list(shape)},
+        "chart": chart,
         "tool_version": __version__,
         "host": platform.node(),
         "wall_time_s": time.perf_counter() - wall,
     }
-    return ValueTable(concept=concept, axes=axes, values=values, spec=spec.to_dict(), params=None, metadata=metadata)
+    return ValueTable(concept=concept, axes=axes, values=values, spec=spec.to_dict(), params=None, metadata=metadata,
+                      chart=chart)
 
 
 def _hj_version() -> str:

@@ -28,11 +28,24 @@ def _axis_mask(axis: np.ndarray, bounds: tuple[float, float]) -> np.ndarray:
 
 
 def region_index(table: ValueTable, speed=(15.0, 30.0), heading=(-0.4 * math.pi, 0.4 * math.pi)):
-    """Per-axis index arrays of the table's grid points inside the region (dx, dy: all points)."""
+    """Per-axis index arrays of the table's grid points inside the region (dx, dy: all points).
+
+    In the relative chart the last axis (dv) keeps every node here; :func:`region_nodes` then
+    applies the v_b = v_a + dv bound per node."""
     masks = [np.ones(table.axes[0].size, bool), np.ones(table.axes[1].size, bool)]
     masks += [_axis_mask(table.axes[2], heading), _axis_mask(table.axes[3], speed)]
-    masks += [_axis_mask(table.axes[4], heading), _axis_mask(table.axes[5], speed)]
+    masks += [_axis_mask(table.axes[4], heading),
+              np.ones(table.axes[5].size, bool) if table.relative else _axis_mask(table.axes[5], speed)]
     return [np.flatnonzero(m) for m in masks]
+
+
+def region_nodes(table: ValueTable, speed=(15.0, 30.0), heading=(-0.4 * math.pi, 0.4 * math.pi)):
+    """``(index, keep, states)``: :func:`region_index`, a flat mask over its ``np.ix_`` product
+    (the v_b bound in the relative chart; all True otherwise) and the kept nodes' physical states."""
+    index = region_index(table, speed, heading)
+    states = table.node_states(index)
+    keep = _axis_mask(states[:, 5], speed)
+    return index, keep, states[keep]
 
 
 def _order(names) -> list[str]:
@@ -54,24 +67,21 @@ def confusion(tables: Mapping[str, ValueTable], reference: str = "wc-hj", speed=
     if reference not in tables:
         raise ValueError(f"no {reference!r} table to compare against (have {sorted(tables)})")
     ref = tables[reference]
-    index = region_index(ref, speed, heading)
-    n_points = int(np.prod([i.size for i in index]))
+    index, keep, states = region_nodes(ref, speed, heading)
+    n_points = int(np.count_nonzero(keep))
     if n_points == 0:
         raise ValueError(f"the {reference!r} grid has no points with speeds in {tuple(speed)} m/s and "
                          f"headings in {tuple(heading)} rad")
-    ref_safe = ref.values[np.ix_(*index)].reshape(-1) >= 0
-    states = None
+    ref_safe = ref.values[np.ix_(*index)].reshape(-1)[keep] >= 0
     rows = []
     for name in _order(tables):
         table = tables[name]
-        same = all(a.shape == b.shape and np.array_equal(a, b) for a, b in zip(table.axes, ref.axes))
+        same = table.chart == ref.chart and all(a.shape == b.shape and np.array_equal(a, b)
+                                                for a, b in zip(table.axes, ref.axes))
         if same:
-            v = table.values[np.ix_(*index)].reshape(-1)
+            v = table.values[np.ix_(*index)].reshape(-1)[keep]
             covered = np.ones(n_points, bool)
         else:
-            if states is None:
-                mesh = np.meshgrid(*[a[i] for a, i in zip(ref.axes, index)], indexing="ij")
-                states = np.stack([m.reshape(-1) for m in mesh], axis=1)
             v, covered = table.lookup(states)
         safe = v >= 0
         unsafe = v < 0  # NaN (not covered) is neither

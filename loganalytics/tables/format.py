@@ -5,11 +5,13 @@ A table file holds exactly two arrays:
 - ``values``: float32, shape ``(n_dx, n_dy, n_theta_a, n_v_a, n_theta_b, n_v_b)``;
 - ``header``: uint8, the UTF-8 bytes of one JSON object::
 
-    {"format": "loganalytics.value_table", "format_version": 1,
+    {"format": "loganalytics.value_table", "format_version": 2,
      "concept": "wc-hj", "axes": [{"name": "dx", "unit": "m", "lo": -20.0, "hi": 20.0, "n": 41}, ...],
      "spec": {...}, "params": {...} | null, "metadata": {...},
      "values": {"dtype": "float32", "shape": [...]}, "checksum": "sha256:..."}
 
+The axis names say which chart the values are stored in: the last axis ``v_b`` (physical) or
+``dv = v_b - v_a`` (relative, format version 2). Version-1 files (always physical) still load.
 The checksum (:attr:`ValueTable.checksum`) covers the values' bytes and the canonical JSON of
 ``concept, axes, spec, params, metadata``. :func:`load` refuses, with one
 :class:`~loganalytics.errors.InputError` line naming the file, anything it cannot vouch for:
@@ -31,10 +33,10 @@ import numpy as np
 from loganalytics.atomic import atomic_path
 from loganalytics.errors import InputError, check_format_version
 from loganalytics.npz import open_npz
-from loganalytics.tables.table import AXIS_NAMES, NDIM, ValueTable
+from loganalytics.tables.table import CHARTS, NDIM, ValueTable
 
 FORMAT_NAME = "loganalytics.value_table"
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2  # 2: the relative-speed chart (last axis dv); version-1 files are physical
 SUFFIX = ".npz"
 ENV_VAR = "LOGANALYTICS_TABLES"
 MAX_TABLE_BYTES = 512 << 20  # expanded size of one member: 128M float32 nodes, 25x the largest shipped grid
@@ -147,28 +149,33 @@ def _parse_header(path: Path, npz) -> dict[str, Any]:
     return header
 
 
-def _axes_from_header(path: Path, header: dict[str, Any]) -> tuple[np.ndarray, ...]:
+def _axes_from_header(path: Path, header: dict[str, Any]) -> tuple[tuple[np.ndarray, ...], str]:
+    """``(axes, chart)``: the chart is named by the last axis (``v_b`` physical, ``dv`` relative)."""
     records = header.get("axes")
+    names = CHARTS["physical"]
     if not isinstance(records, list) or len(records) != NDIM:
-        raise InputError(path, f"header 'axes' must list {NDIM} axes {AXIS_NAMES}")
+        raise InputError(path, f"header 'axes' must list {NDIM} axes {names}")
+    last = records[-1].get("name") if isinstance(records[-1], dict) else None
+    chart = "relative" if last == "dv" and header.get("format_version", 1) >= 2 else "physical"
+    names = CHARTS[chart]
     axes = []
     for d, rec in enumerate(records):
         try:
-            if rec["name"] != AXIS_NAMES[d]:
-                raise ValueError(f"axis {d} is {rec['name']!r}, expected {AXIS_NAMES[d]!r}")
+            if rec["name"] != names[d]:
+                raise ValueError(f"axis {d} is {rec['name']!r}, expected {names[d]!r}")
             lo, hi, n = float(rec["lo"]), float(rec["hi"]), rec["n"]
             if not isinstance(n, int) or isinstance(n, bool) or n < 2 or not lo < hi:
-                raise ValueError(f"axis {AXIS_NAMES[d]!r} needs lo < hi and an integer n >= 2, got {rec}")
+                raise ValueError(f"axis {names[d]!r} needs lo < hi and an integer n >= 2, got {rec}")
         except (KeyError, TypeError, ValueError) as exc:
             raise InputError(path, f"bad axis record in header: {exc}") from None
         axes.append(np.linspace(lo, hi, n))
-    return tuple(axes)
+    return tuple(axes), chart
 
 
 def _load_file(path: Path) -> ValueTable:
     with _open_npz(path) as npz:
         header = _parse_header(path, npz)
-        axes = _axes_from_header(path, header)
+        axes, chart = _axes_from_header(path, header)
         try:
             values = npz["values"]
         except (zipfile.BadZipFile, zlib.error, NotImplementedError, EOFError, OSError, ValueError) as exc:
@@ -186,6 +193,7 @@ def _load_file(path: Path) -> ValueTable:
             spec=header.get("spec"),
             params=header.get("params"),
             metadata=header.get("metadata") or {},
+            chart=chart,
         )
     except ValueError as exc:
         raise InputError(path, f"invalid value table: {exc}") from None

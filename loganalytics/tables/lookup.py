@@ -8,7 +8,12 @@ materialized. On tables larger than the cache the states are visited grouped by 
 cell (an O(N) counting sort), so neighbouring states reuse the same slabs of the table, in
 chunks that gather their states, interpolate and scatter the results (see _lookup_kernel).
 
-Out-of-grid policy: a state is *inside* when all six coordinates are finite and within the
+Charts: states are always physical ``(dx, dy, theta_a, v_a, theta_b, v_b)``. A table in the
+relative chart stores its last axis as ``dv = v_b - v_a``; the kernels form that coordinate per
+state (``rel`` = 1) and return gradients w.r.t. the physical state by the chain rule
+(``dV/dv_a = V_{v_a} - V_{dv}``, ``dV/dv_b = V_{dv}``).
+
+Out-of-grid policy: a state is *inside* when all six chart coordinates are finite and within the
 closed grid box ``[lo, hi]``, widened by ``BOUND_RTOL`` of each axis' span so that a bound
 rounded to float32 (pair frames are float32) still counts as on the boundary. Outside
 states get value NaN and gradient NaN; inside states are clamped into the box.
@@ -45,8 +50,14 @@ def as_states(states) -> np.ndarray:
     return np.ascontiguousarray(arr)
 
 
+def chart_flag(table: "ValueTable") -> int:
+    """1 when the table's last axis is ``dv = v_b - v_a`` (the kernels' ``rel`` argument), else 0."""
+    return 1 if getattr(table, "relative", False) else 0
+
+
 def grid_params(table: "ValueTable"):
-    """(lo, hi, lo - tol, hi + tol, 1 / spacing, n - 1, element strides, flat values) for the kernels."""
+    """(lo, hi, lo - tol, hi + tol, 1 / spacing, n - 1, element strides, flat values) for the kernels
+    (bounds of the stored axes; see :func:`chart_flag` for the chart)."""
     lo, hi = table.lo, table.hi
     tol = BOUND_RTOL * (hi - lo)
     nm1 = np.array([a.size - 1 for a in table.axes], dtype=np.int64)
@@ -67,14 +78,16 @@ def _locate(x, lo, lo_tol, hi_tol, inv_h, nm1):
 
 
 @numba.njit(inline="always")
-def _locate_cell(row, lo, lo_tol, hi_tol, inv_h, nm1, strides):
-    """(inside, flat offset of the cell's lowest corner, t0..t5) of one state ``row`` (6,)."""
+def _locate_cell(row, lo, lo_tol, hi_tol, inv_h, nm1, strides, rel):
+    """(inside, flat offset of the cell's lowest corner, t0..t5) of one physical state ``row`` (6,);
+    ``rel`` = 1: the last stored axis is ``row[5] - row[3]``."""
+    x5 = row[5] - row[3] if rel != 0 else row[5]
     ok0, i0, t0 = _locate(row[0], lo[0], lo_tol[0], hi_tol[0], inv_h[0], nm1[0])
     ok1, i1, t1 = _locate(row[1], lo[1], lo_tol[1], hi_tol[1], inv_h[1], nm1[1])
     ok2, i2, t2 = _locate(row[2], lo[2], lo_tol[2], hi_tol[2], inv_h[2], nm1[2])
     ok3, i3, t3 = _locate(row[3], lo[3], lo_tol[3], hi_tol[3], inv_h[3], nm1[3])
     ok4, i4, t4 = _locate(row[4], lo[4], lo_tol[4], hi_tol[4], inv_h[4], nm1[4])
-    ok5, i5, t5 = _locate(row[5], lo[5], lo_tol[5], hi_tol[5], inv_h[5], nm1[5])
+    ok5, i5, t5 = _locate(x5, lo[5], lo_tol[5], hi_tol[5], inv_h[5], nm1[5])
     o = (i0 * strides[0] + i1 * strides[1] + i2 * strides[2] + i3 * strides[3] + i4 * strides[4]
          + i5 * strides[5])
     return ok0 and ok1 and ok2 and ok3 and ok4 and ok5, o, t0, t1, t2, t3, t4, t5
@@ -126,7 +139,7 @@ def _blend6(values, o, strides, t0, t1, t2, t3, t4, t5):
 
 
 @numba.njit(cache=True, nogil=True)
-def _slab_order(states, lo, inv_h, nm1):
+def _slab_order(states, lo, inv_h, nm1):  # dx, dy are the same in every chart
     """Permutation grouping the states by their (dx, dy) cell: a counting sort, O(N).
 
     Consecutive states then share the table's two outermost slabs (a few hundred KiB), so the
@@ -153,7 +166,7 @@ def _slab_order(states, lo, inv_h, nm1):
 
 
 @numba.njit(parallel=True, cache=True, nogil=True)
-def _lookup_kernel(states, order, values, lo, lo_tol, hi_tol, inv_h, nm1, strides, out_v, out_in):
+def _lookup_kernel(states, order, values, lo, lo_tol, hi_tol, inv_h, nm1, strides, rel, out_v, out_in):
     """Values and inside flags of ``states`` visited in ``order``, in chunks of ``_CHUNK`` states.
 
     Each chunk gathers its states into a small buffer, interpolates, then scatters the results:
@@ -172,7 +185,7 @@ def _lookup_kernel(states, order, values, lo, lo_tol, hi_tol, inv_h, nm1, stride
         vals = np.empty(m)
         ins = np.empty(m, np.bool_)
         for j in range(m):
-            ok, o, t0, t1, t2, t3, t4, t5 = _locate_cell(buf[j], lo, lo_tol, hi_tol, inv_h, nm1, strides)
+            ok, o, t0, t1, t2, t3, t4, t5 = _locate_cell(buf[j], lo, lo_tol, hi_tol, inv_h, nm1, strides, rel)
             ins[j] = ok
             if ok:
                 vals[j] = _blend6(values, o, strides, t0, t1, t2, t3, t4, t5)
@@ -185,21 +198,22 @@ def _lookup_kernel(states, order, values, lo, lo_tol, hi_tol, inv_h, nm1, stride
 
 
 @numba.njit(parallel=True, cache=True, nogil=True)
-def _inside_kernel(states, lo_tol, hi_tol, out_in):
+def _inside_kernel(states, lo_tol, hi_tol, rel, out_in):
     for k in numba.prange(states.shape[0]):
         ok = True
         for d in range(6):
-            x = states[k, d]
+            x = states[k, 5] - states[k, 3] if (rel != 0 and d == 5) else states[k, d]
             if not (x >= lo_tol[d] and x <= hi_tol[d]):
                 ok = False
         out_in[k] = ok
 
 
 @numba.njit(parallel=True, cache=True, nogil=True)
-def _gradient_kernel(states, values, lo, lo_tol, hi_tol, inv_h, nm1, strides, out_g):
-    """The interpolant is affine in each t_d, so dV/dt_d = V(t_d = 1) - V(t_d = 0): two facet blends."""
+def _gradient_kernel(states, values, lo, lo_tol, hi_tol, inv_h, nm1, strides, rel, out_g):
+    """The interpolant is affine in each t_d, so dV/dt_d = V(t_d = 1) - V(t_d = 0): two facet blends;
+    in the relative chart the speed rows are then mapped to physical ones (chain rule)."""
     for k in numba.prange(states.shape[0]):
-        ok, o, t0, t1, t2, t3, t4, t5 = _locate_cell(states[k], lo, lo_tol, hi_tol, inv_h, nm1, strides)
+        ok, o, t0, t1, t2, t3, t4, t5 = _locate_cell(states[k], lo, lo_tol, hi_tol, inv_h, nm1, strides, rel)
         if not ok:
             for d in range(6):
                 out_g[k, d] = np.nan
@@ -211,6 +225,8 @@ def _gradient_kernel(states, values, lo, lo_tol, hi_tol, inv_h, nm1, strides, ou
         out_g[k, 3] = (_blend6(v, o, st, t0, t1, t2, 1.0, t4, t5) - _blend6(v, o, st, t0, t1, t2, 0.0, t4, t5)) * inv_h[3]
         out_g[k, 4] = (_blend6(v, o, st, t0, t1, t2, t3, 1.0, t5) - _blend6(v, o, st, t0, t1, t2, t3, 0.0, t5)) * inv_h[4]
         out_g[k, 5] = (_blend6(v, o, st, t0, t1, t2, t3, t4, 1.0) - _blend6(v, o, st, t0, t1, t2, t3, t4, 0.0)) * inv_h[5]
+        if rel:
+            out_g[k, 3] -= out_g[k, 5]
 
 
 def lookup(table: "ValueTable", states, order: bool | None = None) -> tuple[np.ndarray, np.ndarray]:
@@ -228,7 +244,7 @@ def lookup(table: "ValueTable", states, order: bool | None = None) -> tuple[np.n
         order = table.values.nbytes > ORDER_MIN_TABLE_BYTES and n >= ORDER_MIN_STATES
     if n:
         perm = _slab_order(states, lo, inv_h, nm1) if order else np.arange(n)
-        _lookup_kernel(states, perm, flat, lo, lo_tol, hi_tol, inv_h, nm1, strides, out_v, out_in)
+        _lookup_kernel(states, perm, flat, lo, lo_tol, hi_tol, inv_h, nm1, strides, chart_flag(table), out_v, out_in)
     return out_v, out_in
 
 
@@ -238,7 +254,7 @@ def inside(table: "ValueTable", states) -> np.ndarray:
     _, _, lo_tol, hi_tol, *_ = grid_params(table)
     out_in = np.empty(states.shape[0], dtype=np.bool_)
     if states.shape[0]:
-        _inside_kernel(states, lo_tol, hi_tol, out_in)
+        _inside_kernel(states, lo_tol, hi_tol, chart_flag(table), out_in)
     return out_in
 
 
@@ -253,13 +269,16 @@ def gradient(table: "ValueTable", states) -> np.ndarray:
     lo, _, lo_tol, hi_tol, inv_h, nm1, strides, flat = grid_params(table)
     out_g = np.empty((states.shape[0], NDIM), dtype=np.float64)
     if states.shape[0]:
-        _gradient_kernel(states, flat, lo, lo_tol, hi_tol, inv_h, nm1, strides, out_g)
+        _gradient_kernel(states, flat, lo, lo_tol, hi_tol, inv_h, nm1, strides, chart_flag(table), out_g)
     return out_g
 
 
 # -- pure-numpy reference (tests; slow but obviously correct) ---------------------------------
 def _locate_numpy(table: "ValueTable", states: np.ndarray):
     lo, hi, lo_tol, hi_tol, inv_h, nm1, _, _ = grid_params(table)
+    if chart_flag(table):
+        states = states.astype(np.float64).copy()
+        states[:, 5] -= states[:, 3]
     with np.errstate(invalid="ignore"):
         ok = np.all((states >= lo_tol) & (states <= hi_tol), axis=1)
     u = np.clip((np.nan_to_num(states.astype(np.float64)) - lo) * inv_h, 0.0, nm1.astype(np.float64))
@@ -293,5 +312,7 @@ def gradient_numpy(table: "ValueTable", states) -> np.ndarray:
             others = np.prod(np.delete(f, d, axis=1), axis=1)
             grad[:, d] += (1.0 if bits[d] else -1.0) * others * v
     grad *= inv_h
+    if chart_flag(table):
+        grad[:, 3] -= grad[:, 5]
     grad[~ok] = np.nan
     return grad

@@ -28,33 +28,34 @@ if TYPE_CHECKING:  # pragma: no cover
 
 @dataclasses.dataclass(frozen=True, eq=False)
 class TableStack:
-    """The tables of ``concepts`` (same axes) with values interleaved as ``(*grid, C)`` float32."""
+    """The tables of ``concepts`` (same axes, same chart) with values interleaved as ``(*grid, C)`` float32."""
 
     concepts: tuple[str, ...]
-    lo: np.ndarray  # (6,) float64
-    hi: np.ndarray  # (6,) float64
+    lo: np.ndarray  # (6,) float64, stored axes
+    hi: np.ndarray  # (6,) float64, stored axes
     values: np.ndarray  # (*grid, C) float32, read-only
+    rel: int = 0  # 1: the last stored axis is dv = v_b - v_a (lookup.chart_flag)
 
     @classmethod
     def of(cls, tables: Mapping[str, "ValueTable"]) -> "TableStack | None":
-        """Stack ``tables`` (``{concept: table}``), or ``None`` when they do not all share one grid."""
+        """Stack ``tables`` (``{concept: table}``), or ``None`` when they do not all share one grid and chart."""
         items = list(tables.items())
         if not items:
             return None
         first = items[0][1]
-        if any(t.shape != first.shape or not all(np.array_equal(a, b) for a, b in zip(t.axes, first.axes))
-               for _, t in items[1:]):
+        if any(t.shape != first.shape or _lk.chart_flag(t) != _lk.chart_flag(first)
+               or not all(np.array_equal(a, b) for a, b in zip(t.axes, first.axes)) for _, t in items[1:]):
             return None
         values = np.stack([t.values for _, t in items], axis=-1)
         values.setflags(write=False)
-        return cls(tuple(c for c, _ in items), first.lo.copy(), first.hi.copy(), values)
+        return cls(tuple(c for c, _ in items), first.lo.copy(), first.hi.copy(), values, _lk.chart_flag(first))
 
     @property
     def shape(self) -> tuple[int, ...]:
         return self.values.shape[:-1]
 
     def lookup(self, columns: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """``columns`` (6, N) float64, the state coordinates as rows (dx, dy, theta_a, v_a, theta_b, v_b)
+        """``columns`` (6, N) float64, the physical state coordinates as rows (dx, dy, theta_a, v_a, theta_b, v_b)
         -> (values (C, N) float32, NaN outside; inside (N,) bool), with the grid policy of
         :mod:`loganalytics.tables.lookup` (finite and in the float32-tolerant closed box)."""
         columns = np.ascontiguousarray(columns, dtype=np.float64)
@@ -71,7 +72,7 @@ class TableStack:
             # States in the scorer's key order (frame, ego, contender) already revisit nearby cells:
             # measured on NGSIM-like pairs, the (dx, dy) slab order of ValueTable.lookup is slower here.
             _stack_kernel(columns, self.values.reshape(-1), c, self.lo, self.lo - tol, self.hi + tol,
-                          inv_h, nm1, strides, out_v, out_in)
+                          inv_h, nm1, strides, self.rel, out_v, out_in)
         return out_v, out_in
 
 
@@ -125,7 +126,7 @@ class TableSet(Mapping):
 
 
 @numba.njit(parallel=True, cache=True, nogil=True)
-def _stack_kernel(columns, values, n_concepts, lo, lo_tol, hi_tol, inv_h, nm1, strides, out_v, out_in):
+def _stack_kernel(columns, values, n_concepts, lo, lo_tol, hi_tol, inv_h, nm1, strides, rel, out_v, out_in):
     """:func:`loganalytics.tables.lookup._lookup_kernel` with C interleaved tables: locate once, blend C times.
 
     States are read in chunks into a small row-major buffer (three loops of independent memory
@@ -143,7 +144,7 @@ def _stack_kernel(columns, values, n_concepts, lo, lo_tol, hi_tol, inv_h, nm1, s
         vals = np.empty((m, n_concepts))
         ins = np.empty(m, np.bool_)
         for j in range(m):
-            ok, o, t0, t1, t2, t3, t4, t5 = _lk._locate_cell(buf[j], lo, lo_tol, hi_tol, inv_h, nm1, strides)
+            ok, o, t0, t1, t2, t3, t4, t5 = _lk._locate_cell(buf[j], lo, lo_tol, hi_tol, inv_h, nm1, strides, rel)
             ins[j] = ok
             for c in range(n_concepts):
                 vals[j, c] = _lk._blend6(values, o + c, strides, t0, t1, t2, t3, t4, t5) if ok else np.nan

@@ -5,7 +5,11 @@ params, metadata) are normalized to plain JSON types at construction, so a table
 memory and the same table loaded from disk compare equal and have the same
 :attr:`ValueTable.checksum`.
 
-Axes follow DESIGN.md order ``(dx, dy, theta_a, v_a, theta_b, v_b)`` in SI units. Each axis
+States are PHYSICAL, in DESIGN.md order ``(dx, dy, theta_a, v_a, theta_b, v_b)`` in SI units.
+The stored axes are a chart of that space: ``"physical"`` stores the state itself, ``"relative"``
+stores ``(dx, dy, theta_a, v_a, theta_b, dv = v_b - v_a)`` (the closing speed on its own axis;
+without steering the game depends on it alone). Lookups, gradients and safe controls take and
+return physical quantities either way (the chain rule is in the kernels). Each axis
 must be uniformly spaced (the lookup computes cell indices arithmetically); it is stored
 canonically as ``np.linspace(lo, hi, n)`` in float64, which agrees with
 ``hj.Grid.coordinate_vectors`` (float32 in JAX) to float32 precision.
@@ -28,6 +32,9 @@ if TYPE_CHECKING:  # pragma: no cover
 
 AXIS_NAMES = ("dx", "dy", "theta_a", "v_a", "theta_b", "v_b")
 AXIS_UNITS = ("m", "m", "rad", "m/s", "rad", "m/s")
+# The relative-speed chart's stored axes: the last is dv = v_b - v_a.
+RELATIVE_AXIS_NAMES = ("dx", "dy", "theta_a", "v_a", "theta_b", "dv")
+CHARTS = {"physical": AXIS_NAMES, "relative": RELATIVE_AXIS_NAMES}
 KNOWN_CONCEPTS = ("wc-hj", "hocbf-hj", "brake", "constant")
 NDIM = 6
 
@@ -67,9 +74,25 @@ def axis_record(axis: np.ndarray, name: str, unit: str) -> dict[str, Any]:
     return {"name": name, "unit": unit, "lo": float(axis[0]), "hi": float(axis[-1]), "n": int(axis.size)}
 
 
-def _canonical_axis(d: int, axis: Any) -> np.ndarray:
+def to_chart(states: np.ndarray, chart: str) -> np.ndarray:
+    """Physical states (N, 6) -> the chart's stored coordinates (N, 6) float64 (a copy)."""
+    out = np.array(states, dtype=np.float64, copy=True)
+    if chart == "relative":
+        out[:, 5] -= out[:, 3]
+    return out
+
+
+def from_chart(coords: np.ndarray, chart: str) -> np.ndarray:
+    """The chart's stored coordinates (N, 6) -> physical states (N, 6) float64 (a copy)."""
+    out = np.array(coords, dtype=np.float64, copy=True)
+    if chart == "relative":
+        out[:, 5] += out[:, 3]
+    return out
+
+
+def _canonical_axis(d: int, axis: Any, names=AXIS_NAMES) -> np.ndarray:
     a = np.asarray(axis, dtype=np.float64)
-    name = AXIS_NAMES[d]
+    name = names[d]
     if a.ndim != 1 or a.size < 2:
         raise ValueError(f"axis {name!r} must be a 1-D array of at least 2 points, got shape {a.shape}")
     if not np.all(np.isfinite(a)):
@@ -90,8 +113,9 @@ def _canonical_axis(d: int, axis: Any) -> np.ndarray:
 class ValueTable:
     """HJ value ``V(s, t=-T)`` of one concept on a uniform 6-D grid (DESIGN.md §7).
 
-    ``V < 0`` means unsafe under the concept. Lookups take states of shape ``(N, 6)`` in
-    DESIGN order and SI units (float32 or float64) and interpolate multilinearly.
+    ``V < 0`` means unsafe under the concept. Lookups take physical states of shape ``(N, 6)``
+    in DESIGN order and SI units (float32 or float64) and interpolate multilinearly in the
+    stored chart (``chart``: ``"physical"`` or ``"relative"``, see the module docstring).
     """
 
     concept: str
@@ -100,14 +124,17 @@ class ValueTable:
     spec: dict
     params: dict | None = None
     metadata: dict = dataclasses.field(default_factory=dict)
+    chart: str = "physical"
 
     def __post_init__(self) -> None:
+        if self.chart not in CHARTS:
+            raise ValueError(f"chart must be one of {sorted(CHARTS)}, got {self.chart!r}")
         if not isinstance(self.concept, str) or not _CONCEPT_RE.match(self.concept):
             raise ValueError(f"concept must be a lowercase name like 'wc-hj', got {self.concept!r}")
         axes = tuple(self.axes)
         if len(axes) != NDIM:
             raise ValueError(f"a value table has {NDIM} axes {AXIS_NAMES}, got {len(axes)}")
-        axes = tuple(_canonical_axis(d, a) for d, a in enumerate(axes))
+        axes = tuple(_canonical_axis(d, a, CHARTS[self.chart]) for d, a in enumerate(axes))
         values = np.asarray(self.values)
         if not (np.issubdtype(values.dtype, np.floating) or np.issubdtype(values.dtype, np.integer)):
             raise ValueError(f"values must be numeric, got dtype {values.dtype}")
@@ -141,8 +168,29 @@ class ValueTable:
         return self.values.shape
 
     @property
+    def axis_names(self) -> tuple[str, ...]:
+        """The stored axes' names (the last is ``"dv"`` in the relative chart)."""
+        return CHARTS[self.chart]
+
+    @property
+    def relative(self) -> bool:
+        """True when the last stored axis is ``dv = v_b - v_a``."""
+        return self.chart == "relative"
+
+    def to_chart(self, states) -> np.ndarray:
+        """Physical states (N, 6) -> stored-axis coordinates (N, 6) float64."""
+        return to_chart(states, self.chart)
+
+    def node_states(self, index=None) -> np.ndarray:
+        """Physical states (M, 6) float64 of the grid nodes (all, or the ``np.ix_`` product of
+        per-axis ``index`` arrays), in C order of the values."""
+        axes = self.axes if index is None else [a[i] for a, i in zip(self.axes, index)]
+        mesh = np.stack(np.meshgrid(*axes, indexing="ij"), -1).reshape(-1, NDIM)
+        return from_chart(mesh, self.chart)
+
+    @property
     def lo(self) -> np.ndarray:
-        """(6,) lower bounds of the grid box."""
+        """(6,) lower bounds of the grid box (stored axes)."""
         return np.array([a[0] for a in self.axes])
 
     @property
@@ -159,7 +207,7 @@ class ValueTable:
         """Everything but the values, as plain JSON: what the checksum covers besides the values."""
         return {
             "concept": self.concept,
-            "axes": [axis_record(a, n, u) for a, n, u in zip(self.axes, AXIS_NAMES, AXIS_UNITS)],
+            "axes": [axis_record(a, n, u) for a, n, u in zip(self.axes, self.axis_names, AXIS_UNITS)],
             "spec": self.spec,
             "params": self.params,
             "metadata": self.metadata,
@@ -198,13 +246,13 @@ class ValueTable:
         return self.lookup(states)[0]
 
     def inside(self, states) -> np.ndarray:
-        """(N,6) -> (N,) bool: the state is finite and within the closed grid box."""
+        """(N,6) -> (N,) bool: the state is finite and its chart coordinates lie in the closed grid box."""
         from loganalytics.tables import lookup
 
         return lookup.inside(self, states)
 
     def gradient(self, states) -> np.ndarray:
-        """(N,6) -> (N,6) float64 gradient of the multilinear interpolant; NaN rows outside."""
+        """(N,6) -> (N,6) float64 gradient of the multilinear interpolant w.r.t. the physical state; NaN rows outside."""
         from loganalytics.tables import lookup
 
         return lookup.gradient(self, states)
