@@ -51,7 +51,36 @@ def local_local_lf(partial_max_magnitudes, states, time, values, left_grad_value
     """
     box = hj.sets.Box(jnp.minimum(left_grad_values, right_grad_values),
                       jnp.maximum(left_grad_values, right_grad_values))
-    return partial_max_magnitudes(states, time, values, box)
+    coefficients = partial_max_magnitudes(states, time, values, box)
+    game = getattr(partial_max_magnitudes, "__self__", None)
+    if getattr(game, "GODUNOV_STEERING", False):
+        coefficients = game.godunov_steering_coefficients(states, left_grad_values, right_grad_values, coefficients)
+    return coefficients
+
+
+def _godunov_coefficient(term, p_left, p_right):
+    """The LF coefficient ``alpha`` that turns ``term(avg) - alpha (p_R - p_L) / 2`` into Godunov's flux
+    of a 1-D ``term`` that is linear on each side of 0: its min over ``[p_L, p_R]`` if ``p_L <= p_R``,
+    else its max over ``[p_R, p_L]`` (the extremes sit at the ends or at 0). ``alpha >= 0``."""
+    f_l, f_r = term(p_left), term(p_right)
+    zero_inside = (jnp.minimum(p_left, p_right) <= 0) & (jnp.maximum(p_left, p_right) >= 0)
+    f_0 = term(jnp.zeros_like(p_left))
+    lo = jnp.minimum(jnp.minimum(f_l, f_r), jnp.where(zero_inside, f_0, jnp.inf))
+    hi = jnp.maximum(jnp.maximum(f_l, f_r), jnp.where(zero_inside, f_0, -jnp.inf))
+    godunov = jnp.where(p_left <= p_right, lo, hi)
+    jump = p_right - p_left
+    safe = jnp.where(jump != 0, jump, 1.0)
+    return jnp.where(jump != 0, jnp.maximum(2.0 * (term(0.5 * (p_left + p_right)) - godunov) / safe, 0.0), 0.0)
+
+
+def _max_term(p, a_lo, a_hi):
+    """``max(a_lo p, a_hi p)`` (the maximizing player's steering term; convex, a_lo <= 0 <= a_hi)."""
+    return jnp.maximum(a_lo * p, a_hi * p)
+
+
+def _min_term(p, b_lo, b_hi):
+    """``min(b_lo p, b_hi p)`` (the minimizing player's steering term; concave)."""
+    return jnp.minimum(b_lo * p, b_hi * p)
 
 
 def _candidates_max(q_lo, q_hi, lo, hi):
@@ -164,7 +193,33 @@ def _accel_box(bounds, speed, speed_range):
 
 @dataclasses.dataclass(frozen=True)
 class WorstCaseGame(PairwiseGame):
-    """WC-HJ: ego maximizes, contender minimizes, over the (saturated) control boxes."""
+    """WC-HJ: ego maximizes, contender minimizes, over the (saturated) control boxes.
+
+    Its Hamiltonian is separable in the heading gradients: ``p_thA`` and ``p_thB`` enter only
+    through the steering terms ``max_w (v_A / L) w p_thA`` (convex) and ``min_w (v_B / L) w p_thB``
+    (concave). On those two axes the flux is Godunov's, exact for a 1-D term: from the one-sided
+    gradients ``(p_L, p_R)`` of a node, ``min`` of the term over ``[p_L, p_R]`` when ``p_L <= p_R``,
+    else ``max`` over ``[p_R, p_L]`` (:meth:`godunov_steering_coefficients` writes it as the LF
+    coefficient that yields it). Lax-Friedrichs there grows its dissipation with the steering
+    bound and so let more contender steering RAISE V where V is concave in theta_B.
+    """
+
+    GODUNOV_STEERING = True
+
+    def godunov_steering_coefficients(self, states, left, right, coefficients):
+        """``coefficients`` (..., 6) with the heading rows replaced by the Godunov-equivalent ones.
+
+        hj applies the flux to ``time_direction * H``; the tube runs backward (direction -1).
+        """
+        spec = self.spec
+        s = self.to_physical(states)
+        c_a, c_b = s[..., 3] / spec.wheelbase, s[..., 5] / spec.wheelbase
+        ego = lambda p: -_max_term(p, c_a * spec.steer_bounds_a[0], c_a * spec.steer_bounds_a[1])  # noqa: E731
+        contender = lambda p: -_min_term(p, c_b * spec.steer_bounds_b[0], c_b * spec.steer_bounds_b[1])  # noqa: E731
+        out = coefficients
+        for axis, term in ((2, ego), (4, contender)):
+            out = out.at[..., axis].set(_godunov_coefficient(term, left[..., axis], right[..., axis]))
+        return out
 
     def physical_controls(self, state, time, grad_value):
         (lo_a, hi_a), (lo_b, hi_b) = boxes.boxes(state, self.spec)
