@@ -30,7 +30,7 @@ PRESETS: dict[str, tuple[tuple[float, ...], tuple[float, ...], tuple[int, ...]]]
     # Tests and smoke runs: seconds on two cores.
     "test": (_LO, _HI, (11, 7, 5, 5, 5, 5)),
     # The shipped tables (value_tables/): see value_tables/README.md for the build time.
-    "default": (_LO, _HI, (25, 11, 7, 10, 7, 7)),
+    "default": (_LO, _HI, (31, 13, 9, 10, 9, 7)),
 }
 
 
