@@ -73,7 +73,18 @@ def test_fixed_control_solver_matches_closed_form(concept):
 
 
 def test_slack_constraint_reproduces_wc():
-    wc = solved("wc-hj")
+    # The same game, so the same values, once WC-HJ uses HOCBF-HJ's dissipation (full-box bound, LF on the
+    # headings); the shipped WC-HJ's gradient-aware bound and Godunov steering differ by design (test_reach_chart).
+    import dataclasses
+
+    from loganalytics.reach.games import WorstCaseGame
+
+    @dataclasses.dataclass(frozen=True)
+    class PlainWorstCase(WorstCaseGame):
+        GRADIENT_AWARE = False
+        GODUNOV_STEERING = False
+
+    wc = reach.solve_tube(PlainWorstCase(spec=SPEC, chart=grids.CHART), LO, HI, SHAPE, SPEC.horizon, "high")[0]
     slack = solved("hocbf-hj", params=tuple(sorted((k, tuple(v) if isinstance(v, list) else v) for k, v in SLACK.items())))
     np.testing.assert_allclose(slack, wc, atol=1e-5 * np.abs(wc).max())
 
