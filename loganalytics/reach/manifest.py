@@ -24,7 +24,7 @@ _KEEP = ("build_command", "wall_time_s", "host", "device", "accuracy", "scheme",
          "closed_form_check", "verification")
 
 
-_ABS_PATH = re.compile(r"(?<![\w.~:/-])/[^\s'\"]+")
+_ABS_PATH = re.compile(r"(?<![\w.~:/-])/[^\s'\"(),;]+")
 
 
 def portable(obj: Any, root: Path) -> Any:
