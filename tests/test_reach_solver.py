@@ -13,7 +13,8 @@ from loganalytics.reach.closed_form import brake_value, constant_value
 from loganalytics.spec import ConceptSpec
 
 SPEC = ConceptSpec()
-LO, HI, SHAPE = grids.grid_preset("test")  # 11 x 7 x 5^4 on the shipped domain
+LO, HI, SHAPE = grids.grid_preset("test")  # 11 x 7 x 5^4 on the shipped domain, relative chart (last axis dv)
+PHYS_LO, PHYS_HI = (np.array(b) for b in grids.PHYSICAL_DOMAIN)
 SLACK = {"family": "linear", "alpha1": [1e4], "alpha2": [1e4]}
 
 
@@ -24,7 +25,10 @@ def solved(concept, shape=SHAPE, accuracy="high", params=None, horizon=SPEC.hori
 
 
 def mesh(shape=SHAPE):
-    return np.stack(np.meshgrid(*grids.axes_of(LO, HI, shape), indexing="ij"), -1).reshape(-1, 6)
+    """Physical states of the relative-chart grid's nodes (v_b = v_a + dv), C order."""
+    chart = np.stack(np.meshgrid(*grids.axes_of(LO, HI, shape), indexing="ij"), -1).reshape(-1, 6)
+    chart[:, 5] += chart[:, 3]
+    return chart
 
 
 # --------------------------------------------------------------------------- closed form
@@ -45,7 +49,7 @@ def _rollout_min_l(states, u, n=2000):
 
 def test_closed_forms_match_rollouts():
     rng = np.random.default_rng(0)
-    s = rng.uniform(LO, HI, size=(300, 6))
+    s = rng.uniform(PHYS_LO, PHYS_HI, size=(300, 6))
     np.testing.assert_allclose(constant_value(s, SPEC), _rollout_min_l(s, np.zeros(2, np.float32)), atol=2e-3)
     brake = np.array([0.0, -SPEC.brake_decel], np.float32)
     np.testing.assert_allclose(brake_value(s, SPEC), _rollout_min_l(s, brake), atol=2e-2)
@@ -69,7 +73,18 @@ def test_fixed_control_solver_matches_closed_form(concept):
 
 
 def test_slack_constraint_reproduces_wc():
-    wc = solved("wc-hj")
+    # The same game, so the same values, once WC-HJ uses HOCBF-HJ's dissipation (full-box bound, LF on the
+    # headings); the shipped WC-HJ's gradient-aware bound and Godunov steering differ by design (test_reach_chart).
+    import dataclasses
+
+    from loganalytics.reach.games import WorstCaseGame
+
+    @dataclasses.dataclass(frozen=True)
+    class PlainWorstCase(WorstCaseGame):
+        GRADIENT_AWARE = False
+        GODUNOV_STEERING = False
+
+    wc = reach.solve_tube(PlainWorstCase(spec=SPEC, chart=grids.CHART), LO, HI, SHAPE, SPEC.horizon, "high")[0]
     slack = solved("hocbf-hj", params=tuple(sorted((k, tuple(v) if isinstance(v, list) else v) for k, v in SLACK.items())))
     np.testing.assert_allclose(slack, wc, atol=1e-5 * np.abs(wc).max())
 
