@@ -13,7 +13,7 @@ import typer
 
 tables_app = typer.Typer(
     name="tables",
-    help="Value tables: inspect (info) and build (build) HJ value tables.",
+    help="Value tables: inspect (info), build (build) and verify (verify) HJ value tables.",
     no_args_is_help=True,
 )
 
@@ -50,13 +50,22 @@ def _print_info(console, path: Path, table) -> None:
                                    table.spacing):
         axes.add_row(name, unit, f"{axis[0]:.6g}", f"{axis[-1]:.6g}", str(axis.size), f"{h:.6g}")
     console.print(axes)
-    for label, part in (("spec", table.spec), ("params", table.params), ("metadata", table.metadata)):
+    from loganalytics.cli.tables_verify import META_KEY, print_figures, values_digest
+
+    metadata = {k: v for k, v in table.metadata.items() if k != META_KEY}
+    for label, part in (("spec", table.spec), ("params", table.params), ("metadata", metadata)):
         if part is None:
             console.print(f"{label}: none")
             continue
         console.print(f"{label}:")
         for key in sorted(part):
             console.print(f"  {key}: {json.dumps(part[key], sort_keys=True)}", markup=False, highlight=False)
+    figures = table.metadata.get(META_KEY)
+    if isinstance(figures, dict):
+        stale = "" if figures.get("values_sha256") == values_digest(table) else " (STALE: computed on other values)"
+        console.print(f"verify ({'quick, ' if figures.get('quick') else ''}seed {figures.get('seed')}, "
+                      f"loganalytics {figures.get('tool_version')}){stale}:")
+        print_figures(lambda line: console.print("  " + line, markup=False, highlight=False), figures)
 
 
 @tables_app.command("info")
@@ -85,6 +94,9 @@ def info_command(
 
 
 def register(app: typer.Typer) -> None:
+    from loganalytics.cli import tables_verify
+
+    tables_verify.register(tables_app)
     app.add_typer(tables_app, name="tables")
 
     @app.command("confusion")

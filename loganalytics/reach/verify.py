@@ -1,0 +1,520 @@
+"""Oracles for value tables, independent of the HJ scheme under test (DESIGN.md §6, issue 13).
+
+Every oracle takes a :class:`~loganalytics.tables.ValueTable` and returns a plain-JSON dict of
+figures with a target and a verdict. Tables are read only through their public API
+(``value``/``gradient``/``safe_controls`` on PHYSICAL states ``(dx, dy, theta_a, v_a, theta_b, v_b)``)
+and their header (axis names, node counts, bounds, spec, params, metadata), so the oracles keep
+working when the stored axes change (e.g. a relative-speed axis ``dv = v_b - v_a``).
+
+1. :func:`zero_steering_oracle`: the concept rebuilt with the project's own synthesis on the
+   table's node counts, both cars' steering bounds set to (numerically) zero and the heading axes
+   cut to 3 nodes, against the exact 1-D game at the heading-0 nodes (:func:`exact_1d_value`:
+   bang-bang play in closed form, no PDE).
+2. :func:`monotonicity_oracle`: more contender steering can never raise the worst-case value.
+3. :func:`play_oracle`: the ego follows the table's own optimal control from sampled safe highway
+   states against pursuing and constant-velocity contenders, integrated in numpy (RK4, vectorized).
+4. :func:`refinement_oracle`: the change of V at the shared nodes of a coarser solve.
+5. :func:`closed_form_oracle`: Brake/Constant tables against their closed forms at the nodes.
+
+:func:`verify` runs them all (:data:`QUICK` / :data:`FULL` sizes); docs/verify.md has the figures.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+from collections.abc import Callable, Mapping
+from typing import Any
+
+import numpy as np
+
+from loganalytics.spec import ConceptSpec
+
+# Steering bound (|tan delta|) that stands in for "no steering": the spec needs lo < hi. Over a
+# 2 s horizon at 45 m/s it turns a car by < 4e-8 rad, and adds < 2e-8 rad/s of dissipation.
+ZERO_STEER = 1e-9
+SAFE_LEVEL = 0.25  # play starts from states the table calls safe with this margin (V >= 0.25)
+GAME_CONCEPTS = ("wc-hj", "hocbf-hj")
+PHYSICAL = ("dx", "dy", "theta_a", "v_a", "theta_b", "v_b")
+RELATIVE_SPEED_NAMES = ("dv", "dv_ba", "v_b-v_a", "v_b_minus_v_a")  # names a stored v_b - v_a axis may have
+FIXED_CONCEPTS = ("brake", "constant")
+
+TARGETS = {
+    "zero_steering": "mean |error| <= 0.05 and optimistic <= 0.5 % of exactly-unsafe nodes",
+    "monotonicity": "<= 0.1 % of nodes rise by > 0.05",
+    "play": "collisions from <= 1 % of safe starts",
+    "refinement": "information (no target)",
+    "closed_form": "max |error| <= 1e-3",
+}
+
+
+@dataclasses.dataclass(frozen=True)
+class Sizes:
+    """Problem sizes of one verification run (``quick`` or full)."""
+
+    mono_shape: tuple[int, ...]  # grid of the monotonicity solves (on the table's domain)
+    mono_steer_small: float  # the small contender |tan delta| bound
+    play_samples: int  # sampled highway states (before keeping the safe ones)
+    play_dt: float  # s, integration and control step
+
+
+QUICK = Sizes(mono_shape=(15, 7, 5, 5, 5, 5), mono_steer_small=1e-4, play_samples=4000, play_dt=0.02)
+FULL = Sizes(mono_shape=(21, 9, 5, 7, 5, 7), mono_steer_small=1e-4, play_samples=20000, play_dt=0.01)
+
+
+# -- the table's spec and nodes ----------------------------------------------------------------------
+def table_spec(table) -> ConceptSpec:
+    """The table's :class:`ConceptSpec` (fields this version does not know are ignored)."""
+    known = {f.name for f in dataclasses.fields(ConceptSpec)}
+    return ConceptSpec.from_dict({k: v for k, v in table.spec.items() if k in known})
+
+
+def axis_names(table) -> list[str]:
+    return [rec["name"] for rec in table.header()["axes"]]
+
+
+def node_states(table, mask: Callable[[list[np.ndarray]], np.ndarray] | None = None) -> np.ndarray:
+    """(N, 6) physical states at the table's nodes, from the header's axis names.
+
+    The 6th stored axis may be ``v_b`` or a relative speed ``dv`` (``v_b - v_a``); any other name
+    is refused rather than guessed.
+    """
+    names, rel = check_axes(table)
+    mesh = np.meshgrid(*table.axes, indexing="ij")
+    cols = {n: m.reshape(-1) for n, m in zip(names, mesh)}
+    if rel is not None:
+        cols["v_b"] = cols["v_a"] + cols[rel]
+    return np.stack([cols[n] for n in PHYSICAL], axis=1)
+
+
+def check_axes(table) -> tuple[list[str], str | None]:
+    """The header's axis names and the relative-speed axis standing in for ``v_b`` (None if ``v_b`` is stored).
+
+    Raises ValueError for axes that do not map to physical states.
+    """
+    names = axis_names(table)
+    rel = None
+    if "v_b" not in names:
+        rel = next((n for n in names if n in RELATIVE_SPEED_NAMES), None)
+    missing = [n for n in PHYSICAL if n != "v_b" and n not in names]
+    if missing or ("v_b" not in names and rel is None):
+        raise ValueError(f"cannot map the table's axes {names} to physical states {list(PHYSICAL)}")
+    return names, rel
+
+
+def _interior_index_mask(table) -> np.ndarray:
+    """(N,) bool over the nodes: not on the first or last node of the two speed-like axes (3 and 5)."""
+    idx = np.meshgrid(*(np.arange(a.size) for a in table.axes), indexing="ij")
+    ok = np.ones(table.values.size, bool)
+    for d in (3, 5):
+        i = idx[d].reshape(-1)
+        ok &= (i > 0) & (i < table.axes[d].size - 1)
+    return ok
+
+
+# -- the exact 1-D game --------------------------------------------------------------------------
+def _car(v0, a, t, v_lo, v_hi):
+    """Position (from 0) and speed of a car at times ``t`` with constant acceleration ``a``, speed clipped.
+
+    Broadcasts; ``v0`` inside ``[v_lo, v_hi]`` (a car at a limit with ``a`` pushing out keeps its speed).
+    """
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ts = np.where(a > 0, (v_hi - v0) / a, np.where(a < 0, (v_lo - v0) / a, np.inf))
+    ts = np.maximum(ts, 0.0)
+    tc = np.minimum(t, ts)
+    v_sat = v0 + a * np.minimum(ts, 1e300)
+    x = v0 * tc + 0.5 * a * tc * tc + v_sat * np.maximum(t - ts, 0.0)
+    v = np.where(t > ts, v_sat, v0 + a * tc)
+    return x, v, ts
+
+
+def play_accels(dx, spec: ConceptSpec, play: str):
+    """The bang-bang accelerations (a_A, a_B) of the 1-D game (``play='game'``) or a fixed play.
+
+    Game: contender behind (dx < 0) both accelerate fully, contender ahead both brake fully
+    (at dx = 0 either, the value is then ``(dy/b)^2 - 1``). ``'brake'``: both at ``-brake_decel``;
+    ``'constant'``: both 0.
+    """
+    dx = np.asarray(dx, np.float64)
+    if play == "game":
+        behind = dx < 0
+        a_a = np.where(behind, spec.accel_bounds_a[1], spec.accel_bounds_a[0])
+        a_b = np.where(behind, spec.accel_bounds_b[1], spec.accel_bounds_b[0])
+    elif play == "brake":
+        a_a = a_b = np.full(dx.shape, -spec.brake_decel)
+    elif play == "constant":
+        a_a = a_b = np.zeros(dx.shape)
+    else:
+        raise ValueError(f"unknown play {play!r}; choose game, brake or constant")
+    return a_a, a_b
+
+
+def exact_1d_value(dx, dy, v_a, v_b, spec: ConceptSpec, play: str = "game") -> np.ndarray:
+    """Exact ``V = min_{t in [0, T]} l`` of the zero-steering, heading-0 problem (float64, broadcast).
+
+    Both cars drive along x with constant accelerations (:func:`play_accels`) and speeds clipped
+    to ``spec.speed_range``, so ``dx(t)`` is piecewise quadratic with breaks at the two saturation
+    times and ``dy`` is constant. ``min |dx|`` is taken exactly: between the sorted candidate times
+    (0, T, the saturation times, the zeros of the piecewise-linear closing speed) ``dx`` is
+    monotone, so it is the smallest ``|dx|`` at a candidate, or 0 where ``dx`` changes sign.
+    """
+    dx, dy, v_a, v_b = np.broadcast_arrays(*(np.asarray(x, np.float64) for x in (dx, dy, v_a, v_b)))
+    horizon = spec.horizon
+    v_lo, v_hi = spec.speed_range
+    a_a, a_b = play_accels(dx, spec, play)
+    _, _, ts_a = _car(v_a, a_a, 0.0, v_lo, v_hi)
+    _, _, ts_b = _car(v_b, a_b, 0.0, v_lo, v_hi)
+    breaks = np.sort(np.stack([np.zeros_like(dx), np.minimum(ts_a, horizon), np.minimum(ts_b, horizon),
+                               np.full_like(dx, horizon)], -1), -1)
+    vrel = []
+    for k in range(4):
+        _, va, _ = _car(v_a, a_a, breaks[..., k], v_lo, v_hi)
+        _, vb, _ = _car(v_b, a_b, breaks[..., k], v_lo, v_hi)
+        vrel.append(vb - va)
+    zeros = []
+    for k in range(3):
+        r0, r1 = vrel[k], vrel[k + 1]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            frac = np.where((r0 * r1 < 0), r0 / (r0 - r1), 0.0)
+        zeros.append(breaks[..., k] + frac * (breaks[..., k + 1] - breaks[..., k]))
+    times = np.sort(np.concatenate([breaks, np.stack(zeros, -1)], -1), -1)
+    xa, _, _ = _car(v_a[..., None], a_a[..., None], times, v_lo, v_hi)
+    xb, _, _ = _car(v_b[..., None], a_b[..., None], times, v_lo, v_hi)
+    gap = dx[..., None] + xb - xa
+    crosses = np.any(gap[..., 1:] * gap[..., :-1] <= 0, axis=-1)
+    min_abs = np.where(crosses, 0.0, np.abs(gap).min(-1))
+    a, b = spec.ellipse
+    return (min_abs / a) ** 2 + (dy / b) ** 2 - 1.0
+
+
+# -- building comparison tables with the project's own synthesis -----------------------------------
+def _build(table, spec: ConceptSpec, shape, progress: bool = False):
+    """The table's concept solved again on ``shape`` nodes of the table's domain, with ``spec``.
+
+    Uses :func:`loganalytics.reach.synthesize` with the table's accuracy, method and params. The
+    preset domain that ``synthesize`` uses for a bare node count must be the table's domain;
+    otherwise this raises (the oracle then reports itself as not run).
+    """
+    from loganalytics.reach import grids, synthesize
+
+    lo, hi, _, _ = grids.parse_grid(",".join(str(int(n)) for n in shape))
+    if not (np.allclose(lo, table.lo, atol=1e-5) and np.allclose(hi, table.hi, atol=1e-5)):
+        raise ValueError(f"the table's domain {table.lo.tolist()} .. {table.hi.tolist()} is not the synthesis "
+                         f"default domain {lo.tolist()} .. {hi.tolist()}; rebuild comparison grids are unavailable")
+    meta = table.metadata
+    method = "closed-form" if meta.get("method") == "closed-form" else "hj"
+    return synthesize(table.concept, spec=spec, grid=tuple(int(n) for n in shape), params=table.params,
+                      accuracy=meta.get("accuracy", "high"), progress=progress, check_closed_form=False,
+                      method=method)
+
+
+def _zero_steer(spec: ConceptSpec) -> ConceptSpec:
+    return spec.replace(steer_bounds_a=(-ZERO_STEER, ZERO_STEER), steer_bounds_b=(-ZERO_STEER, ZERO_STEER))
+
+
+def _heading_cut(shape) -> tuple[int, ...]:
+    shape = list(shape)
+    shape[2] = shape[4] = 3
+    return tuple(shape)
+
+
+# -- oracle 1 --------------------------------------------------------------------------------------
+def compare_zero_steering(built, spec: ConceptSpec, play: str) -> dict[str, Any]:
+    """Figures of a zero-steering table against :func:`exact_1d_value` at its heading-0, interior-speed nodes."""
+    states = node_states(built)
+    keep = _interior_index_mask(built)
+    keep &= (np.abs(states[:, 2]) < 1e-9) & (np.abs(states[:, 4]) < 1e-9)
+    v_lo, v_hi = spec.speed_range
+    keep &= (states[:, 3] > v_lo) & (states[:, 3] < v_hi) & (states[:, 5] > v_lo) & (states[:, 5] < v_hi)
+    if not keep.any():
+        raise ValueError("the zero-steering grid has no heading-0 nodes with interior speeds")
+    s = states[keep]
+    got = built.value(s).astype(np.float64)
+    exact = exact_1d_value(s[:, 0], s[:, 1], s[:, 3], s[:, 5], spec, play)
+    err = got - exact
+    unsafe = exact < 0
+    optimistic = unsafe & (got >= 0)
+    worst = int(np.argmax(np.abs(err)))
+    inner = (s[:, 0] > built.lo[0] + 1e-9) & (s[:, 0] < built.hi[0] - 1e-9)  # off the dx edge nodes
+    return {
+        "nodes": int(keep.sum()),
+        "mean_abs_error": float(np.abs(err).mean()),
+        "max_abs_error": float(np.abs(err).max()),
+        "mean_error": float(err.mean()),
+        "exact_unsafe_nodes": int(unsafe.sum()),
+        "optimistic_share": float(optimistic.sum() / max(1, unsafe.sum())),
+        "pessimistic_share": float(((exact >= 0) & (got < 0)).sum() / max(1, (~unsafe).sum())),
+        "mean_abs_error_off_dx_edge": float(np.abs(err[inner]).mean()) if inner.any() else 0.0,
+        "optimistic_share_off_dx_edge": float((optimistic & inner).sum() / max(1, (unsafe & inner).sum())),
+        "worst_state": [round(float(x), 4) for x in s[worst]],
+        "worst_table": float(got[worst]),
+        "worst_exact": float(exact[worst]),
+    }
+
+
+def zero_steering_oracle(table, progress: bool = False) -> dict[str, Any]:
+    """Oracle 1: the concept rebuilt without steering on the table's node counts vs the exact 1-D game.
+
+    For HOCBF-HJ the reference is the unrestricted WC game (the HOCBF restriction may legitimately
+    differ from it), so its figures are information only.
+    """
+    spec = table_spec(table)
+    play = table.concept if table.concept in FIXED_CONCEPTS else "game"
+    start = time.perf_counter()
+    built = _build(table, _zero_steer(spec), _heading_cut(table.shape), progress=progress)
+    out = compare_zero_steering(built, spec, play)
+    out.update(grid=list(built.shape), reference=f"exact 1-D {play}", seconds=round(time.perf_counter() - start, 1))
+    if table.concept == "hocbf-hj":
+        out["passed"] = None
+        out["note"] = "reference is the unrestricted WC game; information only"
+    else:
+        out["passed"] = bool(out["mean_abs_error"] <= 0.05 and out["optimistic_share"] <= 0.005)
+    return out
+
+
+# -- oracle 2 --------------------------------------------------------------------------------------
+def monotonicity_oracle(table, sizes: Sizes = QUICK, progress: bool = False) -> dict[str, Any]:
+    """Oracle 2: V with the spec's contender steering vs a tiny contender steering bound, same grid.
+
+    The minimizing contender with a larger control set can never raise V (for WC-HJ; for HOCBF-HJ
+    the WC fallback where its contender set is empty breaks the argument, so information only).
+    """
+    if table.concept not in GAME_CONCEPTS:
+        return {"passed": None, "note": f"{table.concept} has no contender control"}
+    spec = table_spec(table)
+    small = min(sizes.mono_steer_small, *(abs(b) for b in spec.steer_bounds_b))
+    start = time.perf_counter()
+    v_big = _build(table, spec, sizes.mono_shape, progress).values.astype(np.float64)
+    v_small = _build(table, spec.replace(steer_bounds_b=(-small, small)), sizes.mono_shape,
+                     progress).values.astype(np.float64)
+    rise = v_big - v_small
+    share = float(np.mean(rise > 0.05))
+    out = {
+        "grid": list(sizes.mono_shape),
+        "contender_steer": [small, float(max(abs(b) for b in spec.steer_bounds_b))],
+        "share_rise_gt_0.05": share,
+        "share_rise_gt_0.5": float(np.mean(rise > 0.5)),
+        "max_rise": float(rise.max()),
+        "seconds": round(time.perf_counter() - start, 1),
+    }
+    out["passed"] = bool(share <= 0.001) if table.concept == "wc-hj" else None
+    return out
+
+
+# -- oracle 3 --------------------------------------------------------------------------------------
+def _rate(s, u_a, u_b, spec: ConceptSpec) -> np.ndarray:
+    """(N, 6) joint state rate with speed saturation (numpy twin of dynamics.pairwise_dynamics)."""
+    v_lo, v_hi = spec.speed_range
+    th_a, v_a, th_b, v_b = s[:, 2], s[:, 3], s[:, 4], s[:, 5]
+
+    def sat(v, a):
+        return np.where(((v <= v_lo) & (a < 0)) | ((v >= v_hi) & (a > 0)), 0.0, a)
+
+    return np.stack([v_b * np.cos(th_b) - v_a * np.cos(th_a), v_b * np.sin(th_b) - v_a * np.sin(th_a),
+                     v_a / spec.wheelbase * u_a[:, 0], sat(v_a, u_a[:, 1]),
+                     v_b / spec.wheelbase * u_b[:, 0], sat(v_b, u_b[:, 1])], axis=1)
+
+
+def _rk4(s, u_a, u_b, dt, spec):
+    """One RK4 step with the controls held; speeds clipped to the speed range afterwards."""
+    k1 = _rate(s, u_a, u_b, spec)
+    k2 = _rate(s + 0.5 * dt * k1, u_a, u_b, spec)
+    k3 = _rate(s + 0.5 * dt * k2, u_a, u_b, spec)
+    k4 = _rate(s + dt * k3, u_a, u_b, spec)
+    out = s + dt / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
+    out[:, [3, 5]] = np.clip(out[:, [3, 5]], *spec.speed_range)
+    return out
+
+
+def pursuer_control(s, spec: ConceptSpec, tau: float = 0.5, k_lat: float = 1.0) -> np.ndarray:
+    """(N, 2) contender control: close the gap at full acceleration (behind) or braking (ahead),
+    steering toward the ego's lateral position (heading chosen for ``dy' = -k_lat dy``, reached
+    with time constant ``tau`` s, saturated at the spec's bounds)."""
+    dx, dy, th_a, v_a, th_b, v_b = s.T
+    accel = np.where(dx < 0, spec.accel_bounds_b[1], spec.accel_bounds_b[0])
+    speed = np.maximum(v_b, 0.1)
+    want = np.arcsin(np.clip((v_a * np.sin(th_a) - k_lat * dy) / speed, -0.5, 0.5))
+    steer = np.clip((want - th_b) * spec.wheelbase / (speed * tau), *spec.steer_bounds_b)
+    return np.stack([steer, accel], axis=1)
+
+
+def sample_highway_states(n: int, table, seed: int) -> np.ndarray:
+    """(n, 6) seeded highway states: dx, dy uniform over the table's box, |headings| <= 0.05, speeds 5-25 m/s."""
+    rng = np.random.default_rng(seed)
+    lo, hi = table.lo, table.hi
+    s = np.empty((n, 6))
+    s[:, 0] = rng.uniform(lo[0], hi[0], n)
+    s[:, 1] = rng.uniform(lo[1], hi[1], n)
+    s[:, 2] = rng.uniform(-0.05, 0.05, n)
+    s[:, 3] = rng.uniform(5.0, 25.0, n)
+    s[:, 4] = rng.uniform(-0.05, 0.05, n)
+    s[:, 5] = rng.uniform(5.0, 25.0, n)
+    return s
+
+
+def simulate_play(table, starts: np.ndarray, contender: str, dt: float, horizon: float | None = None):
+    """Play the ego on the table's optimal control (``safe_controls(...).best``) from ``starts``.
+
+    ``contender``: ``'pursue'`` (:func:`pursuer_control`) or ``'keep'`` (zero controls). Returns
+    ``(collided (N,) bool, left_grid (N,) bool)``; collision is ``l < 0`` at any step. Outside the
+    grid the ego keeps its last control.
+    """
+    spec = table_spec(table)
+    horizon = spec.horizon if horizon is None else horizon
+    a_ax, b_ax = spec.ellipse
+    s = np.array(starts, np.float64)
+    n = s.shape[0]
+    u_a = np.zeros((n, 2))
+    collided = np.zeros(n, bool)
+    left = np.zeros(n, bool)
+    for _ in range(int(round(horizon / dt))):
+        best = table.safe_controls(s).best
+        out = np.isnan(best).any(axis=1)
+        left |= out
+        u_a = np.where(out[:, None], u_a, best)
+        u_b = pursuer_control(s, spec) if contender == "pursue" else np.zeros((n, 2))
+        s = _rk4(s, u_a, u_b, dt, spec)
+        collided |= (s[:, 0] / a_ax) ** 2 + (s[:, 1] / b_ax) ** 2 - 1.0 < 0
+    return collided, left
+
+
+def play_oracle(table, sizes: Sizes = QUICK, seed: int = 0) -> dict[str, Any]:
+    """Oracle 3: collision share from sampled states the table calls safe (V >= 0.25)."""
+    start = time.perf_counter()
+    s = sample_highway_states(sizes.play_samples, table, seed)
+    v = table.value(s)
+    s = s[v >= SAFE_LEVEL]
+    if s.shape[0] == 0:
+        return {"passed": None, "note": "no sampled state is safe under the table", "safe_starts": 0}
+    hit = {}
+    left = np.zeros(s.shape[0], bool)
+    for contender in ("pursue", "keep"):
+        hit[contender], out = simulate_play(table, s, contender, sizes.play_dt)
+        left |= out
+    anyhit = hit["pursue"] | hit["keep"]
+    behind = s[:, 0] < 0
+    share = float(anyhit.mean())
+    out = {
+        "samples": sizes.play_samples,
+        "safe_starts": int(s.shape[0]),
+        "seed": seed,
+        "dt": sizes.play_dt,
+        "collision_share": share,
+        "collision_share_pursue": float(hit["pursue"].mean()),
+        "collision_share_keep": float(hit["keep"].mean()),
+        "collision_share_b_behind": float(anyhit[behind].mean()) if behind.any() else 0.0,
+        "left_grid_share": float(left.mean()),
+        "seconds": round(time.perf_counter() - start, 1),
+    }
+    out["passed"] = bool(share <= 0.01) if table.concept in GAME_CONCEPTS else None
+    if table.concept not in GAME_CONCEPTS:
+        out["note"] = "not a game value: information only"
+    return out
+
+
+# -- oracle 4 --------------------------------------------------------------------------------------
+def coarse_shape(shape) -> tuple[int, ...]:
+    """Every other node on each odd axis ((n + 1) / 2, at least 3); even axes keep their count."""
+    return tuple(max(3, (n + 1) // 2) if n % 2 else n for n in shape)
+
+
+def refinement_oracle(table, progress: bool = False) -> dict[str, Any]:
+    """Oracle 4 (cheap): |V_table - V_coarse| at the nodes a coarse solve shares with the table."""
+    if table.metadata.get("method") == "closed-form":
+        return {"passed": None, "note": "closed-form table: exact at any resolution"}
+    shape = coarse_shape(table.shape)
+    start = time.perf_counter()
+    coarse = _build(table, table_spec(table), shape, progress)
+    s = node_states(coarse)
+    diff = table.value(s).astype(np.float64) - coarse.values.reshape(-1)
+    fine_unsafe, coarse_unsafe = table.value(s) < 0, coarse.values.reshape(-1) < 0
+    return {
+        "coarse_grid": list(shape),
+        "mean_abs_change": float(np.abs(diff).mean()),
+        "max_abs_change": float(np.abs(diff).max()),
+        "sign_flip_share": float(np.mean(fine_unsafe != coarse_unsafe)),
+        "seconds": round(time.perf_counter() - start, 1),
+        "passed": None,
+    }
+
+
+# -- oracle 5 --------------------------------------------------------------------------------------
+def closed_form_oracle(table) -> dict[str, Any]:
+    """Oracle 5: a Brake/Constant table against its closed form at every node."""
+    from loganalytics.reach.closed_form import closed_form_value
+
+    if table.concept not in FIXED_CONCEPTS:
+        return {"passed": None, "note": f"{table.concept} has no closed form"}
+    s = node_states(table)
+    err = np.abs(table.value(s).astype(np.float64) - closed_form_value(table.concept, s, table_spec(table)))
+    return {"nodes": int(s.shape[0]), "mean_abs_error": float(err.mean()), "max_abs_error": float(err.max()),
+            "passed": bool(err.max() <= 1e-3)}
+
+
+# -- all of them ----------------------------------------------------------------------------------
+ORACLES = ("zero_steering", "monotonicity", "play", "refinement", "closed_form")
+
+
+def verify(table, quick: bool = False, seed: int = 0, progress: bool = False,
+           on_oracle: Callable[[str, Mapping[str, Any]], None] | None = None,
+           only: tuple[str, ...] = ORACLES) -> dict[str, Any]:
+    """Run the oracles on ``table``; returns ``{oracle: figures}`` plus run info (plain JSON).
+
+    An oracle that cannot run on this table (e.g. its domain is not the synthesis domain) reports
+    ``{"passed": None, "error": ...}`` instead of stopping the others. ``on_oracle(name, figures)``
+    is called after each.
+    """
+    from loganalytics import __version__
+
+    sizes = QUICK if quick else FULL
+    runs = {
+        "zero_steering": lambda: zero_steering_oracle(table, progress),
+        "monotonicity": lambda: monotonicity_oracle(table, sizes, progress),
+        "play": lambda: play_oracle(table, sizes, seed),
+        "refinement": lambda: refinement_oracle(table, progress),
+        "closed_form": lambda: closed_form_oracle(table),
+    }
+    start = time.perf_counter()
+    out: dict[str, Any] = {"quick": bool(quick), "seed": int(seed), "tool_version": __version__,
+                           "table_checksum": table.checksum}
+    for name in only:
+        try:
+            figures = runs[name]()
+        except ValueError as exc:
+            figures = {"passed": None, "error": str(exc)}
+        figures["target"] = TARGETS[name]
+        out[name] = figures
+        if on_oracle is not None:
+            on_oracle(name, figures)
+    out["seconds"] = round(time.perf_counter() - start, 1)
+    return out
+
+
+def summary_line(name: str, fig: Mapping[str, Any]) -> str:
+    """One readable line per oracle: the figures, the target and PASS / FAIL / INFO / N/A."""
+    verdict = {True: "PASS", False: "FAIL", None: "INFO"}[fig.get("passed")]
+    if "error" in fig:
+        return f"{name:14s} N/A   not run: {fig['error']}"
+    if "note" in fig and len(fig) <= 3:
+        return f"{name:14s} N/A   {fig['note']}"
+    pct = lambda x: f"{100 * x:.2f} %"  # noqa: E731
+    if name == "zero_steering":
+        text = (f"mean |err| {fig['mean_abs_error']:.3f}, max |err| {fig['max_abs_error']:.3f}, optimistic "
+                f"{pct(fig['optimistic_share'])} of {fig['exact_unsafe_nodes']} exactly-unsafe nodes "
+                f"({fig['nodes']} nodes, grid {'x'.join(map(str, fig['grid']))})")
+    elif name == "monotonicity":
+        text = (f"{pct(fig['share_rise_gt_0.05'])} of nodes rise by > 0.05 (> 0.5: {pct(fig['share_rise_gt_0.5'])},"
+                f" max rise {fig['max_rise']:.2f}; contender |tan delta| {fig['contender_steer'][0]:g} -> "
+                f"{fig['contender_steer'][1]:g}, grid {'x'.join(map(str, fig['grid']))})")
+    elif name == "play":
+        text = (f"collisions from {pct(fig['collision_share'])} of {fig['safe_starts']} safe starts (B behind "
+                f"{pct(fig['collision_share_b_behind'])}; pursue {pct(fig['collision_share_pursue'])}, keep "
+                f"{pct(fig['collision_share_keep'])}; left grid {pct(fig['left_grid_share'])})")
+    elif name == "refinement":
+        text = (f"coarse {'x'.join(map(str, fig['coarse_grid']))}: mean |dV| {fig['mean_abs_change']:.3f}, max "
+                f"{fig['max_abs_change']:.3f}, sign flips {pct(fig['sign_flip_share'])}")
+    else:
+        text = f"mean |err| {fig['mean_abs_error']:.2e}, max |err| {fig['max_abs_error']:.2e} ({fig['nodes']} nodes)"
+    note = f" [{fig['note']}]" if "note" in fig else ""
+    return f"{name:14s} {verdict:5s} {text}; target: {fig['target']}{note}"
