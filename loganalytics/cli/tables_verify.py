@@ -63,7 +63,8 @@ def register(tables_app: typer.Typer) -> None:
             if progress:
                 print(f"verify: {name} done ({fig.get('seconds', 0):.0f} s)", file=sys.stderr, flush=True)
 
-        result = verify.verify(table, quick=quick, seed=seed, progress=progress, on_oracle=on_oracle)
+        bars = progress and sys.stderr.isatty()  # the solver's per-step bars; off a terminal only one line per oracle
+        result = verify.verify(table, quick=quick, seed=seed, progress=bars, on_oracle=on_oracle)
         typer.echo(f"{printable(table_path)}: {table.concept} on {'x'.join(map(str, table.shape))}"
                    f"{' (quick)' if quick else ''}, {result['seconds']:.0f} s")
         print_figures(typer.echo, result)

@@ -22,7 +22,6 @@ working when the stored axes change (e.g. a relative-speed axis ``dv = v_b - v_a
 from __future__ import annotations
 
 import dataclasses
-import math
 import time
 from collections.abc import Callable, Mapping
 from typing import Any
@@ -34,6 +33,10 @@ from loganalytics.spec import ConceptSpec
 # Steering bound (|tan delta|) that stands in for "no steering": the spec needs lo < hi. Over a
 # 2 s horizon at 45 m/s it turns a car by < 4e-8 rad, and adds < 2e-8 rad/s of dissipation.
 ZERO_STEER = 1e-9
+# --quick solves the zero-steering game on at most this many dy nodes (a subset of the table's): at
+# heading 0 without steering dy is constant along every trajectory and the scheme's dy terms vanish
+# (zero drift and zero dissipation coefficient along dy), so each dy slice is solved on its own.
+QUICK_DY_NODES = 5
 SAFE_LEVEL = 0.25  # play starts from states the table calls safe with this margin (V >= 0.25)
 GAME_CONCEPTS = ("wc-hj", "hocbf-hj")
 PHYSICAL = ("dx", "dy", "theta_a", "v_a", "theta_b", "v_b")
@@ -213,10 +216,21 @@ def _zero_steer(spec: ConceptSpec) -> ConceptSpec:
     return spec.replace(steer_bounds_a=(-ZERO_STEER, ZERO_STEER), steer_bounds_b=(-ZERO_STEER, ZERO_STEER))
 
 
-def _heading_cut(shape) -> tuple[int, ...]:
+def _heading_cut(shape, quick: bool = False) -> tuple[int, ...]:
+    """The zero-steering grid: 3 heading nodes; ``quick`` also thins dy to a node subset of <= 5 nodes."""
     shape = list(shape)
     shape[2] = shape[4] = 3
+    if quick:
+        shape[1] = thinned_count(shape[1], QUICK_DY_NODES)
     return tuple(shape)
+
+
+def thinned_count(n: int, most: int) -> int:
+    """The largest node count <= ``most`` (and >= 3) whose nodes are a subset of ``n`` uniform nodes, else n."""
+    for k in range(1, n):
+        if (n - 1) % k == 0 and (n - 1) // k + 1 <= most and (n - 1) // k + 1 >= 3:
+            return (n - 1) // k + 1
+    return n
 
 
 # -- oracle 1 --------------------------------------------------------------------------------------
@@ -253,7 +267,7 @@ def compare_zero_steering(built, spec: ConceptSpec, play: str) -> dict[str, Any]
     }
 
 
-def zero_steering_oracle(table, progress: bool = False) -> dict[str, Any]:
+def zero_steering_oracle(table, progress: bool = False, quick: bool = False) -> dict[str, Any]:
     """Oracle 1: the concept rebuilt without steering on the table's node counts vs the exact 1-D game.
 
     For HOCBF-HJ the reference is the unrestricted WC game (the HOCBF restriction may legitimately
@@ -262,7 +276,7 @@ def zero_steering_oracle(table, progress: bool = False) -> dict[str, Any]:
     spec = table_spec(table)
     play = table.concept if table.concept in FIXED_CONCEPTS else "game"
     start = time.perf_counter()
-    built = _build(table, _zero_steer(spec), _heading_cut(table.shape), progress=progress)
+    built = _build(table, _zero_steer(spec), _heading_cut(table.shape, quick), progress=progress)
     out = compare_zero_steering(built, spec, play)
     out.update(grid=list(built.shape), reference=f"exact 1-D {play}", seconds=round(time.perf_counter() - start, 1))
     if table.concept == "hocbf-hj":
@@ -368,7 +382,7 @@ def simulate_play(table, starts: np.ndarray, contender: str, dt: float, horizon:
     u_a = np.zeros((n, 2))
     collided = np.zeros(n, bool)
     left = np.zeros(n, bool)
-    for _ in range(int(round(horizon / dt))):
+    for _ in range(round(horizon / dt)):
         best = table.safe_controls(s).best
         out = np.isnan(best).any(axis=1)
         left |= out
@@ -469,7 +483,7 @@ def verify(table, quick: bool = False, seed: int = 0, progress: bool = False,
 
     sizes = QUICK if quick else FULL
     runs = {
-        "zero_steering": lambda: zero_steering_oracle(table, progress),
+        "zero_steering": lambda: zero_steering_oracle(table, progress, quick),
         "monotonicity": lambda: monotonicity_oracle(table, sizes, progress),
         "play": lambda: play_oracle(table, sizes, seed),
         "refinement": lambda: refinement_oracle(table, progress),
@@ -498,7 +512,7 @@ def summary_line(name: str, fig: Mapping[str, Any]) -> str:
         return f"{name:14s} N/A   not run: {fig['error']}"
     if "note" in fig and len(fig) <= 3:
         return f"{name:14s} N/A   {fig['note']}"
-    pct = lambda x: f"{100 * x:.2f} %"  # noqa: E731
+    pct = lambda x: f"{100 * x:.2f} %"
     if name == "zero_steering":
         text = (f"mean |err| {fig['mean_abs_error']:.3f}, max |err| {fig['max_abs_error']:.3f}, optimistic "
                 f"{pct(fig['optimistic_share'])} of {fig['exact_unsafe_nodes']} exactly-unsafe nodes "

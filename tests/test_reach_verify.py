@@ -1,0 +1,165 @@
+"""The scheme-independent oracles of loganalytics.reach.verify and ``loganalytics tables verify``."""
+
+import numpy as np
+import pytest
+
+from loganalytics import tables
+from loganalytics.cli import main
+from loganalytics.reach import grids, synthesize, verify
+from loganalytics.reach.closed_form import closed_form_value
+from loganalytics.spec import ConceptSpec
+
+SPEC = ConceptSpec()
+
+
+def _brute_force(dx, dy, v_a, v_b, spec, n_accel=11, n_t=2001):
+    """max over constant ego accelerations of min over constant contender accelerations of min_t l,
+    by trapezoidal integration of the clipped speeds on a fine time grid (no bang-bang assumption)."""
+    t = np.linspace(0.0, spec.horizon, n_t)
+    dt = t[1] - t[0]
+
+    def position(v0, bounds, a):
+        v = np.clip(v0[:, None] + a * t[None, :], *spec.speed_range)
+        return np.concatenate([np.zeros((v0.size, 1)), np.cumsum(0.5 * (v[:, 1:] + v[:, :-1]) * dt, 1)], 1)
+
+    best = np.full(dx.size, -np.inf)
+    for a_a in np.linspace(*spec.accel_bounds_a, n_accel):
+        x_a = position(v_a, spec.accel_bounds_a, a_a)
+        worst = np.full(dx.size, np.inf)
+        for a_b in np.linspace(*spec.accel_bounds_b, n_accel):
+            gap = dx[:, None] + position(v_b, spec.accel_bounds_b, a_b) - x_a
+            worst = np.minimum(worst, ((gap / spec.ellipse[0]) ** 2).min(1))
+        best = np.maximum(best, worst)
+    return best + (dy / spec.ellipse[1]) ** 2 - 1.0
+
+
+def test_exact_1d_game_matches_a_brute_force_over_constant_accelerations():
+    rng = np.random.default_rng(3)
+    n = 80
+    dx, dy = rng.uniform(-20, 20, n), rng.uniform(-3, 3, n)
+    v_a, v_b = rng.uniform(0, 45, n), rng.uniform(0, 45, n)
+    v_a[:8], v_b[8:16], v_b[16:24] = 0.0, 45.0, 0.0  # speeds at the saturation limits
+    dx[24:28] = 0.0
+    exact = verify.exact_1d_value(dx, dy, v_a, v_b, SPEC)
+    assert np.abs(exact - _brute_force(dx, dy, v_a, v_b, SPEC)).max() < 1e-4
+    assert np.allclose(exact[24:28], (dy[24:28] / 2.4) ** 2 - 1)
+    # A spec with other bounds changes the answer the same way in both.
+    other = SPEC.replace(accel_bounds_a=(-3.0, 1.0), speed_range=(0.0, 30.0), horizon=3.0)
+    v_a, v_b = np.minimum(v_a, 30), np.minimum(v_b, 30)
+    exact = verify.exact_1d_value(dx, dy, v_a, v_b, other)
+    assert np.abs(exact - _brute_force(dx, dy, v_a, v_b, other)).max() < 1e-4
+
+
+@pytest.mark.parametrize("play", ["brake", "constant"])
+def test_exact_1d_fixed_plays_match_the_closed_forms(play):
+    rng = np.random.default_rng(4)
+    n = 500
+    s = np.zeros((n, 6))
+    s[:, 0], s[:, 1] = rng.uniform(-20, 20, n), rng.uniform(-4, 4, n)
+    s[:, 3], s[:, 5] = rng.uniform(0, 30, n), rng.uniform(0, 30, n)
+    exact = verify.exact_1d_value(s[:, 0], s[:, 1], s[:, 3], s[:, 5], SPEC, play)
+    assert np.abs(exact - closed_form_value(play, s, SPEC)).max() < 1e-9
+
+
+def _zero_steer_exact_table(shift=0.0, shape=(11, 5, 3, 5, 3, 5)):
+    """A table on the default domain holding the exact 1-D game at every node (plus ``shift``)."""
+    lo, hi, _, _ = grids.parse_grid(",".join(map(str, shape)))
+    axes = grids.axes_of(lo, hi, shape)
+    mesh = np.meshgrid(*axes, indexing="ij")
+    values = verify.exact_1d_value(mesh[0], mesh[1], mesh[3], mesh[5], SPEC) + shift
+    return tables.ValueTable("wc-hj", axes, values.astype(np.float32), SPEC.to_dict(), metadata={"method": "hj"})
+
+
+def test_zero_steering_comparison_detects_a_shifted_table():
+    shape = (41, 5, 3, 7, 3, 7)
+    exact = verify.compare_zero_steering(_zero_steer_exact_table(shape=shape), SPEC, "game")
+    assert exact["nodes"] == 41 * 5 * 5 * 5 and exact["exact_unsafe_nodes"] > 0
+    assert exact["max_abs_error"] < 1e-5 and exact["optimistic_share"] == 0.0
+    shifted = verify.compare_zero_steering(_zero_steer_exact_table(0.5, shape), SPEC, "game")
+    assert shifted["mean_abs_error"] == pytest.approx(0.5, abs=1e-5)
+    assert shifted["optimistic_share"] > 0.05  # exactly-unsafe nodes with -0.5 <= V < 0 now read safe
+    pessimistic = verify.compare_zero_steering(_zero_steer_exact_table(-0.5, shape), SPEC, "game")
+    assert pessimistic["optimistic_share"] == 0.0 and pessimistic["pessimistic_share"] > 0
+
+
+def test_zero_steering_oracle_solves_with_the_projects_synthesis():
+    """The oracle rebuilds the concept (zero steering, 3 heading nodes) with reach.synthesize."""
+    table = _zero_steer_exact_table(shape=(9, 3, 5, 5, 5, 5))
+    out = verify.zero_steering_oracle(table)
+    assert out["grid"] == [9, 3, 3, 5, 3, 5] and out["nodes"] == 9 * 3 * 3 * 3
+    assert np.isfinite(out["mean_abs_error"]) and out["passed"] in (True, False)
+    # The solver's own values are what is compared, not the (exact) table's.
+    assert out["mean_abs_error"] > 1e-4
+
+
+def test_fixed_concepts_zero_steering_and_closed_form_oracles():
+    table = synthesize("brake", grid=(7, 3, 3, 5, 3, 5), method="closed-form")
+    z = verify.zero_steering_oracle(table)
+    assert z["passed"] and z["max_abs_error"] < 1e-6 and z["reference"] == "exact 1-D brake"
+    c = verify.closed_form_oracle(table)
+    assert c["passed"] and c["max_abs_error"] < 1e-6
+    wrong = tables.ValueTable("brake", table.axes, table.values + 0.01, table.spec, metadata=table.metadata)
+    assert verify.closed_form_oracle(wrong)["passed"] is False
+    assert verify.closed_form_oracle(_zero_steer_exact_table())["passed"] is None  # wc-hj has no closed form
+
+
+def test_play_detects_a_table_that_calls_everything_safe():
+    shape = (9, 5, 3, 5, 3, 5)
+    lo, hi, _, _ = grids.parse_grid(",".join(map(str, shape)))
+    axes = grids.axes_of(lo, hi, shape)
+    blind = tables.ValueTable("wc-hj", axes, np.full(shape, 10.0, np.float32), SPEC.to_dict())
+    sizes = verify.Sizes(mono_shape=shape, mono_steer_small=1e-4, play_samples=1500, play_dt=0.05)
+    out = verify.play_oracle(blind, sizes, seed=1)
+    assert out["safe_starts"] == 1500  # everything is "safe"
+    assert out["collision_share"] > 0.05 and out["passed"] is False
+    assert out["collision_share_b_behind"] > out["collision_share_pursue"] * 0.5
+    # The same states under the Constant closed form: colliding keep-velocity plays are exactly
+    # those Constant calls unsafe (the ego's control is 0 on a flat table, so both cars keep going).
+    starts = verify.sample_highway_states(1500, blind, seed=1)
+    hit, _ = verify.simulate_play(blind, starts, "keep", dt=0.01)
+    constant = closed_form_value("constant", starts, SPEC)
+    far = np.abs(constant) > 0.05
+    assert np.array_equal(hit[far], constant[far] < 0)
+    nothing = tables.ValueTable("wc-hj", axes, np.full(shape, -1.0, np.float32), SPEC.to_dict())
+    assert verify.play_oracle(nothing, sizes)["safe_starts"] == 0
+
+
+def test_axis_names_map_a_relative_speed_axis():
+    class Fake:
+        axes = tuple(np.linspace(0, 1, 2) for _ in range(6))
+
+        def __init__(self, names):
+            self.names = names
+
+        def header(self):
+            return {"axes": [{"name": n} for n in self.names]}
+
+    assert verify.check_axes(Fake(list(verify.PHYSICAL)))[1] is None
+    assert verify.check_axes(Fake(["dx", "dy", "theta_a", "v_a", "theta_b", "dv"]))[1] == "dv"
+    with pytest.raises(ValueError, match="cannot map"):
+        verify.check_axes(Fake(["dx", "dy", "theta_a", "v_a", "theta_b", "speed"]))
+
+
+def test_cli_exit_codes_and_write_round_trip(tmp_path, capsys):
+    table = synthesize("constant", grid=(7, 3, 3, 5, 3, 5), method="closed-form")
+    path = tables.save(table, tmp_path / "constant.npz")
+    assert main(["tables", "verify", str(path), "--quick", "--write", "--no-progress", "--strict"]) == 0
+    out = capsys.readouterr().out
+    assert "zero_steering  PASS" in out and "closed_form    PASS" in out and "monotonicity   N/A" in out
+    stored = tables.load(path)
+    assert np.array_equal(stored.values, table.values) and stored.metadata["verify"]["closed_form"]["passed"]
+    assert stored.metadata["verify"]["quick"] is True
+    assert main(["tables", "info", str(path)]) == 0
+    info = capsys.readouterr().out
+    assert "verify (quick, seed 0" in info and "closed_form    PASS" in info and "STALE" not in info
+
+    wrong = tables.save(tables.ValueTable("constant", table.axes, table.values + 0.5, table.spec,
+                                          metadata=table.metadata), tmp_path / "wrong.npz")
+    assert main(["tables", "verify", str(wrong), "--quick", "--no-progress"]) == 0  # figures are information
+    assert main(["tables", "verify", str(wrong), "--quick", "--no-progress", "--strict"]) == 1
+    assert "FAIL" in capsys.readouterr().out
+
+    for args in ([str(tmp_path / "missing.npz")], [str(path), "--seed", "-1"], [str(tmp_path)]):
+        assert main(["tables", "verify", *args]) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and err[0].startswith("error:"), err
