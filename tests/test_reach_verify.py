@@ -163,3 +163,19 @@ def test_cli_exit_codes_and_write_round_trip(tmp_path, capsys):
         assert main(["tables", "verify", *args]) == 2
         err = capsys.readouterr().err.strip().splitlines()
         assert len(err) == 1 and err[0].startswith("error:"), err
+
+
+def test_play_dynamics_equal_the_projects_dynamics():
+    """The numpy rate used by the play oracle is loganalytics.dynamics.pairwise_dynamics (with saturation)."""
+    from loganalytics import dynamics
+
+    rng = np.random.default_rng(5)
+    n = 400
+    s = np.stack([rng.uniform(-20, 20, n), rng.uniform(-8, 8, n), rng.uniform(-1, 1, n), rng.uniform(0, 45, n),
+                  rng.uniform(-1, 1, n), rng.uniform(0, 45, n)], 1)
+    s[:50, 3], s[50:100, 5] = 0.0, 45.0  # at the speed limits, where saturation acts
+    u_a = np.stack([rng.uniform(-0.05, 0.05, n), rng.uniform(-6, 4, n)], 1)
+    u_b = np.stack([rng.uniform(-0.05, 0.05, n), rng.uniform(-6, 4, n)], 1)
+    want = np.asarray(dynamics.pairwise_dynamics(s.astype(np.float32), u_a.astype(np.float32),
+                                                 u_b.astype(np.float32), SPEC))
+    assert np.allclose(verify._rate(s, u_a, u_b, SPEC), want, rtol=1e-5, atol=1e-4)

@@ -22,6 +22,7 @@ working when the stored axes change (e.g. a relative-speed axis ``dv = v_b - v_a
 from __future__ import annotations
 
 import dataclasses
+import math
 import time
 from collections.abc import Callable, Mapping
 from typing import Any
@@ -532,3 +533,107 @@ def summary_line(name: str, fig: Mapping[str, Any]) -> str:
         text = f"mean |err| {fig['mean_abs_error']:.2e}, max |err| {fig['max_abs_error']:.2e} ({fig['nodes']} nodes)"
     note = f" [{fig['note']}]" if "note" in fig else ""
     return f"{name:14s} {verdict:5s} {text}; target: {fig['target']}{note}"
+
+
+# -- the spec question (issue 13 item 6): data spec vs a paper-like wide-steering spec ----------------
+FIG4A_SLICE = {"theta_a": 0.0, "v_a": 18.0, "theta_b": 0.0, "v_b": 25.0}  # paper Fig. 4a: B behind, faster
+STUDY_GRID = (15, 7, 5, 7, 5, 7)
+WIDE_STEER = math.tan(0.5)  # |delta| <= 0.5 rad as |tan delta|
+
+
+def unsafe_extent(table, slice_=FIG4A_SLICE, step=(0.1, 0.05)) -> dict[str, float]:
+    """Extent of ``V < 0`` on the dx-dy plane at fixed headings and speeds (paper Fig. 4a), on a fine mesh.
+
+    Returns the unsafe area (m^2), the most negative / positive unsafe dx (m; behind / ahead) and
+    the largest unsafe |dy| (m), over the table's dx-dy box.
+    """
+    dx = np.arange(table.lo[0], table.hi[0] + 1e-9, step[0])
+    dy = np.arange(table.lo[1], table.hi[1] + 1e-9, step[1])
+    gx, gy = np.meshgrid(dx, dy, indexing="ij")
+    s = np.zeros((gx.size, 6))
+    s[:, 0], s[:, 1] = gx.reshape(-1), gy.reshape(-1)
+    s[:, 2], s[:, 3], s[:, 4], s[:, 5] = (slice_[k] for k in ("theta_a", "v_a", "theta_b", "v_b"))
+    unsafe = table.value(s) < 0
+    if not unsafe.any():
+        return {"area_m2": 0.0, "dx_min": 0.0, "dx_max": 0.0, "abs_dy_max": 0.0}
+    u = s[unsafe]
+    return {"area_m2": float(unsafe.sum() * step[0] * step[1]), "dx_min": float(u[:, 0].min()),
+            "dx_max": float(u[:, 0].max()), "abs_dy_max": float(np.abs(u[:, 1]).max())}
+
+
+def spec_study(shape=STUDY_GRID, wide_steer: float = WIDE_STEER, params=None, progress: bool = False,
+               accuracy: str = "high") -> dict[str, Any]:
+    """Fig. 4a extent and the Table II confusion of the four concepts under the data spec and a wide-steering spec.
+
+    Both cars' ``|tan delta|`` bound is ``wide_steer`` in the wide spec; everything else is the data
+    spec (:class:`ConceptSpec` defaults). HOCBF-HJ uses the shipped learned parameters (learned under
+    the data spec) unless ``params`` is given. Brake and Constant do not depend on steering bounds
+    and are evaluated in closed form. Returns plain JSON: per spec, per concept, the extent and the
+    confusion row (percent of Table II region points).
+    """
+    from loganalytics.reach import synthesize
+    from loganalytics.tables import confusion
+
+    specs = {"data": ConceptSpec(),
+             "wide": ConceptSpec().replace(steer_bounds_a=(-wide_steer, wide_steer),
+                                           steer_bounds_b=(-wide_steer, wide_steer))}
+    out: dict[str, Any] = {"grid": list(shape), "slice": FIG4A_SLICE, "wide_steer_tan": wide_steer,
+                           "accuracy": accuracy}
+    for name, spec in specs.items():
+        start = time.perf_counter()
+        tabs = {}
+        for concept in ("wc-hj", "hocbf-hj", "brake", "constant"):
+            method = "closed-form" if concept in FIXED_CONCEPTS else "hj"
+            tabs[concept] = synthesize(concept, spec=spec, grid=tuple(shape), params=params, progress=progress,
+                                             accuracy=accuracy, method=method)
+        frame = confusion(tabs, reference="wc-hj")
+        rows = {r["concept"]: {k: round(float(v), 4) for k, v in r.items() if k.startswith("ref_")}
+                for r in frame.iter_rows(named=True)}
+        out[name] = {
+            "spec": spec.to_dict(),
+            "extent": {c: unsafe_extent(t) for c, t in tabs.items()},
+            "confusion": rows,
+            "unsafe_share": {c: float((t.values < 0).mean()) for c, t in tabs.items()},
+            "hocbf_fallback_fraction": tabs["hocbf-hj"].metadata.get("fallback_fraction"),
+            "seconds": round(time.perf_counter() - start, 1),
+        }
+    return out
+
+
+def _study_main(argv) -> int:
+    """``python -m loganalytics.reach.verify spec-study [--grid n1,...,n6] [--out FILE.json]``."""
+    import argparse
+    import json
+
+    from loganalytics.atomic import atomic_path
+
+    parser = argparse.ArgumentParser(prog="python -m loganalytics.reach.verify")
+    sub = parser.add_subparsers(dest="cmd", required=True)
+    study = sub.add_parser("spec-study", help="Fig. 4a extent and Table II under the data and a wide-steering spec")
+    study.add_argument("--grid", default=",".join(map(str, STUDY_GRID)))
+    study.add_argument("--wide-steer", type=float, default=WIDE_STEER, help="|tan delta| bound of the wide spec")
+    study.add_argument("--out", default=None, help="write the figures as JSON (atomically)")
+    args = parser.parse_args(argv)
+    shape = tuple(int(n) for n in args.grid.split(","))
+    result = spec_study(shape, args.wide_steer)
+    for name in ("data", "wide"):
+        part = result[name]
+        print(f"{name} spec (|tan delta| <= {part['spec']['steer_bounds_b'][1]:.3g}), grid "
+              f"{'x'.join(map(str, shape))}, {part['seconds']:.0f} s")
+        for concept, ext in part["extent"].items():
+            row = part["confusion"][concept]
+            print(f"  {concept:9s} Fig4a unsafe area {ext['area_m2']:6.1f} m2, dx [{ext['dx_min']:6.1f}, "
+                  f"{ext['dx_max']:5.1f}] m, |dy| <= {ext['abs_dy_max']:4.1f} m | Table II (% WC safe/unsafe x "
+                  f"concept safe/unsafe): {row['ref_safe_safe']:.2f} {row['ref_safe_unsafe']:.2f} "
+                  f"{row['ref_unsafe_safe']:.2f} {row['ref_unsafe_unsafe']:.2f}")
+    if args.out:
+        with atomic_path(args.out) as tmp:
+            tmp.write_text(json.dumps(result, indent=1, sort_keys=True) + "\n", encoding="utf-8")
+        print(f"wrote {args.out}")
+    return 0
+
+
+if __name__ == "__main__":  # pragma: no cover
+    import sys
+
+    raise SystemExit(_study_main(sys.argv[1:]))
