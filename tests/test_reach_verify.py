@@ -179,3 +179,16 @@ def test_play_dynamics_equal_the_projects_dynamics():
     want = np.asarray(dynamics.pairwise_dynamics(s.astype(np.float32), u_a.astype(np.float32),
                                                  u_b.astype(np.float32), SPEC))
     assert np.allclose(verify._rate(s, u_a, u_b, SPEC), want, rtol=1e-5, atol=1e-4)
+
+
+def test_quick_dy_thinning_leaves_the_heading0_zero_steering_values_unchanged():
+    """--quick solves the zero-steering game on a dy node subset: the heading-0 dy slices must decouple."""
+    table = _zero_steer_exact_table(shape=(9, 5, 3, 5, 3, 5))
+    spec = verify._zero_steer(SPEC)
+    full = verify._build(table, spec, (9, 5, 3, 5, 3, 5))
+    assert verify._heading_cut((31, 13, 7, 7, 7, 7), quick=True) == (31, 5, 3, 7, 3, 7)
+    assert verify.thinned_count(12, 5) == 12  # no uniform subset: unchanged
+    thin = verify._build(table, spec, (9, 3, 3, 5, 3, 5))  # dy nodes -8, 0, 8: a subset of the 5
+    # Equal up to the time step, which the CFL condition takes from the dy spacing at the other headings.
+    diff = np.abs(full.values[:, ::2, 1, :, 1, :] - thin.values[:, :, 1, :, 1, :])
+    assert diff.max() < 5e-3

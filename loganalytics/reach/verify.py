@@ -342,12 +342,20 @@ def _rk4(s, u_a, u_b, dt, spec):
     return out
 
 
-def pursuer_control(s, spec: ConceptSpec, tau: float = 0.5, k_lat: float = 1.0) -> np.ndarray:
+# The contenders of the play oracle: name -> (tau s, k_lat 1/s) of pursuer_control; None = full lock.
+PURSUERS = {"pursue": (0.5, 1.0), "pursue-firm": (0.2, 2.0), "pursue-lock": None}
+CONTENDERS = (*PURSUERS, "keep")
+
+
+def pursuer_control(s, spec: ConceptSpec, tau: float | None = 0.5, k_lat: float = 1.0) -> np.ndarray:
     """(N, 2) contender control: close the gap at full acceleration (behind) or braking (ahead),
-    steering toward the ego's lateral position (heading chosen for ``dy' = -k_lat dy``, reached
-    with time constant ``tau`` s, saturated at the spec's bounds)."""
+    steering toward the ego's lateral position: the heading for ``dy' = -k_lat dy`` reached with
+    time constant ``tau`` s, saturated at the spec's bounds; ``tau=None``: full lock toward ``dy = 0``."""
     dx, dy, th_a, v_a, th_b, v_b = s.T
     accel = np.where(dx < 0, spec.accel_bounds_b[1], spec.accel_bounds_b[0])
+    if tau is None:
+        steer = np.where(dy > 0, spec.steer_bounds_b[0], np.where(dy < 0, spec.steer_bounds_b[1], 0.0))
+        return np.stack([steer, accel], axis=1)
     speed = np.maximum(v_b, 0.1)
     want = np.arcsin(np.clip((v_a * np.sin(th_a) - k_lat * dy) / speed, -0.5, 0.5))
     steer = np.clip((want - th_b) * spec.wheelbase / (speed * tau), *spec.steer_bounds_b)
@@ -368,10 +376,15 @@ def sample_highway_states(n: int, table, seed: int) -> np.ndarray:
     return s
 
 
+def _contender(s, spec, name):
+    params = PURSUERS[name]
+    return pursuer_control(s, spec, None) if params is None else pursuer_control(s, spec, *params)
+
+
 def simulate_play(table, starts: np.ndarray, contender: str, dt: float, horizon: float | None = None):
     """Play the ego on the table's optimal control (``safe_controls(...).best``) from ``starts``.
 
-    ``contender``: ``'pursue'`` (:func:`pursuer_control`) or ``'keep'`` (zero controls). Returns
+    ``contender``: one of :data:`PURSUERS` (:func:`pursuer_control`) or ``'keep'`` (zero controls). Returns
     ``(collided (N,) bool, left_grid (N,) bool)``; collision is ``l < 0`` at any step. Outside the
     grid the ego keeps its last control.
     """
@@ -388,7 +401,7 @@ def simulate_play(table, starts: np.ndarray, contender: str, dt: float, horizon:
         out = np.isnan(best).any(axis=1)
         left |= out
         u_a = np.where(out[:, None], u_a, best)
-        u_b = pursuer_control(s, spec) if contender == "pursue" else np.zeros((n, 2))
+        u_b = _contender(s, spec, contender) if contender != "keep" else np.zeros((n, 2))
         s = _rk4(s, u_a, u_b, dt, spec)
         collided |= (s[:, 0] / a_ax) ** 2 + (s[:, 1] / b_ax) ** 2 - 1.0 < 0
     return collided, left
@@ -404,10 +417,10 @@ def play_oracle(table, sizes: Sizes = QUICK, seed: int = 0) -> dict[str, Any]:
         return {"passed": None, "note": "no sampled state is safe under the table", "safe_starts": 0}
     hit = {}
     left = np.zeros(s.shape[0], bool)
-    for contender in ("pursue", "keep"):
+    for contender in CONTENDERS:
         hit[contender], out = simulate_play(table, s, contender, sizes.play_dt)
         left |= out
-    anyhit = hit["pursue"] | hit["keep"]
+    anyhit = np.logical_or.reduce([hit[c] for c in CONTENDERS])
     behind = s[:, 0] < 0
     share = float(anyhit.mean())
     out = {
@@ -416,8 +429,7 @@ def play_oracle(table, sizes: Sizes = QUICK, seed: int = 0) -> dict[str, Any]:
         "seed": seed,
         "dt": sizes.play_dt,
         "collision_share": share,
-        "collision_share_pursue": float(hit["pursue"].mean()),
-        "collision_share_keep": float(hit["keep"].mean()),
+        **{f"collision_share_{c}": float(hit[c].mean()) for c in CONTENDERS},
         "collision_share_b_behind": float(anyhit[behind].mean()) if behind.any() else 0.0,
         "left_grid_share": float(left.mean()),
         "seconds": round(time.perf_counter() - start, 1),
@@ -516,16 +528,17 @@ def summary_line(name: str, fig: Mapping[str, Any]) -> str:
     pct = lambda x: f"{100 * x:.2f} %"
     if name == "zero_steering":
         text = (f"mean |err| {fig['mean_abs_error']:.3f}, max |err| {fig['max_abs_error']:.3f}, optimistic "
-                f"{pct(fig['optimistic_share'])} of {fig['exact_unsafe_nodes']} exactly-unsafe nodes "
-                f"({fig['nodes']} nodes, grid {'x'.join(map(str, fig['grid']))})")
+                f"{pct(fig['optimistic_share'])} of {fig['exact_unsafe_nodes']} exactly-unsafe nodes (off the dx "
+                f"edges: {fig['mean_abs_error_off_dx_edge']:.3f}, {pct(fig['optimistic_share_off_dx_edge'])}; "
+                f"{fig['nodes']} nodes, grid {'x'.join(map(str, fig['grid']))})")
     elif name == "monotonicity":
         text = (f"{pct(fig['share_rise_gt_0.05'])} of nodes rise by > 0.05 (> 0.5: {pct(fig['share_rise_gt_0.5'])},"
                 f" max rise {fig['max_rise']:.2f}; contender |tan delta| {fig['contender_steer'][0]:g} -> "
                 f"{fig['contender_steer'][1]:g}, grid {'x'.join(map(str, fig['grid']))})")
     elif name == "play":
+        each = ", ".join(f"{c} {pct(fig[f'collision_share_{c}'])}" for c in CONTENDERS if f"collision_share_{c}" in fig)
         text = (f"collisions from {pct(fig['collision_share'])} of {fig['safe_starts']} safe starts (B behind "
-                f"{pct(fig['collision_share_b_behind'])}; pursue {pct(fig['collision_share_pursue'])}, keep "
-                f"{pct(fig['collision_share_keep'])}; left grid {pct(fig['left_grid_share'])})")
+                f"{pct(fig['collision_share_b_behind'])}; {each}; left grid {pct(fig['left_grid_share'])})")
     elif name == "refinement":
         text = (f"coarse {'x'.join(map(str, fig['coarse_grid']))}: mean |dV| {fig['mean_abs_change']:.3f}, max "
                 f"{fig['max_abs_change']:.3f}, sign flips {pct(fig['sign_flip_share'])}")
