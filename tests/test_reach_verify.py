@@ -84,12 +84,13 @@ def test_zero_steering_comparison_detects_a_shifted_table():
 
 def test_zero_steering_oracle_solves_with_the_projects_synthesis():
     """The oracle rebuilds the concept (zero steering, 3 heading nodes) with reach.synthesize."""
-    table = _zero_steer_exact_table(shape=(9, 3, 5, 5, 5, 5))
+    table = verify.placeholder_table("wc-hj", (9, 3, 5, 5, 5, 5))
     out = verify.zero_steering_oracle(table)
     assert out["grid"] == [9, 3, 3, 5, 3, 5] and out["nodes"] == 9 * 3 * 3 * 3
     assert np.isfinite(out["mean_abs_error"]) and out["passed"] in (True, False)
-    # The solver's own values are what is compared, not the (exact) table's.
-    assert out["mean_abs_error"] > 1e-4
+    # The solver's own values are what is compared, not the (all-zero) table's: errors are far below
+    # those of zeros, whose mean |error| is the mean |exact value| at the compared nodes.
+    assert 1e-4 < out["mean_abs_error"] < 0.5 * out["mean_abs_exact"]
 
 
 def test_fixed_concepts_zero_steering_and_closed_form_oracles():

@@ -213,6 +213,17 @@ def _build(table, spec: ConceptSpec, shape, progress: bool = False):
                       method=method)
 
 
+def placeholder_table(concept: str, shape, spec: ConceptSpec | None = None, params=None, accuracy: str = "high"):
+    """A zero-valued table on the synthesis default domain: runs the solver oracles (1, 2) for a grid
+    without building the table first, e.g. ``zero_steering_oracle(placeholder_table("wc-hj", shape))``."""
+    from loganalytics.reach import grids
+    from loganalytics.tables import ValueTable
+
+    lo, hi, shape, _ = grids.parse_grid(",".join(str(int(n)) for n in shape))
+    return ValueTable(concept, grids.axes_of(lo, hi, shape), np.zeros(shape, np.float32),
+                      (spec or ConceptSpec()).to_dict(), params=params, metadata={"method": "hj", "accuracy": accuracy})
+
+
 def _zero_steer(spec: ConceptSpec) -> ConceptSpec:
     return spec.replace(steer_bounds_a=(-ZERO_STEER, ZERO_STEER), steer_bounds_b=(-ZERO_STEER, ZERO_STEER))
 
@@ -257,6 +268,7 @@ def compare_zero_steering(built, spec: ConceptSpec, play: str) -> dict[str, Any]
         "mean_abs_error": float(np.abs(err).mean()),
         "max_abs_error": float(np.abs(err).max()),
         "mean_error": float(err.mean()),
+        "mean_abs_exact": float(np.abs(exact).mean()),
         "exact_unsafe_nodes": int(unsafe.sum()),
         "optimistic_share": float(optimistic.sum() / max(1, unsafe.sum())),
         "pessimistic_share": float(((exact >= 0) & (got < 0)).sum() / max(1, (~unsafe).sum())),
