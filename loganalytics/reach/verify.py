@@ -479,15 +479,20 @@ def refinement_oracle(table, progress: bool = False) -> dict[str, Any]:
 
 
 # -- oracle 5 --------------------------------------------------------------------------------------
-def closed_form_oracle(table) -> dict[str, Any]:
-    """Oracle 5: a Brake/Constant table against its closed form at every node."""
+def closed_form_oracle(table, seed: int = 0, samples: int = 20000) -> dict[str, Any]:
+    """Oracle 5: a Brake/Constant table against its closed form at every node (the target), and at
+    ``samples`` seeded highway states between the nodes (what scoring by lookup would cost; information)."""
     from loganalytics.reach.closed_form import closed_form_value
 
     if table.concept not in FIXED_CONCEPTS:
         return {"passed": None, "note": f"{table.concept} has no closed form"}
+    spec = table_spec(table)
     s = node_states(table)
-    err = np.abs(table.value(s).astype(np.float64) - closed_form_value(table.concept, s, table_spec(table)))
+    err = np.abs(table.value(s).astype(np.float64) - closed_form_value(table.concept, s, spec))
+    between = sample_highway_states(samples, table, seed)
+    off = np.abs(table.value(between).astype(np.float64) - closed_form_value(table.concept, between, spec))
     return {"nodes": int(s.shape[0]), "mean_abs_error": float(err.mean()), "max_abs_error": float(err.max()),
+            "between_nodes_mean_abs_error": float(off.mean()), "between_nodes_max_abs_error": float(off.max()),
             "passed": bool(err.max() <= 1e-3)}
 
 
@@ -512,7 +517,7 @@ def verify(table, quick: bool = False, seed: int = 0, progress: bool = False,
         "monotonicity": lambda: monotonicity_oracle(table, sizes, progress),
         "play": lambda: play_oracle(table, sizes, seed),
         "refinement": lambda: refinement_oracle(table, progress),
-        "closed_form": lambda: closed_form_oracle(table),
+        "closed_form": lambda: closed_form_oracle(table, seed, sizes.play_samples),
     }
     start = time.perf_counter()
     out: dict[str, Any] = {"quick": bool(quick), "seed": int(seed), "tool_version": __version__,
@@ -531,7 +536,19 @@ def verify(table, quick: bool = False, seed: int = 0, progress: bool = False,
 
 
 def summary_line(name: str, fig: Mapping[str, Any]) -> str:
-    """One readable line per oracle: the figures, the target and PASS / FAIL / INFO / N/A."""
+    """One readable line per oracle: the figures, the target and PASS / FAIL / INFO / N/A.
+
+    Figures this version cannot lay out (stored by another version) are printed as JSON.
+    """
+    try:
+        return _summary_line(name, fig)
+    except (KeyError, TypeError, ValueError, IndexError):
+        import json
+
+        return f"{name:14s} {json.dumps(fig, sort_keys=True)}"
+
+
+def _summary_line(name: str, fig: Mapping[str, Any]) -> str:
     verdict = {True: "PASS", False: "FAIL", None: "INFO"}[fig.get("passed")]
     if "error" in fig:
         return f"{name:14s} N/A   not run: {fig['error']}"
@@ -555,7 +572,9 @@ def summary_line(name: str, fig: Mapping[str, Any]) -> str:
         text = (f"coarse {'x'.join(map(str, fig['coarse_grid']))}: mean |dV| {fig['mean_abs_change']:.3f}, max "
                 f"{fig['max_abs_change']:.3f}, sign flips {pct(fig['sign_flip_share'])}")
     else:
-        text = f"mean |err| {fig['mean_abs_error']:.2e}, max |err| {fig['max_abs_error']:.2e} ({fig['nodes']} nodes)"
+        text = (f"at the {fig['nodes']} nodes mean |err| {fig['mean_abs_error']:.2e}, max {fig['max_abs_error']:.2e} "
+                f"(between nodes, by lookup: mean {fig['between_nodes_mean_abs_error']:.3f}, max "
+                f"{fig['between_nodes_max_abs_error']:.3f})")
     note = f" [{fig['note']}]" if "note" in fig else ""
     return f"{name:14s} {verdict:5s} {text}; target: {fig['target']}{note}"
 
