@@ -585,11 +585,12 @@ STUDY_GRID = (15, 7, 5, 7, 5, 7)
 WIDE_STEER = math.tan(0.5)  # |delta| <= 0.5 rad as |tan delta|
 
 
-def unsafe_extent(table, slice_=FIG4A_SLICE, step=(0.1, 0.05)) -> dict[str, float]:
+def unsafe_extent(table, slice_=FIG4A_SLICE, step=(0.1, 0.05), value=None) -> dict[str, float]:
     """Extent of ``V < 0`` on the dx-dy plane at fixed headings and speeds (paper Fig. 4a), on a fine mesh.
 
     Returns the unsafe area (m^2), the most negative / positive unsafe dx (m; behind / ahead) and
-    the largest unsafe |dy| (m), over the table's dx-dy box.
+    the largest unsafe |dy| (m), over the table's dx-dy box. ``value``: a function of (N, 6) states
+    used instead of the table's lookup (e.g. an exact reference).
     """
     dx = np.arange(table.lo[0], table.hi[0] + 1e-9, step[0])
     dy = np.arange(table.lo[1], table.hi[1] + 1e-9, step[1])
@@ -597,7 +598,7 @@ def unsafe_extent(table, slice_=FIG4A_SLICE, step=(0.1, 0.05)) -> dict[str, floa
     s = np.zeros((gx.size, 6))
     s[:, 0], s[:, 1] = gx.reshape(-1), gy.reshape(-1)
     s[:, 2], s[:, 3], s[:, 4], s[:, 5] = (slice_[k] for k in ("theta_a", "v_a", "theta_b", "v_b"))
-    unsafe = table.value(s) < 0
+    unsafe = (table.value(s) if value is None else value(s)) < 0
     if not unsafe.any():
         return {"area_m2": 0.0, "dx_min": 0.0, "dx_max": 0.0, "abs_dy_max": 0.0}
     u = s[unsafe]
@@ -636,6 +637,9 @@ def spec_study(shape=STUDY_GRID, wide_steer: float = WIDE_STEER, params=None, pr
         out[name] = {
             "spec": spec.to_dict(),
             "extent": {c: unsafe_extent(t) for c, t in tabs.items()},
+            # Reference on the same slice: the exact zero-steering game (headings are 0 there).
+            "extent_exact_zero_steering": unsafe_extent(
+                tabs["wc-hj"], value=lambda x, sp=spec: exact_1d_value(x[:, 0], x[:, 1], x[:, 3], x[:, 5], sp)),
             "confusion": rows,
             "unsafe_share": {c: float((t.values < 0).mean()) for c, t in tabs.items()},
             "hocbf_fallback_fraction": tabs["hocbf-hj"].metadata.get("fallback_fraction"),
@@ -662,8 +666,11 @@ def _study_main(argv) -> int:
     result = spec_study(shape, args.wide_steer)
     for name in ("data", "wide"):
         part = result[name]
+        ref = part["extent_exact_zero_steering"]
         print(f"{name} spec (|tan delta| <= {part['spec']['steer_bounds_b'][1]:.3g}), grid "
-              f"{'x'.join(map(str, shape))}, {part['seconds']:.0f} s")
+              f"{'x'.join(map(str, shape))}, {part['seconds']:.0f} s; exact zero-steering game on the Fig4a slice: "
+              f"area {ref['area_m2']:.1f} m2, dx [{ref['dx_min']:.1f}, {ref['dx_max']:.1f}] m, "
+              f"|dy| <= {ref['abs_dy_max']:.1f} m")
         for concept, ext in part["extent"].items():
             row = part["confusion"][concept]
             print(f"  {concept:9s} Fig4a unsafe area {ext['area_m2']:6.1f} m2, dx [{ext['dx_min']:6.1f}, "
