@@ -193,3 +193,20 @@ def test_quick_dy_thinning_leaves_the_heading0_zero_steering_values_unchanged():
     # Equal up to the time step, which the CFL condition takes from the dy spacing at the other headings.
     diff = np.abs(full.values[:, ::2, 1, :, 1, :] - thin.values[:, :, 1, :, 1, :])
     assert diff.max() < 5e-3
+
+
+def test_unsafe_extent_of_the_target_set_is_the_collision_ellipse():
+    shape = (81, 33, 3, 3, 3, 3)
+    lo, hi, _, _ = grids.parse_grid(",".join(map(str, shape)))
+    axes = grids.axes_of(lo, hi, shape)
+    mesh = np.meshgrid(*axes, indexing="ij")
+    target = tables.ValueTable("wc-hj", axes, ((mesh[0] / 5.4) ** 2 + (mesh[1] / 2.4) ** 2 - 1).astype(np.float32),
+                               SPEC.to_dict())
+    ext = verify.unsafe_extent(target)
+    assert ext["area_m2"] == pytest.approx(np.pi * 5.4 * 2.4, rel=0.03)
+    assert ext["dx_min"] == pytest.approx(-5.4, abs=0.2) and ext["dx_max"] == pytest.approx(5.4, abs=0.2)
+    assert ext["abs_dy_max"] == pytest.approx(2.4, abs=0.1)
+    exact = verify.unsafe_extent(target, value=lambda s: verify.exact_1d_value(s[:, 0], s[:, 1], s[:, 3], s[:, 5],
+                                                                                 SPEC))
+    # Fig. 4a slice (v_a 18, v_b 25 m/s): both accelerate, B closes 7 m/s for 2 s: unsafe from 5.4 + 14 m behind.
+    assert exact["dx_min"] == pytest.approx(-19.4, abs=0.11) and exact["dx_max"] == pytest.approx(5.4, abs=0.11)
