@@ -617,6 +617,7 @@ def spec_study(shape=STUDY_GRID, wide_steer: float = WIDE_STEER, params=None, pr
     confusion row (percent of Table II region points).
     """
     from loganalytics.reach import synthesize
+    from loganalytics.reach.closed_form import closed_form_value
     from loganalytics.tables import confusion
 
     specs = {"data": ConceptSpec(),
@@ -636,7 +637,9 @@ def spec_study(shape=STUDY_GRID, wide_steer: float = WIDE_STEER, params=None, pr
                 for r in frame.iter_rows(named=True)}
         out[name] = {
             "spec": spec.to_dict(),
-            "extent": {c: unsafe_extent(t) for c, t in tabs.items()},
+            # Brake and Constant in closed form at the slice's states (exact, as scoring evaluates them).
+            "extent": {c: unsafe_extent(t, value=(lambda x, c=c, sp=spec: closed_form_value(c, x, sp))
+                                        if c in FIXED_CONCEPTS else None) for c, t in tabs.items()},
             # Reference on the same slice: the exact zero-steering game (headings are 0 there).
             "extent_exact_zero_steering": unsafe_extent(
                 tabs["wc-hj"], value=lambda x, sp=spec: exact_1d_value(x[:, 0], x[:, 1], x[:, 3], x[:, 5], sp)),
