@@ -210,3 +210,22 @@ def test_unsafe_extent_of_the_target_set_is_the_collision_ellipse():
                                                                                  SPEC))
     # Fig. 4a slice (v_a 18, v_b 25 m/s): both accelerate, B closes 7 m/s for 2 s: unsafe from 5.4 + 14 m behind.
     assert exact["dx_min"] == pytest.approx(-19.4, abs=0.11) and exact["dx_max"] == pytest.approx(5.4, abs=0.11)
+
+
+@pytest.mark.parametrize("shift", [0.0, 0.5])
+def test_zero_steering_oracle_catches_a_solver_that_is_off(monkeypatch, shift):
+    """The oracle's wiring: it asks synthesis for the zero-steering grid and judges what comes back."""
+    import loganalytics.reach as reach
+
+    asked = {}
+
+    def fake_synthesize(concept, spec=None, grid=None, **kwargs):
+        asked.update(concept=concept, spec=spec, grid=grid)
+        return _zero_steer_exact_table(shift, shape=grid)
+
+    monkeypatch.setattr(reach, "synthesize", fake_synthesize)
+    out = verify.zero_steering_oracle(verify.placeholder_table("wc-hj", (21, 13, 7, 7, 7, 7)), quick=True)
+    assert asked["grid"] == (21, 5, 3, 7, 3, 7) and asked["concept"] == "wc-hj"
+    assert max(asked["spec"].steer_bounds_a[1], asked["spec"].steer_bounds_b[1]) <= 1e-9
+    assert out["passed"] is (shift == 0.0)
+    assert (out["optimistic_share"] > 0.05) is (shift > 0)
