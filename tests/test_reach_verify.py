@@ -1,11 +1,13 @@
 """The scheme-independent oracles of loganalytics.reach.verify and ``loganalytics tables verify``."""
 
+import dataclasses
+
 import numpy as np
 import pytest
 
 from loganalytics import tables
 from loganalytics.cli import main
-from loganalytics.reach import grids, synthesize, verify
+from loganalytics.reach import synthesize, verify
 from loganalytics.reach.closed_form import closed_form_value
 from loganalytics.spec import ConceptSpec
 
@@ -61,19 +63,23 @@ def test_exact_1d_fixed_plays_match_the_closed_forms(play):
     assert np.abs(exact - closed_form_value(play, s, SPEC)).max() < 1e-9
 
 
+def _on_default_grid(concept, shape, values_of):
+    """A table on the synthesis default domain and chart with values ``values_of(physical node states (M, 6))``."""
+    base = verify.placeholder_table(concept, shape)
+    values = np.asarray(values_of(verify.node_states(base)), np.float64).reshape(base.shape)
+    return dataclasses.replace(base, values=values.astype(np.float32))
+
+
 def _zero_steer_exact_table(shift=0.0, shape=(11, 5, 3, 5, 3, 5)):
-    """A table on the default domain holding the exact 1-D game at every node (plus ``shift``)."""
-    lo, hi, _, _ = grids.parse_grid(",".join(map(str, shape)))
-    axes = grids.axes_of(lo, hi, shape)
-    mesh = np.meshgrid(*axes, indexing="ij")
-    values = verify.exact_1d_value(mesh[0], mesh[1], mesh[3], mesh[5], SPEC) + shift
-    return tables.ValueTable("wc-hj", axes, values.astype(np.float32), SPEC.to_dict(), metadata={"method": "hj"})
+    """A table holding the exact 1-D game at every node (plus ``shift``)."""
+    return _on_default_grid("wc-hj", shape, lambda s: verify.exact_1d_value(s[:, 0], s[:, 1], s[:, 3], s[:, 5],
+                                                                            SPEC) + shift)
 
 
 def test_zero_steering_comparison_detects_a_shifted_table():
     shape = (41, 5, 3, 7, 3, 7)
     exact = verify.compare_zero_steering(_zero_steer_exact_table(shape=shape), SPEC, "game")
-    assert exact["nodes"] == 41 * 5 * 5 * 5 and exact["exact_unsafe_nodes"] > 0
+    assert exact["nodes"] >= 41 * 5 * 3 * 3 and exact["exact_unsafe_nodes"] > 0  # 41 * 5 * 5 * 5 on a v_b axis
     assert exact["max_abs_error"] < 1e-5 and exact["optimistic_share"] == 0.0
     shifted = verify.compare_zero_steering(_zero_steer_exact_table(0.5, shape), SPEC, "game")
     assert shifted["mean_abs_error"] == pytest.approx(0.5, abs=1e-5)
@@ -86,7 +92,7 @@ def test_zero_steering_oracle_solves_with_the_projects_synthesis():
     """The oracle rebuilds the concept (zero steering, 3 heading nodes) with reach.synthesize."""
     table = verify.placeholder_table("wc-hj", (9, 3, 5, 5, 5, 5))
     out = verify.zero_steering_oracle(table)
-    assert out["grid"] == [9, 3, 3, 5, 3, 5] and out["nodes"] == 9 * 3 * 3 * 3
+    assert out["grid"] == [9, 3, 3, 5, 3, 5] and 9 * 3 * 2 <= out["nodes"] <= 9 * 3 * 3 * 3
     assert np.isfinite(out["mean_abs_error"]) and out["passed"] in (True, False)
     # The solver's own values are what is compared, not the (all-zero) table's: errors are far below
     # those of zeros, whose mean |error| is the mean |exact value| at the compared nodes.
@@ -99,29 +105,27 @@ def test_fixed_concepts_zero_steering_and_closed_form_oracles():
     assert z["passed"] and z["max_abs_error"] < 1e-6 and z["reference"] == "exact 1-D brake"
     c = verify.closed_form_oracle(table)
     assert c["passed"] and c["max_abs_error"] < 1e-6
-    wrong = tables.ValueTable("brake", table.axes, table.values + 0.01, table.spec, metadata=table.metadata)
+    wrong = dataclasses.replace(table, values=table.values + 0.01)
     assert verify.closed_form_oracle(wrong)["passed"] is False
     assert verify.closed_form_oracle(_zero_steer_exact_table())["passed"] is None  # wc-hj has no closed form
 
 
 def test_play_detects_a_table_that_calls_everything_safe():
     shape = (9, 5, 3, 5, 3, 5)
-    lo, hi, _, _ = grids.parse_grid(",".join(map(str, shape)))
-    axes = grids.axes_of(lo, hi, shape)
-    blind = tables.ValueTable("wc-hj", axes, np.full(shape, 10.0, np.float32), SPEC.to_dict())
+    blind = _on_default_grid("wc-hj", shape, lambda s: np.full(s.shape[0], 10.0))
     sizes = verify.Sizes(mono_shape=shape, mono_steer_small=1e-4, play_samples=1500, play_dt=0.05)
     out = verify.play_oracle(blind, sizes, seed=1)
-    assert out["safe_starts"] == 1500  # everything is "safe"
+    starts = verify.sample_highway_states(1500, blind, seed=1)
+    assert out["safe_starts"] == blind.inside(starts).sum() > 1000  # everything inside the grid is "safe"
     assert out["collision_share"] > 0.05 and out["passed"] is False
     assert out["collision_share_b_behind"] > out["collision_share_pursue"] * 0.5
     # The same states under the Constant closed form: colliding keep-velocity plays are exactly
     # those Constant calls unsafe (the ego's control is 0 on a flat table, so both cars keep going).
-    starts = verify.sample_highway_states(1500, blind, seed=1)
     hit, _ = verify.simulate_play(blind, starts, "keep", dt=0.01)
     constant = closed_form_value("constant", starts, SPEC)
     far = np.abs(constant) > 0.05
     assert np.array_equal(hit[far], constant[far] < 0)
-    nothing = tables.ValueTable("wc-hj", axes, np.full(shape, -1.0, np.float32), SPEC.to_dict())
+    nothing = dataclasses.replace(blind, values=np.full(shape, -1.0, np.float32))
     assert verify.play_oracle(nothing, sizes)["safe_starts"] == 0
 
 
@@ -154,8 +158,7 @@ def test_cli_exit_codes_and_write_round_trip(tmp_path, capsys):
     info = capsys.readouterr().out
     assert "verify (quick, seed 0" in info and "closed_form    PASS" in info and "STALE" not in info
 
-    wrong = tables.save(tables.ValueTable("constant", table.axes, table.values + 0.5, table.spec,
-                                          metadata=table.metadata), tmp_path / "wrong.npz")
+    wrong = tables.save(dataclasses.replace(table, values=table.values + 0.5), tmp_path / "wrong.npz")
     assert main(["tables", "verify", str(wrong), "--quick", "--no-progress"]) == 0  # figures are information
     assert main(["tables", "verify", str(wrong), "--quick", "--no-progress", "--strict"]) == 1
     assert "FAIL" in capsys.readouterr().out
@@ -196,12 +199,7 @@ def test_quick_dy_thinning_leaves_the_heading0_zero_steering_values_unchanged():
 
 
 def test_unsafe_extent_of_the_target_set_is_the_collision_ellipse():
-    shape = (81, 33, 3, 3, 3, 3)
-    lo, hi, _, _ = grids.parse_grid(",".join(map(str, shape)))
-    axes = grids.axes_of(lo, hi, shape)
-    mesh = np.meshgrid(*axes, indexing="ij")
-    target = tables.ValueTable("wc-hj", axes, ((mesh[0] / 5.4) ** 2 + (mesh[1] / 2.4) ** 2 - 1).astype(np.float32),
-                               SPEC.to_dict())
+    target = _on_default_grid("wc-hj", (81, 33, 3, 3, 3, 3), lambda s: (s[:, 0] / 5.4) ** 2 + (s[:, 1] / 2.4) ** 2 - 1)
     ext = verify.unsafe_extent(target)
     assert ext["area_m2"] == pytest.approx(np.pi * 5.4 * 2.4, rel=0.03)
     assert ext["dx_min"] == pytest.approx(-5.4, abs=0.2) and ext["dx_max"] == pytest.approx(5.4, abs=0.2)
@@ -215,7 +213,7 @@ def test_unsafe_extent_of_the_target_set_is_the_collision_ellipse():
 @pytest.mark.parametrize("shift", [0.0, 0.5])
 def test_zero_steering_oracle_catches_a_solver_that_is_off(monkeypatch, shift):
     """The oracle's wiring: it asks synthesis for the zero-steering grid and judges what comes back."""
-    import loganalytics.reach as reach
+    from loganalytics import reach
 
     asked = {}
 

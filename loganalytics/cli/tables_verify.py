@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import sys
 from pathlib import Path
@@ -72,8 +73,7 @@ def register(tables_app: typer.Typer) -> None:
             result["values_sha256"] = values_digest(table)
             meta = {k: v for k, v in table.metadata.items() if k != META_KEY}
             meta[META_KEY] = result
-            new = tables.ValueTable(concept=table.concept, axes=table.axes, values=table.values, spec=table.spec,
-                                    params=table.params, metadata=meta)
+            new = dataclasses.replace(table, metadata=meta)  # every other field (values, axes, chart...) kept
             tables.save(new, table_path)
             typer.echo(f"wrote the figures into {printable(table_path)} (metadata.{META_KEY})")
         missed = [n for n in verify.ORACLES if isinstance(result.get(n), dict) and result[n].get("passed") is False]

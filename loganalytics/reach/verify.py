@@ -196,32 +196,44 @@ def exact_1d_value(dx, dy, v_a, v_b, spec: ConceptSpec, play: str = "game") -> n
 def _build(table, spec: ConceptSpec, shape, progress: bool = False):
     """The table's concept solved again on ``shape`` nodes of the table's domain, with ``spec``.
 
-    Uses :func:`loganalytics.reach.synthesize` with the table's accuracy, method and params. The
-    preset domain that ``synthesize`` uses for a bare node count must be the table's domain;
-    otherwise this raises (the oracle then reports itself as not run).
+    Uses :func:`loganalytics.reach.synthesize` with the table's accuracy, method, params and (where
+    tables have one) stored chart. ``synthesize`` takes bare node counts on its default domain, so
+    the result must come back on the table's domain and axes; otherwise this raises ValueError
+    (the oracle then reports itself as not run).
     """
-    from loganalytics.reach import grids, synthesize
+    import inspect
 
-    lo, hi, _, _ = grids.parse_grid(",".join(str(int(n)) for n in shape))
-    if not (np.allclose(lo, table.lo, atol=1e-5) and np.allclose(hi, table.hi, atol=1e-5)):
-        raise ValueError(f"the table's domain {table.lo.tolist()} .. {table.hi.tolist()} is not the synthesis "
-                         f"default domain {lo.tolist()} .. {hi.tolist()}; rebuild comparison grids are unavailable")
+    from loganalytics.reach import synthesize
+
     meta = table.metadata
     method = "closed-form" if meta.get("method") == "closed-form" else "hj"
-    return synthesize(table.concept, spec=spec, grid=tuple(int(n) for n in shape), params=table.params,
-                      accuracy=meta.get("accuracy", "high"), progress=progress, check_closed_form=False,
-                      method=method)
+    extra = {}
+    if getattr(table, "chart", None) is not None and "chart" in inspect.signature(synthesize).parameters:
+        extra["chart"] = table.chart
+    built = synthesize(table.concept, spec=spec, grid=tuple(int(n) for n in shape), params=table.params,
+                       accuracy=meta.get("accuracy", "high"), progress=progress, check_closed_form=False,
+                       method=method, **extra)
+    if axis_names(built) != axis_names(table) or not (np.allclose(built.lo, table.lo, atol=1e-5)
+                                                      and np.allclose(built.hi, table.hi, atol=1e-5)):
+        raise ValueError(f"synthesis builds on {axis_names(built)} {built.lo.tolist()} .. {built.hi.tolist()}, not "
+                         f"on the table's {axis_names(table)} {table.lo.tolist()} .. {table.hi.tolist()}; "
+                         "comparison solves on the table's domain are unavailable")
+    return built
 
 
 def placeholder_table(concept: str, shape, spec: ConceptSpec | None = None, params=None, accuracy: str = "high"):
-    """A zero-valued table on the synthesis default domain: runs the solver oracles (1, 2) for a grid
-    without building the table first, e.g. ``zero_steering_oracle(placeholder_table("wc-hj", shape))``."""
+    """A zero-valued table on the synthesis default domain (and chart, where tables have charts): runs the
+    solver oracles (1, 2) for a grid without building it first: ``zero_steering_oracle(placeholder_table(...))``."""
     from loganalytics.reach import grids
     from loganalytics.tables import ValueTable
 
     lo, hi, shape, _ = grids.parse_grid(",".join(str(int(n)) for n in shape))
+    extra = {}
+    if hasattr(grids, "CHART") and "chart" in {f.name for f in dataclasses.fields(ValueTable)}:
+        extra["chart"] = grids.CHART
     return ValueTable(concept, grids.axes_of(lo, hi, shape), np.zeros(shape, np.float32),
-                      (spec or ConceptSpec()).to_dict(), params=params, metadata={"method": "hj", "accuracy": accuracy})
+                      (spec or ConceptSpec()).to_dict(), params=params, metadata={"method": "hj", "accuracy": accuracy},
+                      **extra)
 
 
 def _zero_steer(spec: ConceptSpec) -> ConceptSpec:
