@@ -193,8 +193,9 @@ def test_quick_dy_thinning_leaves_the_heading0_zero_steering_values_unchanged():
     assert verify._heading_cut((31, 13, 7, 7, 7, 7), quick=True) == (31, 5, 3, 7, 3, 7)
     assert verify.thinned_count(12, 5) == 12  # no uniform subset: unchanged
     thin = verify._build(table, spec, (9, 3, 3, 5, 3, 5))  # dy nodes -8, 0, 8: a subset of the 5
-    # Equal up to the time step, which the CFL condition takes from the dy spacing at the other headings.
-    diff = np.abs(full.values[:, ::2, 1, :, 1, :] - thin.values[:, :, 1, :, 1, :])
+    # At the interior speed nodes the oracle compares: equal up to the time step, which the CFL condition
+    # takes from the dy spacing at the other headings.
+    diff = np.abs(full.values[:, ::2, 1, 1:-1, 1, 1:-1] - thin.values[:, :, 1, 1:-1, 1, 1:-1])
     assert diff.max() < 5e-3
 
 

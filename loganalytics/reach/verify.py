@@ -502,9 +502,12 @@ def closed_form_oracle(table, seed: int = 0, samples: int = 20000) -> dict[str, 
     s = node_states(table)
     err = np.abs(table.value(s).astype(np.float64) - closed_form_value(table.concept, s, spec))
     between = sample_highway_states(samples, table, seed)
-    off = np.abs(table.value(between).astype(np.float64) - closed_form_value(table.concept, between, spec))
+    looked, inside = table.lookup(between)
+    off = np.abs(looked[inside].astype(np.float64) - closed_form_value(table.concept, between[inside], spec))
     return {"nodes": int(s.shape[0]), "mean_abs_error": float(err.mean()), "max_abs_error": float(err.max()),
-            "between_nodes_mean_abs_error": float(off.mean()), "between_nodes_max_abs_error": float(off.max()),
+            "between_nodes_states": int(inside.sum()),
+            "between_nodes_mean_abs_error": float(off.mean()) if off.size else 0.0,
+            "between_nodes_max_abs_error": float(off.max()) if off.size else 0.0,
             "passed": bool(err.max() <= 1e-3)}
 
 
