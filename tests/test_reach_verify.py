@@ -228,3 +228,21 @@ def test_zero_steering_oracle_catches_a_solver_that_is_off(monkeypatch, shift):
     assert max(asked["spec"].steer_bounds_a[1], asked["spec"].steer_bounds_b[1]) <= 1e-9
     assert out["passed"] is (shift == 0.0)
     assert (out["optimistic_share"] > 0.05) is (shift > 0)
+
+
+def test_play_on_the_exact_1d_table_in_one_lane_never_collides():
+    """The play machinery's signs: on a table holding the exact zero-steering game, in one lane at heading 0
+    (where pursuers do not steer and that game is the whole game), the ego's policy avoids every collision
+    from states the exact value calls safe, and collides from some it calls unsafe."""
+    table = _zero_steer_exact_table(shape=(81, 5, 3, 10, 3, 10))
+    rng = np.random.default_rng(7)
+    n = 3000
+    s = np.zeros((n, 6))
+    s[:, 0], s[:, 3], s[:, 5] = rng.uniform(-20, 20, n), rng.uniform(5, 25, n), rng.uniform(5, 25, n)
+    s = s[table.inside(s)]
+    exact = verify.exact_1d_value(s[:, 0], s[:, 1], s[:, 3], s[:, 5], SPEC)
+    safe, unsafe = exact >= 0.25, exact < -0.25
+    for contender in ("pursue", "pursue-lock"):
+        hit, _ = verify.simulate_play(table, s, contender, dt=0.01)
+        assert safe.sum() > 500 and not hit[safe].any(), contender
+        assert hit[unsafe].mean() > 0.9, contender
