@@ -71,9 +71,13 @@ def _on_default_grid(concept, shape, values_of):
 
 
 def _zero_steer_exact_table(shift=0.0, shape=(11, 5, 3, 5, 3, 5)):
-    """A table holding the exact 1-D game at every node (plus ``shift``)."""
-    return _on_default_grid("wc-hj", shape, lambda s: verify.exact_1d_value(s[:, 0], s[:, 1], s[:, 3], s[:, 5],
-                                                                            SPEC) + shift)
+    """A table holding the exact 1-D game at every node (plus ``shift``). Nodes of a relative-speed chart
+    whose v_b lies outside the speed range get the value of the nearest physical speed."""
+    def exact(s):
+        v_b = np.clip(s[:, 5], *SPEC.speed_range)
+        return verify.exact_1d_value(s[:, 0], s[:, 1], s[:, 3], v_b, SPEC) + shift
+
+    return _on_default_grid("wc-hj", shape, exact)
 
 
 def test_zero_steering_comparison_detects_a_shifted_table():
