@@ -436,7 +436,7 @@ def play_oracle(table, sizes: Sizes = QUICK, seed: int = 0) -> dict[str, Any]:
     start = time.perf_counter()
     s = sample_highway_states(sizes.play_samples, table, seed)
     v = table.value(s)
-    s = s[v >= SAFE_LEVEL]
+    s, v = s[v >= SAFE_LEVEL], v[v >= SAFE_LEVEL]
     if s.shape[0] == 0:
         return {"passed": None, "note": "no sampled state is safe under the table", "safe_starts": 0}
     hit = {}
@@ -456,6 +456,10 @@ def play_oracle(table, sizes: Sizes = QUICK, seed: int = 0) -> dict[str, Any]:
         **{f"collision_share_{c}": float(hit[c].mean()) for c in CONTENDERS},
         "collision_share_b_behind": float(anyhit[behind].mean()) if behind.any() else 0.0,
         "left_grid_share": float(left.mean()),
+        # Where the colliding starts are (diagnostics for the numerics): their table value, |dy|, dx.
+        "colliding_value_median": float(np.median(v[anyhit])) if anyhit.any() else None,
+        "colliding_abs_dy_median": float(np.median(np.abs(s[anyhit, 1]))) if anyhit.any() else None,
+        "colliding_dx_median": float(np.median(s[anyhit, 0])) if anyhit.any() else None,
         "seconds": round(time.perf_counter() - start, 1),
     }
     out["passed"] = bool(share <= 0.01) if table.concept in GAME_CONCEPTS else None
@@ -583,6 +587,9 @@ def _summary_line(name: str, fig: Mapping[str, Any]) -> str:
         each = ", ".join(f"{c} {pct(fig[f'collision_share_{c}'])}" for c in CONTENDERS if f"collision_share_{c}" in fig)
         text = (f"collisions from {pct(fig['collision_share'])} of {fig['safe_starts']} safe starts (B behind "
                 f"{pct(fig['collision_share_b_behind'])}; {each}; left grid {pct(fig['left_grid_share'])})")
+        if fig.get("colliding_value_median") is not None:
+            text += (f"; colliding starts: median V {fig['colliding_value_median']:.2f}, |dy| "
+                     f"{fig['colliding_abs_dy_median']:.1f} m, dx {fig['colliding_dx_median']:.1f} m")
     elif name == "refinement":
         text = (f"coarse {'x'.join(map(str, fig['coarse_grid']))}: mean |dV| {fig['mean_abs_change']:.3f}, max "
                 f"{fig['max_abs_change']:.3f}, sign flips {pct(fig['sign_flip_share'])}")
