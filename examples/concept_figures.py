@@ -1,8 +1,9 @@
 """Paper Fig. 4 from value tables: zero level sets of the four concepts, and the control sets.
 
-    python examples/concept_figures.py --tables value_tables --out figures
+    python examples/concept_figures.py --tables value_tables --out figures [--plotlyjs cdn] [--png]
 
-Writes (self-contained plotly HTML, no network needed to view):
+Writes (plotly HTML, self-contained unless ``--plotlyjs cdn``; fixed element ids, so the same tables
+give the same bytes; with ``--png`` also a PNG of each through kaleido, which needs a Chromium):
 
 - ``fig4a_level_sets.html``: the zero level set ``V = 0`` of every table in ``--tables`` on the
   dx-dy slice at v_A = 18 m/s, v_B = 25 m/s, theta_A = theta_B = 0 (paper Fig. 4a), with the
@@ -25,22 +26,32 @@ import numpy as np
 COLORS = {"wc-hj": "black", "hocbf-hj": "green", "brake": "royalblue", "constant": "darkorange"}
 
 
+def slice_values(tables: dict, v_a: float = 18.0, v_b: float = 25.0, n: int = 241):
+    """``(dx, dy, {concept: V})`` on the dx-dy slice at headings 0.
+
+    dx (n,), dy (n // 2 + 1,) in m; each V (n // 2 + 1, n)."""
+    ref = next(iter(tables.values()))
+    dx = np.linspace(ref.axes[0][0], ref.axes[0][-1], n)
+    dy = np.linspace(ref.axes[1][0], ref.axes[1][-1], n // 2 + 1)  # odd n: dx = 0 and dy = 0 are samples
+    X, Y = np.meshgrid(dx, dy)
+    states = np.stack([X.ravel(), Y.ravel(), 0 * X.ravel(), v_a + 0 * X.ravel(), 0 * X.ravel(),
+                       v_b + 0 * X.ravel()], -1)
+    return dx, dy, {concept: table.value(states).reshape(X.shape) for concept, table in tables.items()}
+
+
 def level_sets(tables: dict, v_a: float = 18.0, v_b: float = 25.0, n: int = 241):
     import plotly.graph_objects as go
 
     ref = next(iter(tables.values()))
-    dx = np.linspace(ref.axes[0][0], ref.axes[0][-1], n)
-    dy = np.linspace(ref.axes[1][0], ref.axes[1][-1], n // 2)
-    X, Y = np.meshgrid(dx, dy)
-    states = np.stack([X.ravel(), Y.ravel(), 0 * X.ravel(), v_a + 0 * X.ravel(), 0 * X.ravel(),
-                       v_b + 0 * X.ravel()], -1)
+    dx, dy, values = slice_values(tables, v_a, v_b, n)
     fig = go.Figure()
-    for concept, table in tables.items():
-        z = table.value(states).reshape(X.shape)
+    for concept, z in values.items():
         color = COLORS.get(concept, "gray")
-        fig.add_trace(go.Contour(x=dx, y=dy, z=z, name=concept, showlegend=True, showscale=False,
+        # Constant dashed: where it coincides with Brake, Brake's solid line shows through the gaps
+        fig.add_trace(go.Contour(x=dx, y=dy, z=z.astype(np.float32), name=concept, showlegend=True, showscale=False,
                                  contours=dict(start=0, end=0, size=1, coloring="lines"),
-                                 line=dict(width=3, color=color), colorscale=[[0, color], [1, color]]))
+                                 line=dict(width=3, color=color, dash="dash" if concept == "constant" else "solid"),
+                                 colorscale=[[0, color], [1, color]]))
     a, b = ref.spec["ellipse"]
     t = np.linspace(0, 2 * np.pi, 200)
     fig.add_trace(go.Scatter(x=a * np.cos(t), y=b * np.sin(t), name="collision ellipse", mode="lines",
@@ -79,12 +90,14 @@ def _controls_at(tables: dict, state: np.ndarray):
     return out
 
 
-def control_sets(tables: dict, dx: float = -8.5, v_a: float = 18.0, v_b: float = 25.0, n: int = 201):
+def control_sets(tables: dict, dx: float = -8.5, v_a: float = 18.0, v_b: float = 25.0, n: int = 201,
+                 controls: dict | None = None):
+    """Fig. 4b at (dx, 0, 0, v_a, 0, v_b); ``controls``: :func:`_controls_at` there, when already computed."""
     import plotly.graph_objects as go
     from plotly.subplots import make_subplots
 
     state = np.array([dx, 0.0, 0.0, v_a, 0.0, v_b])
-    r = _controls_at(tables, state)
+    r = _controls_at(tables, state) if controls is None else controls
     G, H, c = r["G"], r["H"], r["c"]
     g_max = float(np.where(G >= 0, r["box_a"][1], r["box_a"][0]) @ G)
     fig = make_subplots(rows=1, cols=2, subplot_titles=("ego A: u_A = (tan delta, accel)",
@@ -100,7 +113,8 @@ def control_sets(tables: dict, dx: float = -8.5, v_a: float = 18.0, v_b: float =
         a = np.linspace(lo[1], hi[1], n)
         W, A = np.meshgrid(w, a)
         mask = infeasible(np.stack([W.ravel(), A.ravel()], -1)).reshape(W.shape).astype(float)
-        fig.add_trace(go.Heatmap(x=w, y=a, z=np.where(mask > 0, 1.0, np.nan), showscale=False, opacity=0.45,
+        shade = np.where(mask > 0, 1.0, np.nan).astype(np.float32)
+        fig.add_trace(go.Heatmap(x=w, y=a, z=shade, showscale=False, opacity=0.45,
                                  colorscale=[[0, "gray"], [1, "gray"]], name="HOCBF-infeasible", hoverinfo="skip"),
                       row=1, col=col)
         box_x = [lo[0], hi[0], hi[0], lo[0], lo[0]]
@@ -120,27 +134,61 @@ def control_sets(tables: dict, dx: float = -8.5, v_a: float = 18.0, v_b: float =
     return fig
 
 
+def to_html(fig, name: str, plotlyjs: str = "inline") -> str:
+    """``fig`` as a full HTML page with the fixed element id ``name`` (plotly's default is a random uuid)."""
+    return fig.to_html(include_plotlyjs=True if plotlyjs == "inline" else "cdn", div_id=name, full_html=True)
+
+
+def png_exporter(width: int = 1100, height: int = 700):
+    """A function ``fig -> PNG bytes`` through kaleido with MathJax off (no network); needs a Chromium."""
+    import sys
+
+    argv, sys.argv = sys.argv, sys.argv[:1]  # kaleido's logger (logistro) parses sys.argv on import: --log clashes
+    try:
+        import kaleido
+    finally:
+        sys.argv = argv
+
+    kaleido.start_sync_server(mathjax=False, silence_warnings=True)
+
+    def export(fig) -> bytes:
+        return kaleido.calc_fig_sync(fig, opts={"format": "png", "width": width, "height": height})
+
+    return export
+
+
+def load_ordered(directory) -> dict:
+    """The tables of ``directory`` in the order WC-HJ, HOCBF-HJ, Brake, Constant (those present)."""
+    from loganalytics import tables as tables_mod
+
+    loaded = tables_mod.load_dir(directory or tables_mod.default_dir())
+    return {c: loaded[c] for c in ("wc-hj", "hocbf-hj", "brake", "constant") if c in loaded}
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--tables", type=Path, default=None, help="directory of value tables (default: the shipped ones)")
     ap.add_argument("--out", type=Path, required=True)
     ap.add_argument("--dx", type=float, default=-8.5, help="car-following gap for Fig. 4b (m, negative: B behind)")
+    ap.add_argument("--plotlyjs", choices=("inline", "cdn"), default="inline",
+                    help="inline plotly.js (self-contained, ~4.7 MB a file) or load it from the plotly CDN")
+    ap.add_argument("--png", action="store_true", help="also write a PNG of each figure (kaleido + Chromium)")
     args = ap.parse_args()
 
-    from loganalytics import tables as tables_mod
-    from loganalytics.atomic import atomic_write_text
+    from loganalytics.atomic import atomic_write_bytes, atomic_write_text
 
-    loaded = tables_mod.load_dir(args.tables or tables_mod.default_dir())
-    order = [c for c in ("wc-hj", "hocbf-hj", "brake", "constant") if c in loaded]
-    loaded = {c: loaded[c] for c in order}
+    loaded = load_ordered(args.tables)
     args.out.mkdir(parents=True, exist_ok=True)
-    written = [args.out / "fig4a_level_sets.html"]
-    atomic_write_text(written[0], level_sets(loaded).to_html(include_plotlyjs=True))
+    figures = {"fig4a_level_sets": level_sets(loaded)}
     if "wc-hj" in loaded and "hocbf-hj" in loaded:
-        written.append(args.out / "fig4b_controls.html")
-        atomic_write_text(written[1], control_sets(loaded, dx=args.dx).to_html(include_plotlyjs=True))
-    for path in written:
-        print(f"wrote {path}")
+        figures["fig4b_controls"] = control_sets(loaded, dx=args.dx)
+    export = png_exporter() if args.png else None
+    for name, fig in figures.items():
+        atomic_write_text(args.out / f"{name}.html", to_html(fig, name, args.plotlyjs))
+        print(f"wrote {args.out / f'{name}.html'}")
+        if export is not None:
+            atomic_write_bytes(args.out / f"{name}.png", export(fig))
+            print(f"wrote {args.out / f'{name}.png'}")
 
 
 if __name__ == "__main__":
