@@ -55,9 +55,12 @@ def shown(path: Path) -> str:
         return f"<outside the repository>/{path.name}"
 
 
-def run_cli(args: list[str]) -> None:
-    """``python -m loganalytics ARGS`` from the repository root; a failure is a :class:`StepError`."""
-    proc = subprocess.run([sys.executable, "-m", "loganalytics", *args], cwd=REPO, capture_output=True, text=True)
+def run_cli(args: list[str], cwd: Path) -> None:
+    """``python -m loganalytics ARGS`` in ``cwd``; a failure is a :class:`StepError`.
+
+    ``cwd`` must not hold a ``loganalytics/`` (``-m`` puts it first on sys.path): the command then
+    imports the same loganalytics as this script (PYTHONPATH, else the installed one)."""
+    proc = subprocess.run([sys.executable, "-m", "loganalytics", *args], cwd=cwd, capture_output=True, text=True)
     if proc.returncode != 0:
         last = (proc.stderr.strip().splitlines() or ["(no output)"])[-1]
         raise StepError(f"loganalytics {args[0]} failed (exit {proc.returncode}): {last}")
@@ -189,14 +192,14 @@ def build(args, out: Path, work: Path) -> dict:
     facts = table_facts(tables, tables_dir)
 
     # Table II
-    run_cli(["confusion", "--tables", str(tables_dir), "--out", str(out / "table2_confusion.csv")])
+    run_cli(["confusion", "--tables", str(tables_dir), "--out", str(out / "table2_confusion.csv")], work)
     table2 = pl.read_csv(out / "table2_confusion.csv")
     (out / "table2_confusion.md").write_text(markdown(table2))
 
     # Table III, both windows
     scored_path, report_dir = work / "scored.parquet", work / "report"
-    run_cli(["score", str(log), "--tables", str(tables_dir), "--out", str(scored_path), "--no-progress"])
-    run_cli(["report", str(scored_path), "--tables", str(tables_dir), "--out", str(report_dir)])
+    run_cli(["score", str(log), "--tables", str(tables_dir), "--out", str(scored_path), "--no-progress"], work)
+    run_cli(["report", str(scored_path), "--tables", str(tables_dir), "--out", str(report_dir)], work)
     scored = pl.read_parquet(scored_path)
     summary = windows_summary(scored, concepts, args.dy_window)
     report_rows = pl.read_csv(report_dir / "percentiles.csv").filter(pl.col("concept").is_in(concepts))
