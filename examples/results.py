@@ -186,7 +186,7 @@ def build(args, out: Path, work: Path) -> dict:
 
     from loganalytics.atomic import atomic_write_bytes, atomic_write_text  # noqa: F401  (writes go into `out`)
 
-    tables_dir, log = args.tables.resolve(), args.log.resolve()
+    tables_dir, log, out = args.tables.resolve(), args.log.resolve(), out.resolve()  # the CLI steps run elsewhere
     tables = concept_figures.load_ordered(tables_dir)
     concepts = list(tables)
     facts = table_facts(tables, tables_dir)
