@@ -93,9 +93,9 @@ def table_facts(tables: dict, directory: Path) -> dict:
             "file": entry.get("file"), "bytes": entry.get("bytes"), "file_sha256": entry.get("file_sha256"),
             "chart": getattr(table, "chart", "physical"), "grid_preset": entry.get("grid_preset"),
             "shape": list(table.shape), "nodes": int(table.values.size),
-            "axes": {n: {"lo": float(a[0]), "hi": float(a[-1]), "n": int(a.size),
-                         "spacing": float(a[1] - a[0]) if a.size > 1 else 0.0}
-                     for n, a in zip(names, table.axes, strict=True)},
+            "axes": [{"name": n, "lo": float(a[0]), "hi": float(a[-1]), "n": int(a.size),
+                      "spacing": float(a[1] - a[0]) if a.size > 1 else 0.0}
+                     for n, a in zip(names, table.axes, strict=True)],  # stored order
             "unsafe_percent": 100.0 * float((table.values < 0).mean()),
             "wall_time_s": entry.get("wall_time_s"), "solve_s": entry.get("solve_s"),
             "scheme": entry.get("scheme"), "dissipation": entry.get("dissipation"),
