@@ -133,16 +133,27 @@ def windows_summary(scored, concepts, dy_window: float):
     import polars as pl
 
     from loganalytics.report import log_confusion, percentile_table
-    from loganalytics.score.columns import unsafe_column
+    from loganalytics.score.columns import unsafe_column, value_column
 
+    key = ("frame", "ego_id", "other_id")
     out = {}
     paper_like = scored.filter(pl.col("dy").abs() <= dy_window)
     for name, frame in (("tables", scored), (f"abs_dy_le_{dy_window:g}", paper_like)):
         unsafe = {c: {"pairs": int(frame[unsafe_column(c)].sum()),
                       "egos": int(frame.filter(pl.col(unsafe_column(c)))["ego_id"].n_unique())} for c in concepts}
+        minima = {}
+        for c in concepts:  # the pair state at each concept's p0
+            row = frame.filter(pl.col(value_column(c)).is_not_null()).sort([value_column(c), *key]).head(1)
+            minima[c] = {k: row[k][0] for k in (*key, "dx", "dy", "theta_a", "v_a", "theta_b", "v_b",
+                                                 *(value_column(x) for x in concepts))} if row.height else None
+        diff = None
+        if "wc-hj" in concepts and "hocbf-hj" in concepts:
+            d = (frame[value_column("hocbf-hj")].cast(pl.Float64) - frame[value_column("wc-hj")]).drop_nulls()
+            diff = {"mean": d.mean(), "max": d.max(), "min": d.min(),
+                    "share_abs_gt_0.05": float((d.abs() > 0.05).mean())}
         out[name] = {"rows": frame.height, "percentiles": percentile_table(frame, concepts),
                      "log_confusion": log_confusion(frame, concepts) if "wc-hj" in concepts else None,
-                     "unsafe": unsafe}
+                     "unsafe": unsafe, "minimum": minima, "hocbf_minus_wc": diff}
     return out
 
 
@@ -246,7 +257,8 @@ def build(args, out: Path, work: Path) -> dict:
         "table2_confusion": rows(table2),
         "table3": {name: {"rows": w["rows"], "percentiles": rows(w["percentiles"]),
                           "log_confusion": rows(w["log_confusion"]) if w["log_confusion"] is not None else None,
-                          "unsafe": w["unsafe"]} for name, w in summary.items()},
+                          "unsafe": w["unsafe"], "minimum": w["minimum"], "hocbf_minus_wc": w["hocbf_minus_wc"]}
+                   for name, w in summary.items()},
         "fig4a": {"v_a": args.v_a, "v_b": args.v_b, "headings": 0.0,
                   "slice": slice_measures(tables, args.v_a, args.v_b)},
         "fig4b": controls_measures(tables, args.dx, args.v_a, args.v_b, controls) if controls else None,
