@@ -84,6 +84,9 @@ def table_facts(tables: dict, directory: Path) -> dict:
     manifest_path = directory / "manifest.json"
     manifest = json.loads(manifest_path.read_text()) if manifest_path.exists() else {"tables": {}}
     out = {}
+    wc, hj = tables.get("wc-hj"), tables.get("hocbf-hj")
+    same = wc is not None and hj is not None and getattr(wc, "chart", "") == getattr(hj, "chart", "") and all(
+        a.shape == b.shape and np.array_equal(a, b) for a, b in zip(wc.axes, hj.axes, strict=True))
     for concept, table in tables.items():
         entry = manifest["tables"].get(concept, {})
         names = list(getattr(table, "axis_names", ("dx", "dy", "theta_a", "v_a", "theta_b", "v_b")))
@@ -101,6 +104,9 @@ def table_facts(tables: dict, directory: Path) -> dict:
             "scheme": entry.get("scheme"), "dissipation": entry.get("dissipation"),
             "spec": table.spec,  # (the manifest's build_command is left out: it may name absolute paths)
         }
+        out[concept]["nodes_below_minus_1_percent"] = 100.0 * float((table.values < -1.001).mean())
+        if concept == "hocbf-hj" and same:  # a restricted contender cannot lower V
+            out[concept]["nodes_below_wc_by_0.05_percent"] = 100.0 * float((hj.values < wc.values - 0.05).mean())
         if fallback is not None:
             out[concept]["fallback_states"] = int(fallback)
             out[concept]["fallback_percent"] = 100.0 * int(fallback) / table.values.size
@@ -150,10 +156,14 @@ def windows_summary(scored, concepts, dy_window: float):
         if "wc-hj" in concepts and "hocbf-hj" in concepts:
             d = (frame[value_column("hocbf-hj")].cast(pl.Float64) - frame[value_column("wc-hj")]).drop_nulls()
             diff = {"mean": d.mean(), "max": d.max(), "min": d.min(),
-                    "share_abs_gt_0.05": float((d.abs() > 0.05).mean())}
+                    "share_abs_gt_0.05": float((d.abs() > 0.05).mean()),
+                    # a restricted contender cannot lower V: HOCBF-HJ < WC-HJ is a numerical error
+                    "share_below_minus_0.05": float((d < -0.05).mean())}
+        # V = min over [0, T] of l >= -1 (l's minimum, at the ellipse centre): lower is a numerical error
+        below = {c: int((frame[value_column(c)] < -1.001).sum()) for c in concepts}
         out[name] = {"rows": frame.height, "percentiles": percentile_table(frame, concepts),
                      "log_confusion": log_confusion(frame, concepts) if "wc-hj" in concepts else None,
-                     "unsafe": unsafe, "minimum": minima, "hocbf_minus_wc": diff}
+                     "unsafe": unsafe, "minimum": minima, "hocbf_minus_wc": diff, "below_minus_1": below}
     return out
 
 
@@ -257,7 +267,8 @@ def build(args, out: Path, work: Path) -> dict:
         "table2_confusion": rows(table2),
         "table3": {name: {"rows": w["rows"], "percentiles": rows(w["percentiles"]),
                           "log_confusion": rows(w["log_confusion"]) if w["log_confusion"] is not None else None,
-                          "unsafe": w["unsafe"], "minimum": w["minimum"], "hocbf_minus_wc": w["hocbf_minus_wc"]}
+                          "unsafe": w["unsafe"], "minimum": w["minimum"], "hocbf_minus_wc": w["hocbf_minus_wc"],
+                          "values_below_minus_1": w["below_minus_1"]}
                    for name, w in summary.items()},
         "fig4a": {"v_a": args.v_a, "v_b": args.v_b, "headings": 0.0,
                   "slice": slice_measures(tables, args.v_a, args.v_b)},
