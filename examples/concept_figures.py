@@ -131,8 +131,8 @@ def control_sets(tables: dict, dx: float = -8.5, v_a: float = 18.0, v_b: float =
     note = " (U~_B empty here: WC fallback)" if r["empty"] else ""
     v_wc, v_hj = (float(tables[c].value(state[None])[0]) for c in ("wc-hj", "hocbf-hj"))
     fig.update_layout(title=f"Control sets at dx = {dx} m (B behind), dy = 0, v_A = {v_a}, v_B = {v_b} m/s, "
-                            f"headings 0 (V: WC-HJ {v_wc:.2f}, HOCBF-HJ {v_hj:.2f}); gray: HOCBF-infeasible{note}",
-                      template="plotly_white")
+                            f"headings 0<br>V: WC-HJ {v_wc:.2f}, HOCBF-HJ {v_hj:.2f}; gray: HOCBF-infeasible{note}",
+                      template="plotly_white", margin=dict(t=110))
     return fig
 
 
