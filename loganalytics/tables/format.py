@@ -22,6 +22,7 @@ checksum that does not match.
 from __future__ import annotations
 
 import json
+import math
 import os
 import zipfile
 import zlib
@@ -40,6 +41,7 @@ FORMAT_VERSION = 2  # 2: the relative-speed chart (last axis dv); version-1 file
 SUFFIX = ".npz"
 ENV_VAR = "LOGANALYTICS_TABLES"
 MAX_TABLE_BYTES = 512 << 20  # expanded size of one member: 128M float32 nodes, 25x the largest shipped grid
+MAX_NODES = MAX_TABLE_BYTES // 4  # grid nodes a header may declare
 
 
 def default_dir() -> Path:
@@ -139,7 +141,8 @@ def _parse_header(path: Path, npz) -> dict[str, Any]:
         if raw.dtype != np.uint8 or raw.ndim != 1:
             raise ValueError(f"header array has dtype {raw.dtype} and {raw.ndim} dims, expected 1-D uint8")
         header = json.loads(raw.tobytes().decode("utf-8"))
-    except (zipfile.BadZipFile, zlib.error, NotImplementedError, EOFError, OSError, ValueError, UnicodeDecodeError) as exc:
+    except (zipfile.BadZipFile, zlib.error, NotImplementedError, EOFError, OSError, ValueError,
+            UnicodeDecodeError) as exc:
         raise InputError(path, f"not a value table: unreadable header ({_reason(exc)})") from None
     if not isinstance(header, dict) or header.get("format") != FORMAT_NAME:
         got = header.get("format") if isinstance(header, dict) else None
@@ -158,7 +161,7 @@ def _axes_from_header(path: Path, header: dict[str, Any]) -> tuple[tuple[np.ndar
     last = records[-1].get("name") if isinstance(records[-1], dict) else None
     chart = "relative" if last == "dv" and header.get("format_version", 1) >= 2 else "physical"
     names = CHARTS[chart]
-    axes = []
+    bounds = []
     for d, rec in enumerate(records):
         try:
             if rec["name"] != names[d]:
@@ -168,14 +171,35 @@ def _axes_from_header(path: Path, header: dict[str, Any]) -> tuple[tuple[np.ndar
                 raise ValueError(f"axis {names[d]!r} needs lo < hi and an integer n >= 2, got {rec}")
         except (KeyError, TypeError, ValueError) as exc:
             raise InputError(path, f"bad axis record in header: {exc}") from None
-        axes.append(np.linspace(lo, hi, n))
-    return tuple(axes), chart
+        bounds.append((lo, hi, n))
+    shape = tuple(n for _, _, n in bounds)
+    if math.prod(shape) > MAX_NODES:  # checked before the axes (or the values) are allocated
+        raise InputError(path, f"header declares {math.prod(shape):,} nodes {shape}; at most {MAX_NODES:,} are read")
+    return tuple(np.linspace(lo, hi, n) for lo, hi, n in bounds), chart
+
+
+def _stored_array_header(path: Path, npz, name: str) -> tuple[tuple[int, ...], np.dtype]:
+    """``(shape, dtype)`` that member ``name`` declares in its ``.npy`` header, read without the data."""
+    try:
+        with npz.zip.open(f"{name}.npy") as member:
+            version = np.lib.format.read_magic(member)
+            read = np.lib.format.read_array_header_1_0 if version == (1, 0) else np.lib.format.read_array_header_2_0
+            shape, _, dtype = read(member)
+    except (KeyError, zipfile.BadZipFile, zlib.error, NotImplementedError, EOFError, OSError, ValueError) as exc:
+        raise InputError(path, f"value table is truncated or corrupt ({_reason(exc)})") from None
+    return tuple(shape), dtype
 
 
 def _load_file(path: Path) -> ValueTable:
     with _open_npz(path) as npz:
         header = _parse_header(path, npz)
         axes, chart = _axes_from_header(path, header)
+        shape = tuple(a.size for a in axes)
+        stored_shape, stored_dtype = _stored_array_header(path, npz, "values")
+        if stored_dtype != np.float32:  # both from the member's own header, before the values are allocated
+            raise InputError(path, f"values have dtype {stored_dtype}, expected float32")
+        if stored_shape != shape:
+            raise InputError(path, f"values have shape {stored_shape}, the header's axes need {shape}")
         try:
             values = npz["values"]
         except (zipfile.BadZipFile, zlib.error, NotImplementedError, EOFError, OSError, ValueError) as exc:
