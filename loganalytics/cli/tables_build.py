@@ -27,12 +27,11 @@ def register(app: typer.Typer) -> None:
         progress: bool = typer.Option(True, "--progress/--no-progress", help="Show a progress bar per time step."),
     ) -> None:
         """Solve the backward reachable tube of one safety concept and write its value table."""
+        from loganalytics import reach, tables
         from loganalytics.atomic import check_outputs
         from loganalytics.cli import fail
         from loganalytics.errors import InputError, printable
         from loganalytics.spec import load_spec
-
-        from loganalytics import reach, tables
 
         if concept not in reach.CONCEPTS:
             raise fail(f"--concept {concept!r}: choose one of {', '.join(reach.CONCEPTS)}")
@@ -63,6 +62,10 @@ def register(app: typer.Typer) -> None:
                                       params=table.params, metadata={**table.metadata, "build_command": command},
                                       chart=table.chart)
         path = tables.save(table, out)
+        if (path.parent / tables.format.MANIFEST).exists():  # keep a tables directory's manifest current
+            from loganalytics.reach.manifest import write_manifest
+
+            write_manifest(path.parent)
         meta = table.metadata
         extra = f", fallback states {meta['fallback_states']}" if "fallback_states" in meta else ""
         extra += ", closed form" if meta.get("method") == "closed-form" else ""

@@ -64,7 +64,7 @@ def manifest(directory: str | Path) -> dict[str, Any]:
     directory = Path(directory)
     root = Path(os.path.abspath(directory)).parent
     entries = {}
-    for concept, table in sorted(tables.load_dir(directory).items()):
+    for concept, table in sorted(tables.load_dir(directory, check_manifest=False).items()):  # it is being rewritten
         path = directory / f"{concept}.npz"
         entries[concept] = {
             "file": path.name,

@@ -39,6 +39,7 @@ from loganalytics.tables.table import CHARTS, NDIM, ValueTable
 FORMAT_NAME = "loganalytics.value_table"
 FORMAT_VERSION = 2  # 2: the relative-speed chart (last axis dv); version-1 files are physical
 SUFFIX = ".npz"
+MANIFEST = "manifest.json"  # beside the shipped tables: what each one is (loganalytics.reach.manifest)
 ENV_VAR = "LOGANALYTICS_TABLES"
 MAX_TABLE_BYTES = 512 << 20  # expanded size of one member: 128M float32 nodes, 25x the largest shipped grid
 MAX_NODES = MAX_TABLE_BYTES // 4  # grid nodes a header may declare
@@ -93,8 +94,10 @@ def load(path: str | os.PathLike) -> ValueTable:
     return _load_file(path)
 
 
-def load_dir(path: str | os.PathLike) -> dict[str, ValueTable]:
-    """Every table in a directory (not recursive), keyed by concept; an empty directory is an error."""
+def load_dir(path: str | os.PathLike, *, check_manifest: bool = True) -> dict[str, ValueTable]:
+    """Every table in a directory (not recursive), keyed by concept; an empty directory is an error.
+
+    The shipped directory's tables must match its ``manifest.json`` (:func:`check_manifest_of`)."""
     path = Path(path)
     if not path.is_dir():
         raise InputError(path, "no such directory" if not path.exists() else "not a directory of value tables")
@@ -109,7 +112,33 @@ def load_dir(path: str | os.PathLike) -> dict[str, ValueTable]:
             raise InputError(file, f"concept {table.concept!r} is also in {origin[table.concept].name}; keep one")
         out[table.concept] = table
         origin[table.concept] = file
+    if check_manifest and path.resolve() == default_dir().resolve():
+        check_manifest_of(path, out, origin)
     return out
+
+
+def check_manifest_of(directory: Path, loaded: dict[str, ValueTable], files: dict[str, Path]) -> None:
+    """Refuse tables of ``directory`` that its ``manifest.json`` does not list with the same checksum.
+
+    Applied to the shipped tables (:func:`default_dir`): a table replaced or edited there without
+    ``python -m loganalytics.reach.manifest DIR`` (``tables build`` runs it) is not what was verified.
+    """
+    from loganalytics import jsonfile
+
+    manifest_path = directory / MANIFEST
+    if not manifest_path.exists():
+        return
+    manifest = jsonfile.load(manifest_path, "not a valid table manifest")
+    entries = manifest.get("tables") if isinstance(manifest, dict) else None
+    if not isinstance(entries, dict):
+        raise InputError(manifest_path, "not a valid table manifest: no 'tables' object")
+    for concept, table in loaded.items():
+        listed = entries.get(concept)
+        listed = listed.get("checksum") if isinstance(listed, dict) else None
+        if listed != table.checksum:
+            what = "is not listed in" if listed is None else "has another checksum than"
+            raise InputError(files[concept], f"{what} {MANIFEST} (the shipped tables were changed); rebuild with "
+                                             f"value_tables/build.sh or rerun python -m loganalytics.reach.manifest")
 
 
 def read_header(path: str | os.PathLike) -> dict[str, Any]:
