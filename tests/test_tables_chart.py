@@ -114,7 +114,7 @@ def test_stack_matches_single_lookups_and_refuses_mixed_charts():
     phys = tables.ValueTable("brake", a.axes, a.values, a.spec)  # same numbers, physical chart
     assert tables.TableStack.of({"wc-hj": a, "brake": phys}) is None
     mixed = tables.TableSet({"wc-hj": a, "brake": phys})
-    v2, i2 = mixed.lookup(np.ascontiguousarray(states.T))
+    v2, _ = mixed.lookup(np.ascontiguousarray(states.T))
     np.testing.assert_array_equal(v2[0], a.value(states))
     np.testing.assert_array_equal(v2[1], phys.value(states))
 

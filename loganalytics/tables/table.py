@@ -252,7 +252,8 @@ class ValueTable:
         return lookup.inside(self, states)
 
     def gradient(self, states) -> np.ndarray:
-        """(N,6) -> (N,6) float64 gradient of the multilinear interpolant w.r.t. the physical state; NaN rows outside."""
+        """(N,6) -> (N,6) float64 gradient of the multilinear interpolant w.r.t. the physical state;
+        NaN rows outside."""
         from loganalytics.tables import lookup
 
         return lookup.gradient(self, states)
