@@ -43,7 +43,9 @@ def tables_dir(given: Path | None, tmp: Path) -> tuple[Path, str]:
         return Path(given), f"given: {given}"
     shipped = tables.default_dir()
     if set(CONCEPTS) <= {p.stem for p in shipped.glob("*.npz")}:
-        return shipped, f"shipped: {shipped}"
+        from loganalytics import resources
+
+        return shipped, f"shipped: {resources.portable(shipped)}"  # recorded in perf_results*.json
     lo, hi, shape = reach.grid_preset("default")
     axes = tuple(np.linspace(a, b, n) for a, b, n in zip(lo, hi, shape, strict=True))
     grid = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 6)

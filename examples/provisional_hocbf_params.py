@@ -49,7 +49,7 @@ def human_samples(npz: Path, spec: ConceptSpec):
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--data", type=Path, default=Path("/work/shared/data/traffic_weaving/hitl_samples.npz"))
+    ap.add_argument("--data", type=Path, default=Path("examples/data/traffic_weaving/hitl_samples.npz"))
     ap.add_argument("--out", type=Path, default=Path("value_tables/hocbf_params.json"))
     args = ap.parse_args()
     spec = ConceptSpec()

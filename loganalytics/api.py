@@ -36,7 +36,7 @@ small grid):
 
 Logs and frames come in once, at the boundary: a path (any format ``loganalytics import``
 reads), an :class:`~loganalytics.io.ImportedLog`, or a polars or pandas frame in the normalized
-agent-state schema (DESIGN.md §8), checked and converted to polars before anything else.
+agent-state schema (docs/design.md §8), checked and converted to polars before anything else.
 """
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""Simple-car and pairwise joint dynamics (DESIGN.md §3), as pure JAX functions.
+"""Simple-car and pairwise joint dynamics (docs/design.md §3), as pure JAX functions.
 
 Single car, state ``(x, y, theta, v)``, control ``(w, a)`` with ``w = tan(delta)``::
 

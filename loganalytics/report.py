@@ -1,4 +1,4 @@
-"""Report tables and the dashboard of a scored file (paper Tables II and III, DESIGN.md §7-8).
+"""Report tables and the dashboard of a scored file (paper Tables II and III, docs/design.md §7-8).
 
 - :func:`percentile_table`: per concept, mean and the 0/5/50/95/100th percentiles of ``V`` over
   the in-grid pair states (numpy's default linear interpolation between order statistics), and

@@ -1,6 +1,6 @@
 """Compliance and responsibility: did the observed controls stay in the sets the concepts assume (issue 16)?
 
-Controls are ``u = (w = tan delta, a m/s^2)`` (DESIGN.md §3). Three per-state tests, all of the
+Controls are ``u = (w = tan delta, a m/s^2)`` (docs/design.md §3). Three per-state tests, all of the
 form "does a control set contain the observed control, up to the estimate's error":
 
 - **ego compliance** with a concept's safe control set ``U_A_safe(s) = {u_A in U_A :
@@ -11,7 +11,7 @@ form "does a control set contain the observed control, up to the estimate's erro
   (:func:`hocbf_safe_controls`). Reported only where ``|V| <= margin``: far above the boundary
   every control keeps the state safe for the horizon, deep below it no control restores safety,
   and in both the test says nothing about the driver;
-- **the contender left the learned set**: the HOCBF-feasible contender set of DESIGN.md §6,
+- **the contender left the learned set**: the HOCBF-feasible contender set of docs/design.md §6,
   ``U~_B(s) = {u_B in U_B : H u_B >= -c - max_{u_A in U_A} G u_A}`` with ``G, H, c`` the pairwise
   HOCBF constraint (:func:`constraint_terms`) of the learned parameters; null where ``U~_B(s)`` is
   empty (the state lies outside the learned invariant set: no contender control is "reasonable");
@@ -161,7 +161,7 @@ def constraint_terms(states, params: Mapping[str, Any], spec=None) -> tuple[np.n
 
 @dataclasses.dataclass(frozen=True, eq=False)
 class LearnedContenderSet:
-    """Per state, ``U~_B(s) = {u in [lo, hi] : H u >= rhs}`` (DESIGN.md §6); ``empty`` where no box control is in it."""
+    """Per state, ``U~_B(s) = {u in [lo, hi] : H u >= rhs}`` (docs/design.md §6); ``empty`` where no box control is in it."""
 
     H: np.ndarray  # (N, 2)
     rhs: np.ndarray  # (N,) = -c - max_{u_A in U_A} G u_A
@@ -225,7 +225,7 @@ def hocbf_safe_controls(table: ValueTable, states, params: Mapping[str, Any] | N
     ``params``: the learned HOCBF parameters (default: those recorded in ``table``); ``learned``: their
     :func:`learned_contender_set` at ``states`` when the caller has it already. Where ``U~_B(s)`` is
     empty the minimum runs over the contender's whole box, as the table's Hamiltonian falls back to
-    WC-HJ there (DESIGN.md §6). States outside the grid: NaN (no control). The terms
+    WC-HJ there (docs/design.md §6). States outside the grid: NaN (no control). The terms
     are those of :func:`loganalytics.tables.controls.safe_controls` (one gradient lookup).
     """
     s = _states(states)

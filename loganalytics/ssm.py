@@ -1,7 +1,7 @@
 """Surrogate safety measures per pair state: time to collision, time headway, deceleration to avoid a crash.
 
 Defined for a contender ahead in the same lane (``lane_relation == "same"`` and ``dx > 0``;
-road frame, centres, DESIGN.md §2), with
+road frame, centres, docs/design.md §2), with
 
     gap     = dx - (length_a + length_b) / 2                         (m, bumper to bumper)
     closing = v_a cos(theta_a) - v_b cos(theta_b)                    (m/s, > 0: the ego gains)

@@ -183,7 +183,7 @@ def test_a_follower_that_accelerates_into_a_cruising_ego_left_the_learned_set():
     assert ev.height == 1
     assert ev.row(0, named=True)["contender_left_learned_set"] is True
     # the same follower at 3 m/s^2 stays inside the learned set: the ego's best reply (+4 m/s^2) could make
-    # up for it, which is how DESIGN.md §6 defines U~_B (see docs/events.md, "limits")
+    # up for it, which is how docs/design.md §6 defines U~_B (see docs/events.md, "limits")
     ev = _episode_flags(_car_following_log(0.0, 3.0, v_ego=12.0, v_contender=16.0, gap=18.0))
     assert ev.row(0, named=True)["contender_left_learned_set"] is False
 

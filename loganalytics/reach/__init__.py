@@ -1,4 +1,4 @@
-"""HJ synthesis of the four safety concepts into value tables (DESIGN.md §6, paper §III, §V).
+"""HJ synthesis of the four safety concepts into value tables (docs/design.md §6, paper §III, §V).
 
 One small module per concept, all ``hj_reachability.Dynamics`` subclasses that override
 ``hamiltonian`` and ``partial_max_magnitudes``:

@@ -1,4 +1,4 @@
-"""Per-state control boxes of the pairwise game, with speed saturation (DESIGN.md §3).
+"""Per-state control boxes of the pairwise game, with speed saturation (docs/design.md §3).
 
 At the physical speed limits ``spec.speed_range`` an acceleration that would push the
 speed out of range has no effect (:func:`loganalytics.dynamics.saturate_accel`). For a

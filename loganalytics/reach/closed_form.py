@@ -1,7 +1,7 @@
 """Closed-form values of the fixed-control concepts: ``V(s) = min_{t in [0, T]} l(s(t))``.
 
 Brake and Constant play one open-loop control, so the HJ value is the minimum of the target
-function ``l = (dx/a)^2 + (dy/b)^2 - 1`` along a single trajectory (DESIGN.md §6), taken here
+function ``l = (dx/a)^2 + (dy/b)^2 - 1`` along a single trajectory (docs/design.md §6), taken here
 exactly, without sampling time (docs/closed_forms.md has the derivation and the checks):
 
 - Constant: ``(dx, dy)`` moves at the constant relative velocity ``f(s)``; ``l`` is a convex

@@ -1,4 +1,4 @@
-"""Brake and Constant: fixed-control concepts through the same HJ solver (DESIGN.md §6).
+"""Brake and Constant: fixed-control concepts through the same HJ solver (docs/design.md §6).
 
 Both agents play a fixed open-loop control, so the Hamiltonian has no optimization:
 ``H(s, p) = p . s'(s, u_A, u_B)``. Brake: zero steering and ``-spec.brake_decel`` for both,

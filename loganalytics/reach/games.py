@@ -1,4 +1,4 @@
-"""WC-HJ: the worst-case pairwise game (DESIGN.md §6, paper eq. hji pde), in a chosen chart.
+"""WC-HJ: the worst-case pairwise game (docs/design.md §6, paper eq. hji pde), in a chosen chart.
 
 The ego (A) maximizes and the contender (B) minimizes ``grad V . s'`` over their control
 boxes; the game is control-affine, so both play bang-bang::

@@ -1,4 +1,4 @@
-"""HOCBF-HJ: the constrained game of paper eq. (hji with cbf constraint), DESIGN.md §6.
+"""HOCBF-HJ: the constrained game of paper eq. (hji with cbf constraint), docs/design.md §6.
 
 The contender acts first, and only among controls that leave the ego a feasible reply::
 

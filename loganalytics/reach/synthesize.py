@@ -1,7 +1,7 @@
 """Synthesis: solve the backward reachable tube of one concept into a :class:`ValueTable`.
 
 ``V(s, 0) = l(s)`` and ``dV/dt + min(0, H(s, grad V)) = 0`` for ``t`` from 0 to ``-T``
-(DESIGN.md §6), with ``hj_reachability``'s upwind schemes and TVD Runge-Kutta integrators, on a
+(docs/design.md §6), with ``hj_reachability``'s upwind schemes and TVD Runge-Kutta integrators, on a
 grid in the relative-speed chart (:mod:`loganalytics.reach.games`) with our local-local
 Lax-Friedrichs dissipation (:func:`loganalytics.reach.games.local_local_lf`, a gradient-aware
 bound); the table holds ``V(s, -T)``. The solve runs as a loop of

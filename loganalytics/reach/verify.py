@@ -1,4 +1,4 @@
-"""Oracles for value tables, independent of the HJ scheme under test (DESIGN.md §6, issue 13).
+"""Oracles for value tables, independent of the HJ scheme under test (docs/design.md §6, issue 13).
 
 Every oracle takes a :class:`~loganalytics.tables.ValueTable` and returns a plain-JSON dict of
 figures with a target and a verdict. Tables are read only through their public API

@@ -1,4 +1,4 @@
-"""Batch scoring of driving logs against value tables (DESIGN.md §8).
+"""Batch scoring of driving logs against value tables (docs/design.md §8).
 
 The scored frame is *wide*: one row per ordered pair ``(ego, contender)`` per frame, the pair
 frame's columns (:func:`loganalytics.pairs.extract_pairs`) and, for every concept ``c``

@@ -99,7 +99,7 @@ class _Plan:
         for c in (c for c in tables if methods[c] == CLOSED_FORM):
             spec = table_spec(tables[c])
             self.exact.setdefault(kernel_params(spec), (spec, []))[1].append(c)
-        first = next(iter(tables.values()), None)  # every table shares the target set (DESIGN.md §6)
+        first = next(iter(tables.values()), None)  # every table shares the target set (docs/design.md §6)
         self.ellipse = tuple(float(v) for v in table_spec(first).ellipse) if first is not None else (5.4, 2.4)
 
 

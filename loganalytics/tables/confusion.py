@@ -1,4 +1,4 @@
-"""Volumetric confusion matrices (paper Table II, DESIGN.md §7).
+"""Volumetric confusion matrices (paper Table II, docs/design.md §7).
 
 Over the reference table's grid points whose speeds ``v_a, v_b`` lie in ``speed`` and headings
 ``theta_a, theta_b`` in ``heading`` (all dx, dy), the percentage of points that are safe

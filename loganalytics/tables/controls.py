@@ -1,4 +1,4 @@
-"""The ego's safety-preserving control set from a value table (paper §III, DESIGN.md §7).
+"""The ego's safety-preserving control set from a value table (paper §III, docs/design.md §7).
 
 Along the joint dynamics ``s' = f(s) + g(s) u_A + h(s) u_B`` the value changes at
 ``dV/dt = p.f + p.g u_A + p.h u_B`` with ``p = grad V(s)``. The ego keeps ``V`` from
@@ -15,7 +15,7 @@ which is the ego box ``U_A = [w_lo, w_hi] x [a_lo, a_hi]`` cut by one half-plane
 (the min over the contender box is attained coordinate-wise at a vertex). ``p`` is the
 gradient of the table's multilinear interpolant (:meth:`ValueTable.gradient`). The terms
 are the unsaturated control-affine dynamics (exact in the interior of the speed range).
-For HOCBF-HJ this is the cut against the contender's full box, as DESIGN.md §7 defines it;
+For HOCBF-HJ this is the cut against the contender's full box, as docs/design.md §7 defines it;
 the HOCBF-feasible ego controls additionally satisfy ``hocbf.pairwise_constraint``.
 """
 

@@ -5,7 +5,7 @@ params, metadata) are normalized to plain JSON types at construction, so a table
 memory and the same table loaded from disk compare equal and have the same
 :attr:`ValueTable.checksum`.
 
-States are PHYSICAL, in DESIGN.md order ``(dx, dy, theta_a, v_a, theta_b, v_b)`` in SI units.
+States are PHYSICAL, in docs/design.md order ``(dx, dy, theta_a, v_a, theta_b, v_b)`` in SI units.
 The stored axes are a chart of that space: ``"physical"`` stores the state itself, ``"relative"``
 stores ``(dx, dy, theta_a, v_a, theta_b, dv = v_b - v_a)`` (the closing speed on its own axis;
 without steering the game depends on it alone). Lookups, gradients and safe controls take and
@@ -111,7 +111,7 @@ def _canonical_axis(d: int, axis: Any, names=AXIS_NAMES) -> np.ndarray:
 
 @dataclasses.dataclass(frozen=True, eq=False)
 class ValueTable:
-    """HJ value ``V(s, t=-T)`` of one concept on a uniform 6-D grid (DESIGN.md §7).
+    """HJ value ``V(s, t=-T)`` of one concept on a uniform 6-D grid (docs/design.md §7).
 
     ``V < 0`` means unsafe under the concept. Lookups take physical states of shape ``(N, 6)``
     in DESIGN order and SI units (float32 or float64) and interpolate multilinearly in the
