@@ -94,7 +94,8 @@ def main() -> None:
     if path is None:
         try:
             from loganalytics.reach import verify as vmod  # the oracles' module, once merged
-            exact_fn = lambda *c: vmod.exact_1d_value(*c, spec)
+            def exact_fn(*c):
+                return vmod.exact_1d_value(*c, spec)
             out["reference"] = "loganalytics.reach.verify.exact_1d_value"
         except ImportError:
             pass
@@ -103,10 +104,12 @@ def main() -> None:
         vmod = importlib.util.module_from_spec(mod_spec)
         sys.modules["verify_scratch"] = vmod
         mod_spec.loader.exec_module(vmod)
-        exact_fn = lambda *c: vmod.exact_1d_value(*c, spec)
+        def exact_fn(*c):
+            return vmod.exact_1d_value(*c, spec)
         out["reference"] = f"exact_1d_value from {path}"
     if exact_fn is None:
-        exact_fn = lambda *c: exact_1d(*c, spec)
+        def exact_fn(*c):
+            return exact_1d(*c, spec)
         out["reference"] = "benchmarks/reach_numerics.exact_1d"
     exact = exact_fn(ss[:, 0], ss[:, 1], ss[:, 3], ss[:, 5])
     err = got - exact

@@ -161,7 +161,8 @@ def constraint_terms(states, params: Mapping[str, Any], spec=None) -> tuple[np.n
 
 @dataclasses.dataclass(frozen=True, eq=False)
 class LearnedContenderSet:
-    """Per state, ``U~_B(s) = {u in [lo, hi] : H u >= rhs}`` (docs/design.md §6); ``empty`` where no box control is in it."""
+    """Per state, ``U~_B(s) = {u in [lo, hi] : H u >= rhs}`` (docs/design.md §6); ``empty`` where no box
+    control is in it."""
 
     H: np.ndarray  # (N, 2)
     rhs: np.ndarray  # (N,) = -c - max_{u_A in U_A} G u_A

@@ -37,7 +37,8 @@ def test_chart_hamiltonian_equals_the_physical_one_under_the_chain_rule(concept)
     params = PARAMS if concept == "hocbf-hj" else None
     rel = reach.make_game(concept, SPEC, params, chart="relative")
     ref = reach.make_game(concept, SPEC, params, chart="physical")
-    h = lambda g, x, y: np.asarray(jax.jit(jax.vmap(lambda a, b: g.hamiltonian(a, 0.0, 0.0, b)))(x, y))
+    def h(g, x, y):
+        return np.asarray(jax.jit(jax.vmap(lambda a, b: g.hamiltonian(a, 0.0, 0.0, b)))(x, y))
     np.testing.assert_allclose(h(rel, s, q), h(ref, phys, p), rtol=1e-5, atol=1e-4)
 
 

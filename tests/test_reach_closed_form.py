@@ -7,8 +7,8 @@ import math
 import numba
 import numpy as np
 import pytest
-from _closed_form_oracles import adversarial_states, l_at, polynomial_min_l, sampled_min_l, travel
 
+from _closed_form_oracles import adversarial_states, l_at, polynomial_min_l, sampled_min_l, travel
 from loganalytics.reach import closed_form as cf
 from loganalytics.spec import ConceptSpec
 
@@ -65,7 +65,8 @@ def test_large_seeded_sweep_against_both_references():
             sampled = rel_err(ours, sampled_min_l(states, spec, concept == "brake", n_times=20001))
             poly = rel_err(ours[::5], polynomial_min_l(states[::5], spec, concept == "brake"))
             print(f"v_min={spec.speed_range[0]:g} {concept}: {len(states):,} states, max rel. diff vs sampling "
-                  f"{sampled.max():.2e} (mean {sampled.mean():.1e}), vs polynomial roots ({len(poly):,}) {poly.max():.2e}")
+                  f"{sampled.max():.2e} (mean {sampled.mean():.1e}), "
+                  f"vs polynomial roots ({len(poly):,}) {poly.max():.2e}")
             assert sampled.max() <= RTOL and poly.max() <= RTOL
 
 
@@ -333,4 +334,5 @@ def test_dtypes_strides_and_bad_input():
 def test_l_at_oracle_is_the_target_function():
     """The references' own trajectory: at t = 0 they evaluate l(s) itself."""
     s = uniform_states(np.random.default_rng(12), 10)
-    np.testing.assert_allclose(l_at(s, np.zeros((10, 1)), SPEC, True)[:, 0], (s[:, 0] / A) ** 2 + (s[:, 1] / B) ** 2 - 1)
+    np.testing.assert_allclose(l_at(s, np.zeros((10, 1)), SPEC, True)[:, 0],
+                               (s[:, 0] / A) ** 2 + (s[:, 1] / B) ** 2 - 1)

@@ -85,7 +85,8 @@ def test_slack_constraint_reproduces_wc():
         GODUNOV_STEERING = False
 
     wc = reach.solve_tube(PlainWorstCase(spec=SPEC, chart=grids.CHART), LO, HI, SHAPE, SPEC.horizon, "high")[0]
-    slack = solved("hocbf-hj", params=tuple(sorted((k, tuple(v) if isinstance(v, list) else v) for k, v in SLACK.items())))
+    slack = solved("hocbf-hj",
+                   params=tuple(sorted((k, tuple(v) if isinstance(v, list) else v) for k, v in SLACK.items())))
     np.testing.assert_allclose(slack, wc, atol=1e-5 * np.abs(wc).max())
 
 
@@ -96,7 +97,8 @@ def test_slack_hamiltonian_equals_wc_on_random_states():
     p = rng.normal(size=s.shape).astype(np.float32)
     wc = reach.make_game("wc-hj", SPEC)
     hj_game = reach.make_game("hocbf-hj", SPEC, SLACK)
-    h = lambda g: np.asarray(jax.jit(jax.vmap(lambda x, q: g.hamiltonian(x, 0.0, 0.0, q)))(s, p))
+    def h(g):
+        return np.asarray(jax.jit(jax.vmap(lambda x, q: g.hamiltonian(x, 0.0, 0.0, q)))(s, p))
     np.testing.assert_allclose(h(hj_game), h(wc), rtol=1e-6, atol=1e-5)
 
 

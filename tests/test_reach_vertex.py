@@ -108,7 +108,8 @@ def test_cut_box_max_matches_dense_search():
         lo, hi = -rng.uniform(0.1, 2, 2), rng.uniform(0.1, 2, 2)
         g_max = np.where(w >= 0, hi, lo) @ w
         r = np.array([-g_max + rng.uniform(0, 2 * abs(g_max) + 0.1) for _ in range(5)])
-        value, u = (np.asarray(x) for x in jax.jit(cut_box_max)(*(jnp.asarray(x, jnp.float32) for x in (q, lo, hi, w, r))))
+        value, u = (np.asarray(x)
+                    for x in jax.jit(cut_box_max)(*(jnp.asarray(x, jnp.float32) for x in (q, lo, hi, w, r))))
         dense = _dense_inner(q, lo, hi, w, r, _box_points(lo, hi, 41, 400))
         np.testing.assert_allclose(value, dense, atol=0.01 * np.abs(q) @ (hi - lo))
         assert np.all(u @ w + r >= -1e-4)

@@ -25,7 +25,7 @@ def smooth(dx, dy, th_a, v_a, th_b, v_b):
 
 
 def relative_table(shape=SHAPE, seed=0, concept="wc-hj", values=None):
-    axes = tuple(np.linspace(a, b, n) for a, b, n in zip(LO, HI, shape))
+    axes = tuple(np.linspace(a, b, n) for a, b, n in zip(LO, HI, shape, strict=True))
     if values is None:
         values = np.random.default_rng(seed).normal(size=shape).astype(np.float32)
     return tables.ValueTable(concept, axes, values, ConceptSpec().to_dict(), chart="relative")
@@ -75,7 +75,7 @@ def test_gradient_is_physical_chain_rule_and_matches_finite_differences():
     # A fine table of a smooth physical function: the interpolant's physical gradient must match
     # the function's (central differences of the function, not of the table).
     shape = (3, 3, 3, 61, 3, 41)
-    axes = tuple(np.linspace(a, b, n) for a, b, n in zip(LO, HI, shape))
+    axes = tuple(np.linspace(a, b, n) for a, b, n in zip(LO, HI, shape, strict=True))
     mesh = np.meshgrid(*axes, indexing="ij")
     vals = smooth(mesh[0], mesh[1], mesh[2], mesh[3], mesh[4], mesh[3] + mesh[5]).astype(np.float32)
     table = relative_table(shape, values=vals)
@@ -152,7 +152,7 @@ def _write_v1(table, path):
 
 def test_version_1_physical_tables_still_load_and_look_up(tmp_path):
     axes = tuple(np.linspace(a, b, n) for a, b, n in
-                 zip((-20, -8, -1.2, 0, -1.2, 0), (20, 8, 1.2, 30, 1.2, 30), (5, 4, 3, 4, 3, 5)))
+                 zip((-20, -8, -1.2, 0, -1.2, 0), (20, 8, 1.2, 30, 1.2, 30), (5, 4, 3, 4, 3, 5), strict=True))
     values = np.random.default_rng(2).normal(size=(5, 4, 3, 4, 3, 5)).astype(np.float32)
     old = tables.ValueTable("wc-hj", axes, values, ConceptSpec().to_dict())
     path = _write_v1(old, tmp_path / "old.npz")

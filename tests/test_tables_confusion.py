@@ -42,7 +42,8 @@ def test_known_percentages_on_one_grid():
     zero = table("constant", np.zeros(SHAPE))  # V = 0 counts as safe
     out = rows(tables.confusion({"constant": zero, "hocbf-hj": other, "wc-hj": reference()}))
     assert list(out) == ["wc-hj", "hocbf-hj", "constant"]
-    pct = lambda r: [r["ref_safe_safe"], r["ref_safe_unsafe"], r["ref_unsafe_safe"], r["ref_unsafe_unsafe"]]
+    def pct(r):
+        return [r["ref_safe_safe"], r["ref_safe_unsafe"], r["ref_unsafe_safe"], r["ref_unsafe_unsafe"]]
     assert pct(out["wc-hj"]) == pytest.approx([60, 0, 0, 40])
     assert pct(out["hocbf-hj"]) == pytest.approx([45, 15, 30, 10])
     assert pct(out["constant"]) == pytest.approx([60, 0, 40, 0])

@@ -15,7 +15,7 @@ def affine_table(coef, offset=0.0):
     axes = (np.linspace(-20, 20, 5), np.linspace(-8, 8, 3), np.linspace(-1.2, 1.2, 3), np.linspace(0, 30, 4),
             np.linspace(-1.2, 1.2, 3), np.linspace(0, 30, 4))
     mesh = np.meshgrid(*axes, indexing="ij")
-    values = (sum(c * m for c, m in zip(coef, mesh)) + offset).astype(np.float32)
+    values = (sum(c * m for c, m in zip(coef, mesh, strict=True)) + offset).astype(np.float32)
     return tables.ValueTable("wc-hj", axes, values, SPEC.to_dict())
 
 

@@ -33,7 +33,7 @@ def test_round_trip_file_and_directory(tmp_path):
         np.testing.assert_array_equal(back.values, t.values)
         assert back.values.dtype == np.float32 and not back.values.flags.writeable
         assert back.spec == t.spec and back.params == t.params and back.metadata == t.metadata
-        for a, b in zip(back.axes, t.axes):
+        for a, b in zip(back.axes, t.axes, strict=True):
             np.testing.assert_array_equal(a, b)
     assert not list((tmp_path / "tabs").glob(".*"))  # no temp files left behind
     named = tables.save(t, tmp_path / "x.npz")
@@ -157,7 +157,7 @@ def test_invalid_tables_are_rejected(kw, message):
 def test_float32_axes_are_canonicalized():
     ax = tuple(np.linspace(0, 1, 7, dtype=np.float32) * 0.4 * np.pi for _ in range(6))
     t = tables.ValueTable("wc-hj", ax, np.zeros((7,) * 6, np.float32), {})
-    assert all(a.dtype == np.float64 and np.allclose(a, b, atol=1e-6) for a, b in zip(t.axes, ax))
+    assert all(a.dtype == np.float64 and np.allclose(a, b, atol=1e-6) for a, b in zip(t.axes, ax, strict=True))
 
 
 json_values = st.recursive(

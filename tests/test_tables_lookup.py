@@ -12,7 +12,7 @@ def random_table(shape=(6, 5, 4, 5, 3, 4), seed=0, scale=10.0):
     rng = np.random.default_rng(seed)
     lo = rng.uniform(-20, 0, 6)
     hi = lo + rng.uniform(1, 30, 6)
-    axes = tuple(np.linspace(a, b, n) for a, b, n in zip(lo, hi, shape))
+    axes = tuple(np.linspace(a, b, n) for a, b, n in zip(lo, hi, shape, strict=True))
     values = (scale * rng.normal(size=shape)).astype(np.float32)
     return tables.ValueTable("wc-hj", axes, values, {})
 
@@ -76,10 +76,10 @@ def test_inside_flags_at_bounds_nan_and_outside():
 def test_gradient_of_affine_table_is_exact():
     rng = np.random.default_rng(5)
     axes = tuple(np.linspace(lo, lo + w, n) for lo, w, n in zip(rng.uniform(-5, 0, 6), rng.uniform(1, 5, 6),
-                                                                 (4, 3, 5, 3, 4, 3)))
+                                                                 (4, 3, 5, 3, 4, 3), strict=True))
     coef = rng.normal(size=6)
     mesh = np.meshgrid(*axes, indexing="ij")
-    values = (sum(c * m for c, m in zip(coef, mesh)) + 0.5).astype(np.float32)
+    values = (sum(c * m for c, m in zip(coef, mesh, strict=True)) + 0.5).astype(np.float32)
     table = tables.ValueTable("brake", axes, values, {})
     states = np.concatenate([in_grid_states(table, 2000, seed=6), table.lo[None], table.hi[None]])
     grad = table.gradient(states)
@@ -182,7 +182,8 @@ def test_table_set_fused_lookup_equals_each_tables_lookup_bit_for_bit():
 
     base = random_table(seed=4)
     rng = np.random.default_rng(5)
-    members = {c: _with_values(base, rng.normal(size=base.shape) * 3, c) for c in ("wc-hj", "hocbf-hj", "brake", "constant")}
+    members = {c: _with_values(base, rng.normal(size=base.shape) * 3, c)
+               for c in ("wc-hj", "hocbf-hj", "brake", "constant")}
     stack = tables.TableSet(members)
     assert stack.stack is not None and stack.stack.values.shape == (*base.shape, 4)
     states = np.concatenate([in_grid_states(base, 3000, seed=6), rng.uniform(base.lo - 3, base.hi + 3, (3000, 6)),

@@ -47,7 +47,7 @@ def _print_info(console, path: Path, table) -> None:
                   f"{table.values.max():.4g}], unsafe (V < 0) at {100 * (table.values < 0).mean():.2f}% of points")
     axes = Table("axis", "unit", "lo", "hi", "n", "spacing", box=None, pad_edge=False)
     for name, unit, axis, h in zip(("dx", "dy", "theta_a", "v_a", "theta_b", "v_b"), AXIS_UNITS, table.axes,
-                                   table.spacing):
+                                   table.spacing, strict=True):
         axes.add_row(name, unit, f"{axis[0]:.6g}", f"{axis[-1]:.6g}", str(axis.size), f"{h:.6g}")
     console.print(axes)
     from loganalytics.cli.tables_verify import META_KEY, print_figures, values_digest
@@ -113,9 +113,8 @@ def register(app: typer.Typer) -> None:
         """
         import polars as pl
         from rich.console import Console
-        from rich.table import Table
-
         from rich.markup import escape
+        from rich.table import Table
 
         from loganalytics.atomic import atomic_path, check_outputs
         from loganalytics.errors import InputError, printable

@@ -16,10 +16,12 @@ def register(app: typer.Typer) -> None:
     def build_command(
         concept: str = typer.Option(..., "--concept", help="wc-hj | hocbf-hj | brake | constant"),
         out: Path = typer.Option(..., "--out", help="Directory to write <concept>.npz into (atomically)."),
-        grid: str = typer.Option("default", "--grid", help="A preset (test, default) or 6 node counts, e.g. 11,7,5,5,5,5."),
+        grid: str = typer.Option("default", "--grid",
+                                 help="A preset (test, default) or 6 node counts, e.g. 11,7,5,5,5,5."),
         params: Path = typer.Option(None, "--params", help="Learned HOCBF parameters JSON (hocbf-hj); "
                                     "default: value_tables/hocbf_params.json."),
-        accuracy: str = typer.Option("high", "--accuracy", help="low | medium | high (WENO3+RK3) | very_high (WENO5+RK3)."),
+        accuracy: str = typer.Option("high", "--accuracy",
+                                     help="low | medium | high (WENO3+RK3) | very_high (WENO5+RK3)."),
         horizon: float = typer.Option(None, "--horizon", help="Horizon T in s (default: the spec's, 2 s)."),
         spec_path: Path = typer.Option(None, "--spec", help="A concept-spec JSON (default: the built-in spec)."),
         method: str = typer.Option("hj", "--method", help="hj (solve the PDE) | closed-form (brake and constant only: "
@@ -55,7 +57,8 @@ def register(app: typer.Typer) -> None:
                 raise InputError(params, "no such file (give --params)")
         table = reach.synthesize(concept, spec=spec, grid=grid, params=params if concept == "hocbf-hj" else None,
                                  accuracy=accuracy, progress=progress, horizon=horizon, method=method)
-        command = "loganalytics tables build " + " ".join(shlex.quote(a) for a in sys.argv[sys.argv.index("build") + 1:]) \
+        command = "loganalytics tables build " + " ".join(shlex.quote(a)
+                                                          for a in sys.argv[sys.argv.index("build") + 1:]) \
             if "build" in sys.argv else None
         if command is not None:
             table = tables.ValueTable(concept=table.concept, axes=table.axes, values=table.values, spec=table.spec,

@@ -13,9 +13,9 @@ One small module per concept, all ``hj_reachability.Dynamics`` subclasses that o
 - ``grids.py``: grid presets; ``synthesize.py``: the solve loop and :func:`synthesize`.
 """
 
+from loganalytics.reach import synthesize as synthesize_module
 from loganalytics.reach.closed_form import closed_form_value
 from loganalytics.reach.grids import PRESETS, grid_preset, parse_grid
-from loganalytics.reach import synthesize as synthesize_module
 from loganalytics.reach.synthesize import ACCURACIES, CONCEPTS, make_game, solve_tube, synthesize
 
 __all__ = [

@@ -214,8 +214,10 @@ class WorstCaseGame(PairwiseGame):
         spec = self.spec
         s = self.to_physical(states)
         c_a, c_b = s[..., 3] / spec.wheelbase, s[..., 5] / spec.wheelbase
-        ego = lambda p: -_max_term(p, c_a * spec.steer_bounds_a[0], c_a * spec.steer_bounds_a[1])
-        contender = lambda p: -_min_term(p, c_b * spec.steer_bounds_b[0], c_b * spec.steer_bounds_b[1])
+        def ego(p):
+            return -_max_term(p, c_a * spec.steer_bounds_a[0], c_a * spec.steer_bounds_a[1])
+        def contender(p):
+            return -_min_term(p, c_b * spec.steer_bounds_b[0], c_b * spec.steer_bounds_b[1])
         out = coefficients
         for axis, term in ((2, ego), (4, contender)):
             out = out.at[..., axis].set(_godunov_coefficient(term, left[..., axis], right[..., axis]))

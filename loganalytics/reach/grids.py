@@ -39,11 +39,12 @@ def grid_preset(name: str) -> tuple[np.ndarray, np.ndarray, tuple[int, ...]]:
     try:
         lo, hi, shape = PRESETS[name]
     except KeyError:
-        raise ValueError(f"unknown grid preset {name!r}; choose one of {sorted(PRESETS)} or give 6 node counts") from None
+        raise ValueError(f"unknown grid preset {name!r}; choose one of {sorted(PRESETS)} "
+                         "or give 6 node counts") from None
     return np.array(lo, np.float64), np.array(hi, np.float64), tuple(shape)
 
 
-def parse_grid(grid: "str | Sequence[int]") -> tuple[np.ndarray, np.ndarray, tuple[int, ...], str]:
+def parse_grid(grid: str | Sequence[int]) -> tuple[np.ndarray, np.ndarray, tuple[int, ...], str]:
     """Resolve a preset name, a shape like ``"11,7,5,5,5,5"`` or a 6-sequence of node counts.
 
     Returns ``(lo, hi, shape, label)``; a bare shape uses the default preset's domain.
@@ -66,7 +67,7 @@ def parse_grid(grid: "str | Sequence[int]") -> tuple[np.ndarray, np.ndarray, tup
 
 def axes_of(lo, hi, shape) -> tuple[np.ndarray, ...]:
     """The 6 uniform float64 coordinate vectors of a grid."""
-    return tuple(np.linspace(l, h, n) for l, h, n in zip(lo, hi, shape))
+    return tuple(np.linspace(l, h, n) for l, h, n in zip(lo, hi, shape, strict=True))
 
 
 def constant_extrapolation(x, pad_width: int):

@@ -166,7 +166,7 @@ class AlphaParams:
     alpha2: tuple[float, ...]
 
     @classmethod
-    def from_mapping(cls, params: Mapping[str, Any]) -> "AlphaParams":
+    def from_mapping(cls, params: Mapping[str, Any]) -> AlphaParams:
         p = hocbf.validate_params(params, degree=2)
         return cls(p["family"], tuple(p["alpha1"]), tuple(p["alpha2"]))
 

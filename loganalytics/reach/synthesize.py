@@ -38,7 +38,7 @@ def default_params_path() -> Path:
     return default_dir() / "hocbf_params.json"
 
 
-def resolve_params(params: "Mapping[str, Any] | str | Path | None") -> dict[str, Any]:
+def resolve_params(params: Mapping[str, Any] | str | Path | None) -> dict[str, Any]:
     """A learned-parameter mapping from a mapping, a JSON path, or None (the shipped file)."""
     from loganalytics import hocbf
 
@@ -206,7 +206,14 @@ def _progress(label: str, enabled: bool = True):
 
         yield log_step
         return
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
+    from rich.progress import (
+        BarColumn,
+        MofNCompleteColumn,
+        Progress,
+        TextColumn,
+        TimeElapsedColumn,
+        TimeRemainingColumn,
+    )
 
     columns = (TextColumn(f"[bold]{label}[/]"), BarColumn(), MofNCompleteColumn(), TextColumn("time steps"),
                TimeElapsedColumn(), TextColumn("ETA"), TimeRemainingColumn())
@@ -218,8 +225,8 @@ def _progress(label: str, enabled: bool = True):
 def synthesize(
     concept: str,
     spec: ConceptSpec | Mapping[str, Any] | None = None,
-    grid: "str | Sequence[int]" = "default",
-    params: "Mapping[str, Any] | str | Path | None" = None,
+    grid: str | Sequence[int] = "default",
+    params: Mapping[str, Any] | str | Path | None = None,
     accuracy: str = "high",
     progress: bool = True,
     horizon: float | None = None,

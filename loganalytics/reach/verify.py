@@ -86,7 +86,7 @@ def node_states(table, mask: Callable[[list[np.ndarray]], np.ndarray] | None = N
     """
     names, rel = check_axes(table)
     mesh = np.meshgrid(*table.axes, indexing="ij")
-    cols = {n: m.reshape(-1) for n, m in zip(names, mesh)}
+    cols = {n: m.reshape(-1) for n, m in zip(names, mesh, strict=True)}
     if rel is not None:
         cols["v_b"] = cols["v_a"] + cols[rel]
     return np.stack([cols[n] for n in PHYSICAL], axis=1)
@@ -573,7 +573,8 @@ def _summary_line(name: str, fig: Mapping[str, Any]) -> str:
         return f"{name:14s} N/A   not run: {fig['error']}"
     if "note" in fig and len(fig) <= 3:
         return f"{name:14s} N/A   {fig['note']}"
-    pct = lambda x: f"{100 * x:.2f} %"
+    def pct(x):
+        return f"{100 * x:.2f} %"
     if name == "zero_steering":
         text = (f"mean |err| {fig['mean_abs_error']:.3f}, max |err| {fig['max_abs_error']:.3f}, optimistic "
                 f"{pct(fig['optimistic_share'])} of {fig['exact_unsafe_nodes']} exactly-unsafe nodes (off the dx "

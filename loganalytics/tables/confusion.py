@@ -77,7 +77,7 @@ def confusion(tables: Mapping[str, ValueTable], reference: str = "wc-hj", speed=
     for name in _order(tables):
         table = tables[name]
         same = table.chart == ref.chart and all(a.shape == b.shape and np.array_equal(a, b)
-                                                for a, b in zip(table.axes, ref.axes))
+                                                for a, b in zip(table.axes, ref.axes, strict=True))
         if same:
             v = table.values[np.ix_(*index)].reshape(-1)[keep]
             covered = np.ones(n_points, bool)

@@ -84,12 +84,12 @@ class SafeControls:
             return ~(self.margin(np.nan_to_num(self.best)) >= 0)
 
 
-def _spec(table: "ValueTable") -> ConceptSpec:
+def _spec(table: ValueTable) -> ConceptSpec:
     known = {f.name for f in dataclasses.fields(ConceptSpec)}
     return ConceptSpec.from_dict({k: v for k, v in table.spec.items() if k in known})
 
 
-def safe_controls(table: "ValueTable", states) -> SafeControls:
+def safe_controls(table: ValueTable, states) -> SafeControls:
     """The half-plane cut of the ego box at each of the (N, 6) states (see module docstring)."""
     from loganalytics.tables.lookup import as_states
 

@@ -50,12 +50,12 @@ def as_states(states) -> np.ndarray:
     return np.ascontiguousarray(arr)
 
 
-def chart_flag(table: "ValueTable") -> int:
+def chart_flag(table: ValueTable) -> int:
     """1 when the table's last axis is ``dv = v_b - v_a`` (the kernels' ``rel`` argument), else 0."""
     return 1 if getattr(table, "relative", False) else 0
 
 
-def grid_params(table: "ValueTable"):
+def grid_params(table: ValueTable):
     """(lo, hi, lo - tol, hi + tol, 1 / spacing, n - 1, element strides, flat values) for the kernels
     (bounds of the stored axes; see :func:`chart_flag` for the chart)."""
     lo, hi = table.lo, table.hi
@@ -219,17 +219,23 @@ def _gradient_kernel(states, values, lo, lo_tol, hi_tol, inv_h, nm1, strides, re
                 out_g[k, d] = np.nan
             continue
         v, st = values, strides
-        out_g[k, 0] = (_blend6(v, o, st, 1.0, t1, t2, t3, t4, t5) - _blend6(v, o, st, 0.0, t1, t2, t3, t4, t5)) * inv_h[0]
-        out_g[k, 1] = (_blend6(v, o, st, t0, 1.0, t2, t3, t4, t5) - _blend6(v, o, st, t0, 0.0, t2, t3, t4, t5)) * inv_h[1]
-        out_g[k, 2] = (_blend6(v, o, st, t0, t1, 1.0, t3, t4, t5) - _blend6(v, o, st, t0, t1, 0.0, t3, t4, t5)) * inv_h[2]
-        out_g[k, 3] = (_blend6(v, o, st, t0, t1, t2, 1.0, t4, t5) - _blend6(v, o, st, t0, t1, t2, 0.0, t4, t5)) * inv_h[3]
-        out_g[k, 4] = (_blend6(v, o, st, t0, t1, t2, t3, 1.0, t5) - _blend6(v, o, st, t0, t1, t2, t3, 0.0, t5)) * inv_h[4]
-        out_g[k, 5] = (_blend6(v, o, st, t0, t1, t2, t3, t4, 1.0) - _blend6(v, o, st, t0, t1, t2, t3, t4, 0.0)) * inv_h[5]
+        out_g[k,
+              0] = (_blend6(v, o, st, 1.0, t1, t2, t3, t4, t5) - _blend6(v, o, st, 0.0, t1, t2, t3, t4, t5)) * inv_h[0]
+        out_g[k,
+              1] = (_blend6(v, o, st, t0, 1.0, t2, t3, t4, t5) - _blend6(v, o, st, t0, 0.0, t2, t3, t4, t5)) * inv_h[1]
+        out_g[k,
+              2] = (_blend6(v, o, st, t0, t1, 1.0, t3, t4, t5) - _blend6(v, o, st, t0, t1, 0.0, t3, t4, t5)) * inv_h[2]
+        out_g[k,
+              3] = (_blend6(v, o, st, t0, t1, t2, 1.0, t4, t5) - _blend6(v, o, st, t0, t1, t2, 0.0, t4, t5)) * inv_h[3]
+        out_g[k,
+              4] = (_blend6(v, o, st, t0, t1, t2, t3, 1.0, t5) - _blend6(v, o, st, t0, t1, t2, t3, 0.0, t5)) * inv_h[4]
+        out_g[k,
+              5] = (_blend6(v, o, st, t0, t1, t2, t3, t4, 1.0) - _blend6(v, o, st, t0, t1, t2, t3, t4, 0.0)) * inv_h[5]
         if rel:
             out_g[k, 3] -= out_g[k, 5]
 
 
-def lookup(table: "ValueTable", states, order: bool | None = None) -> tuple[np.ndarray, np.ndarray]:
+def lookup(table: ValueTable, states, order: bool | None = None) -> tuple[np.ndarray, np.ndarray]:
     """(N,6) -> (values (N,) float32, inside (N,) bool); NaN value where not inside.
 
     ``order`` visits the states grouped by (dx, dy) cell (:func:`_slab_order`); the results are
@@ -248,7 +254,7 @@ def lookup(table: "ValueTable", states, order: bool | None = None) -> tuple[np.n
     return out_v, out_in
 
 
-def inside(table: "ValueTable", states) -> np.ndarray:
+def inside(table: ValueTable, states) -> np.ndarray:
     """(N,6) -> (N,) bool: finite and within the (float32-tolerant) closed grid box."""
     states = as_states(states)
     _, _, lo_tol, hi_tol, *_ = grid_params(table)
@@ -258,7 +264,7 @@ def inside(table: "ValueTable", states) -> np.ndarray:
     return out_in
 
 
-def gradient(table: "ValueTable", states) -> np.ndarray:
+def gradient(table: ValueTable, states) -> np.ndarray:
     """(N,6) -> (N,6) float64: the exact gradient of the multilinear interpolant (per-cell).
 
     Inside a cell, dV/ds_d is the multilinear blend of the cell's forward differences along d
@@ -274,7 +280,7 @@ def gradient(table: "ValueTable", states) -> np.ndarray:
 
 
 # -- pure-numpy reference (tests; slow but obviously correct) ---------------------------------
-def _locate_numpy(table: "ValueTable", states: np.ndarray):
+def _locate_numpy(table: ValueTable, states: np.ndarray):
     lo, hi, lo_tol, hi_tol, inv_h, nm1, _, _ = grid_params(table)
     if chart_flag(table):
         states = states.astype(np.float64).copy()
@@ -286,7 +292,7 @@ def _locate_numpy(table: "ValueTable", states: np.ndarray):
     return ok, idx, u - idx
 
 
-def lookup_numpy(table: "ValueTable", states) -> tuple[np.ndarray, np.ndarray]:
+def lookup_numpy(table: ValueTable, states) -> tuple[np.ndarray, np.ndarray]:
     """Reference for :func:`lookup`: an explicit loop over the 64 corners, vectorized over N."""
     states = as_states(states)
     ok, idx, t = _locate_numpy(table, states)
@@ -298,7 +304,7 @@ def lookup_numpy(table: "ValueTable", states) -> tuple[np.ndarray, np.ndarray]:
     return np.where(ok, acc, np.nan).astype(np.float32), ok
 
 
-def gradient_numpy(table: "ValueTable", states) -> np.ndarray:
+def gradient_numpy(table: ValueTable, states) -> np.ndarray:
     """Reference for :func:`gradient`: per-axis difference of the two facet interpolants."""
     states = as_states(states)
     ok, idx, t = _locate_numpy(table, states)

@@ -37,14 +37,14 @@ class TableStack:
     rel: int = 0  # 1: the last stored axis is dv = v_b - v_a (lookup.chart_flag)
 
     @classmethod
-    def of(cls, tables: Mapping[str, "ValueTable"]) -> "TableStack | None":
+    def of(cls, tables: Mapping[str, ValueTable]) -> TableStack | None:
         """Stack ``tables`` (``{concept: table}``), or ``None`` when they do not all share one grid and chart."""
         items = list(tables.items())
         if not items:
             return None
         first = items[0][1]
         if any(t.shape != first.shape or _lk.chart_flag(t) != _lk.chart_flag(first)
-               or not all(np.array_equal(a, b) for a, b in zip(t.axes, first.axes)) for _, t in items[1:]):
+               or not all(np.array_equal(a, b) for a, b in zip(t.axes, first.axes, strict=True)) for _, t in items[1:]):
             return None
         values = np.stack([t.values for _, t in items], axis=-1)
         values.setflags(write=False)
@@ -83,11 +83,11 @@ class TableSet(Mapping):
     copy sent to another process rebuilds it there).
     """
 
-    def __init__(self, tables: Mapping[str, "ValueTable"]):
+    def __init__(self, tables: Mapping[str, ValueTable]):
         self._tables = dict(tables)
         self._stack: TableStack | None | bool = False  # False: not built yet
 
-    def __getitem__(self, concept: str) -> "ValueTable":
+    def __getitem__(self, concept: str) -> ValueTable:
         return self._tables[concept]
 
     def __iter__(self) -> Iterator[str]:

@@ -184,7 +184,7 @@ class ValueTable:
     def node_states(self, index=None) -> np.ndarray:
         """Physical states (M, 6) float64 of the grid nodes (all, or the ``np.ix_`` product of
         per-axis ``index`` arrays), in C order of the values."""
-        axes = self.axes if index is None else [a[i] for a, i in zip(self.axes, index)]
+        axes = self.axes if index is None else [a[i] for a, i in zip(self.axes, index, strict=True)]
         mesh = np.stack(np.meshgrid(*axes, indexing="ij"), -1).reshape(-1, NDIM)
         return from_chart(mesh, self.chart)
 
@@ -207,7 +207,7 @@ class ValueTable:
         """Everything but the values, as plain JSON: what the checksum covers besides the values."""
         return {
             "concept": self.concept,
-            "axes": [axis_record(a, n, u) for a, n, u in zip(self.axes, self.axis_names, AXIS_UNITS)],
+            "axes": [axis_record(a, n, u) for a, n, u in zip(self.axes, self.axis_names, AXIS_UNITS, strict=True)],
             "spec": self.spec,
             "params": self.params,
             "metadata": self.metadata,
@@ -258,7 +258,7 @@ class ValueTable:
 
         return lookup.gradient(self, states)
 
-    def safe_controls(self, states) -> "SafeControls":
+    def safe_controls(self, states) -> SafeControls:
         """The ego's safety-preserving controls at each state: the box cut by one half-plane."""
         from loganalytics.tables import controls
 
