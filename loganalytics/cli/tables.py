@@ -43,11 +43,11 @@ def _print_info(console, path: Path, table) -> None:
     console.print(f"concept:  {table.concept}")
     console.print(f"format:   {FORMAT_NAME} v{FORMAT_VERSION}")
     console.print(f"checksum: {table.checksum}")
+    console.print(f"chart:    {table.chart} (stored axes {', '.join(table.axis_names)}; lookups take physical states)")
     console.print(f"grid:     {grid} = {table.values.size:,} points; V in [{table.values.min():.4g}, "
                   f"{table.values.max():.4g}], unsafe (V < 0) at {100 * (table.values < 0).mean():.2f}% of points")
     axes = Table("axis", "unit", "lo", "hi", "n", "spacing", box=None, pad_edge=False)
-    for name, unit, axis, h in zip(("dx", "dy", "theta_a", "v_a", "theta_b", "v_b"), AXIS_UNITS, table.axes,
-                                   table.spacing, strict=True):
+    for name, unit, axis, h in zip(table.axis_names, AXIS_UNITS, table.axes, table.spacing, strict=True):
         axes.add_row(name, unit, f"{axis[0]:.6g}", f"{axis[-1]:.6g}", str(axis.size), f"{h:.6g}")
     console.print(axes)
     from loganalytics.cli.tables_verify import META_KEY, print_figures, values_digest
