@@ -11,7 +11,9 @@
   ``log_confusion.csv``, ``events.csv`` (one row per unsafe episode per concept,
   :func:`loganalytics.events.events`, with the responsibility columns), ``ttc_share.csv`` (per
   concept, the share of its episodes whose minimum TTC was below 1.5 s, :func:`loganalytics.ssm.ttc_share`),
-  ``counts.csv`` (pair-state, oversize and episode counts per concept, :func:`loganalytics.events.counts`)
+  ``counts.csv`` (pair-state, oversize and episode counts per concept, :func:`loganalytics.events.counts`),
+  ``compliance.csv`` (per concept with a safe set, how often the ego's observed control lay in it where
+  ``|V| <= 0.5``, :func:`loganalytics.responsibility.compliance_summary`)
   and ``dashboard.html`` into one directory, atomically.
 
 The module is also callable: ``loganalytics.report(scored, out)`` is :func:`loganalytics.api.report`.
@@ -28,13 +30,13 @@ import polars as pl
 
 from loganalytics._callable import callable_as
 from loganalytics.errors import InputError
-from loganalytics.score import inside_column, unsafe_column, value_column
+from loganalytics.score import STATE_COLUMNS, inside_column, unsafe_column, value_column
 
 PERCENTILES = (0, 5, 50, 95, 100)
 PERCENTILE_COLUMNS = ("concept", "mean", *(f"p{q}" for q in PERCENTILES), "n")
 CONFUSION_COLUMNS = ("concept", "ref_safe_safe", "ref_safe_unsafe", "ref_unsafe_safe", "ref_unsafe_unsafe")
 REPORT_FILES = ("percentiles.csv", "percentiles.md", "confusion.csv", "log_confusion.csv", "events.csv",
-                "ttc_share.csv", "counts.csv", "dashboard.html")
+                "ttc_share.csv", "counts.csv", "compliance.csv", "dashboard.html")
 #: The per-pair measures whose percentiles follow the concepts' in percentiles.csv, with their units.
 MEASURE_LABELS = {"ttc": "TTC (s)", "thw": "THW (s)", "drac": "DRAC (m/s^2)"}
 
@@ -112,7 +114,7 @@ def log_confusion(scored: pl.DataFrame | pl.LazyFrame, concepts: Sequence[str],
 def report_columns(meta: Mapping[str, Any], available: Sequence[str]) -> list[str]:
     """The scored columns the report reads (keys, time, lanes, measures, per-concept triples)."""
     want = ["log_id", "frame", "t", "ego_id", "other_id", "ego_lane", "other_lane", "lane_relation", "ttc", "thw",
-            "drac", "oversize"]
+            "drac", "oversize", *STATE_COLUMNS, "steer_a", "accel_a"]  # states and controls: compliance.csv
     for c in meta["concepts"]:
         want += [value_column(c), unsafe_column(c), inside_column(c)]
     return [c for c in want if c in available]
@@ -211,7 +213,7 @@ def write_frame_report(frame: pl.DataFrame, meta: Mapping[str, Any], tables: Map
     the responsibility flags from ``tables``). See :func:`write_report`.
     """
     from loganalytics import events as events_mod
-    from loganalytics import ssm
+    from loganalytics import responsibility, ssm
     from loganalytics import tables as tables_mod
     from loganalytics.atomic import atomic_dir
     from loganalytics.viz import dashboard as dash
@@ -226,6 +228,7 @@ def write_frame_report(frame: pl.DataFrame, meta: Mapping[str, Any], tables: Map
         episodes = events_mod.events(frame, concepts, tables=all_tables)
     measures = ssm.ssm_percentiles(frame)
     counts = events_mod.counts(frame, episodes, concepts)
+    compliance = responsibility.compliance_summary(frame, tables)
     share = ssm.ttc_share(episodes).join(pl.DataFrame({"concept": concepts}), on="concept", how="right") \
         .select("concept", "episodes", "with_ttc", "below", "threshold_s", "share_below") \
         .with_columns(pl.col("episodes", "with_ttc", "below").fill_null(0),
@@ -251,6 +254,7 @@ def write_frame_report(frame: pl.DataFrame, meta: Mapping[str, Any], tables: Map
         (tmp / "events.csv").write_text(_csv(episodes), encoding="utf-8")
         (tmp / "ttc_share.csv").write_text(_csv(share), encoding="utf-8")
         (tmp / "counts.csv").write_text(_csv(counts), encoding="utf-8")
+        (tmp / "compliance.csv").write_text(_csv(compliance), encoding="utf-8")
         (tmp / "confusion.csv").write_text(_csv(table_confusion), encoding="utf-8")
         (tmp / "log_confusion.csv").write_text(_csv(own_confusion), encoding="utf-8")
         (tmp / "dashboard.html").write_text(html, encoding="utf-8")

@@ -346,6 +346,41 @@ def state_columns(tables: Mapping[str, ValueTable], states, u_a, u_b, values: Ma
     return pl.DataFrame([out[k] for k in order if k in out])
 
 
+def compliance_summary(scored: pl.DataFrame, tables: Mapping[str, ValueTable], *,
+                       margin: float = COMPLIANCE_MARGIN, tol: ControlTolerance = ControlTolerance()) -> pl.DataFrame:
+    """Per concept with a safe control set (WC-HJ, HOCBF-HJ) in ``tables`` and scored in ``scored``: how
+    often the ego's observed control (``steer_a, accel_a``) lay in ``U_A_safe(s)`` where ``|V| <= margin``.
+
+    Columns ``concept, margin, near_boundary, compliant, not_compliant, unknown, share_compliant``
+    (unknown: no observed control, or the set undefined). Only the near-boundary states are evaluated
+    (4 us each), so a report pays for the few states where compliance means something.
+    """
+    from loganalytics.score.columns import STATE_COLUMNS, value_column
+
+    rows = []
+    for concept in SAFE_SET_CONCEPTS:
+        column = value_column(concept)
+        if concept not in tables or column not in scored.columns or "steer_a" not in scored.columns:
+            continue
+        near = scored.filter(pl.col(column).abs() <= margin)
+        states = near.select(STATE_COLUMNS).cast(pl.Float64).to_numpy()
+        u_a = near.select("steer_a", "accel_a").cast(pl.Float64).fill_null(float("nan")).to_numpy()
+        if near.height:
+            flags = compliance_columns({concept: tables[concept]}, states, u_a,
+                                       values={concept: near[column].to_numpy()}, margin=margin, tol=tol)
+            flag = flags.to_series(0) if flags.width else pl.Series([None] * near.height, dtype=pl.Boolean)
+        else:
+            flag = pl.Series([], dtype=pl.Boolean)
+        yes, unknown = int(flag.sum() or 0), flag.null_count()
+        known = near.height - unknown
+        rows.append({"concept": concept, "margin": margin, "near_boundary": near.height, "compliant": yes,
+                     "not_compliant": known - yes, "unknown": unknown,
+                     "share_compliant": yes / known if known else None})
+    schema = {"concept": pl.String, "margin": pl.Float64, "near_boundary": pl.Int64, "compliant": pl.Int64,
+              "not_compliant": pl.Int64, "unknown": pl.Int64, "share_compliant": pl.Float64}
+    return pl.DataFrame(rows, schema=schema)
+
+
 def _table_spec(table: ValueTable) -> ConceptSpec:
     from loganalytics.tables.controls import _spec
 
@@ -353,6 +388,7 @@ def _table_spec(table: ValueTable) -> ConceptSpec:
 
 
 __all__ = [
+    "compliance_summary",
     "COMPLIANCE_MARGIN",
     "SAFE_SET_CONCEPTS",
     "ControlTolerance",

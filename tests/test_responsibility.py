@@ -230,3 +230,23 @@ def test_tolerances_are_validated_and_shapes_checked():
     with pytest.raises(ValueError, match="shape"):
         R.constraint_terms(np.zeros((3, 5)), PARAMS)
     assert ConceptSpec().accel_bounds_b == (-6.0, 4.0)  # the box the constructed cases rely on
+
+
+def test_compliance_summary_counts_only_near_boundary_states_and_knows_out_of_box_controls():
+    from loganalytics import tables
+
+    wc = tables.load_dir(ROOT / "value_tables")["wc-hj"]
+    rng = np.random.default_rng(3)
+    states = np.column_stack([rng.uniform(-20, 20, 4000), rng.uniform(-8, 8, 4000), np.zeros(4000),
+                              rng.uniform(5, 25, 4000), np.zeros(4000), rng.uniform(5, 25, 4000)])
+    value = wc.value(states)
+    near = np.abs(value) <= R.COMPLIANCE_MARGIN
+    assert 20 < near.sum() < 4000 - 20  # both kinds present
+    steer = np.zeros(4000)
+    accel = np.where(np.arange(4000) % 2 == 0, 20.0, np.nan)  # beyond the 4 m/s^2 box, or not observed
+    scored = pl.DataFrame({**dict(zip(("dx", "dy", "theta_a", "v_a", "theta_b", "v_b"), states.T, strict=True)),
+                           "value_wc_hj": value, "steer_a": steer, "accel_a": accel})
+    row = R.compliance_summary(scored, {"wc-hj": wc}).row(0, named=True)
+    assert row["concept"] == "wc-hj" and row["near_boundary"] == near.sum()
+    assert row["compliant"] == 0 and row["not_compliant"] == (near & ~np.isnan(accel)).sum()
+    assert row["unknown"] == (near & np.isnan(accel)).sum() and row["share_compliant"] == 0.0
