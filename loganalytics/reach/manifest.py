@@ -21,7 +21,7 @@ from typing import Any
 
 _KEEP = ("build_command", "wall_time_s", "host", "device", "accuracy", "scheme", "dissipation", "heading_boundary",
          "n_steps", "compile_s", "solve_s", "tool_version", "grid_preset", "fallback_states", "fallback_fraction",
-         "closed_form_check", "verification")
+         "closed_form_check", "verification", "verify")  # verify: the oracle figures (tables verify --write)
 
 
 _ABS_PATH = re.compile(r"(?<![\w.~:/-])/[^\s'\"(),;]+")
