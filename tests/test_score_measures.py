@@ -3,13 +3,13 @@
 
 from __future__ import annotations
 
-import math
 from pathlib import Path
 
 import numpy as np
 import polars as pl
 import pytest
 
+from _ssm_reference import ssm_reference
 from loganalytics import score
 from loganalytics.reach.closed_form import closed_form_value
 
@@ -65,17 +65,6 @@ def test_states_outside_the_brake_grid_still_get_the_closed_form():
         assert rows[score.inside_column(c)].all()
 
 
-def _reference(row):
-    """Issue 16's definitions, written out per row (lengths joined from the agent frame)."""
-    if row["lane_relation"] != "same" or not row["dx"] > 0:
-        return None, None, None
-    gap = row["dx"] - (row["len_a"] + row["len_b"]) / 2
-    speed = row["v_a"] * math.cos(row["theta_a"])
-    closing = speed - row["v_b"] * math.cos(row["theta_b"])
-    ttc = gap / closing if closing > 0 and gap > 0 else None
-    thw = gap / speed if speed > 0.1 and gap > 0 else None
-    drac = closing ** 2 / (2 * gap) if closing > 0 and gap > 0 else 0.0
-    return ttc, thw, drac
 
 
 def _with_sizes(rows: pl.DataFrame, agents: pl.DataFrame) -> pl.DataFrame:
@@ -94,7 +83,7 @@ def test_ttc_thw_drac_equal_a_per_row_computation_on_i80_pairs(i80):
     assert got["len_a"].null_count() == 0
     n_defined = {m: 0 for m in ("ttc", "thw", "drac")}
     for row in got.iter_rows(named=True):
-        for m, want in zip(("ttc", "thw", "drac"), _reference(row), strict=True):
+        for m, want in zip(("ttc", "thw", "drac"), ssm_reference(row, "len_a", "len_b"), strict=True):
             have = row[m]
             if want is None:
                 assert have is None, (m, row)

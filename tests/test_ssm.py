@@ -2,13 +2,13 @@
 
 from __future__ import annotations
 
-import math
 from pathlib import Path
 
 import numpy as np
 import polars as pl
 import pytest
 
+from _ssm_reference import ssm_reference
 from loganalytics import geometry, ssm
 from loganalytics.events import events
 
@@ -30,17 +30,6 @@ def i80_pairs():
     return p
 
 
-def _reference(row):
-    """Issue 16's definitions, written out per row."""
-    if row["lane_relation"] != "same" or not row["dx"] > 0:
-        return None, None, None
-    gap = row["dx"] - (row["length_a"] + row["length_b"]) / 2
-    speed = row["v_a"] * math.cos(row["theta_a"])
-    closing = speed - row["v_b"] * math.cos(row["theta_b"])
-    ttc = gap / closing if closing > 0 and gap > 0 else None
-    thw = gap / speed if speed > 0.1 and gap > 0 else None
-    drac = closing ** 2 / (2 * gap) if closing > 0 and gap > 0 else 0.0
-    return ttc, thw, drac
 
 
 def test_measures_equal_a_per_row_computation_on_i80_pairs(i80_pairs):
@@ -48,7 +37,7 @@ def test_measures_equal_a_per_row_computation_on_i80_pairs(i80_pairs):
     assert got.height > 50_000 and got["length_a"].null_count() == 0
     n_defined = {m: 0 for m in ssm.MEASURES}
     for row in got.iter_rows(named=True):
-        for m, want in zip(ssm.MEASURES, _reference(row), strict=True):
+        for m, want in zip(ssm.MEASURES, ssm_reference(row), strict=True):
             have = row[m]
             if want is None:
                 assert have is None, (m, row)

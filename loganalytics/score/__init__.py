@@ -30,29 +30,29 @@ from loganalytics._callable import callable_as
 from loganalytics.digest import content_sha256
 from loganalytics.score.chunks import DEFAULT_CHUNK_FRAMES, Chunk, chunk_rows, order_for_chunks, plan_chunks
 from loganalytics.score.columns import (
-                                        KEY_COLUMNS,
-                                        METADATA_KEY,
-                                        SCORED_FORMAT,
-                                        SCORED_FORMAT_VERSION,
-                                        STATE_COLUMNS,
-                                        inside_column,
-                                        scored_suffixes,
-                                        suffix,
-                                        unsafe_column,
-                                        value_column,
+    KEY_COLUMNS,
+    METADATA_KEY,
+    SCORED_FORMAT,
+    SCORED_FORMAT_VERSION,
+    STATE_COLUMNS,
+    inside_column,
+    scored_suffixes,
+    suffix,
+    unsafe_column,
+    value_column,
 )
 from loganalytics.score.ego import ego_safety
 from loganalytics.score.kernel import empty_scored, lane_adjacency, pair_window, score_chunk, score_pairs
 from loganalytics.score.prepare import PreparedLog, prepare_log
 from loganalytics.score.reader import ScoredFile, read_scored, read_scored_metadata
 from loganalytics.score.run import (
-                                        Progress,
-                                        iter_scored,
-                                        score_frame,
-                                        score_logs,
-                                        scored_metadata,
-                                        select_tables,
-                                        write_scored,
+    Progress,
+    iter_scored,
+    score_frame,
+    score_logs,
+    scored_metadata,
+    select_tables,
+    write_scored,
 )
 from loganalytics.score.writer import EncodedChunk, encode_chunk, save_scored
 
