@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import shlex
-import sys
 from pathlib import Path
 
 import typer
@@ -56,14 +55,9 @@ def register(app: typer.Typer) -> None:
             if not params.exists():
                 raise InputError(params, "no such file (give --params)")
         table = reach.synthesize(concept, spec=spec, grid=grid, params=params if concept == "hocbf-hj" else None,
-                                 accuracy=accuracy, progress=progress, horizon=horizon, method=method)
-        command = "loganalytics tables build " + " ".join(shlex.quote(a)
-                                                          for a in sys.argv[sys.argv.index("build") + 1:]) \
-            if "build" in sys.argv else None
-        if command is not None:
-            table = tables.ValueTable(concept=table.concept, axes=table.axes, values=table.values, spec=table.spec,
-                                      params=table.params, metadata={**table.metadata, "build_command": command},
-                                      chart=table.chart)
+                                 accuracy=accuracy, progress=progress, horizon=horizon, method=method,
+                                 build_command=_command_line(concept, out, grid, params if concept == "hocbf-hj"
+                                                             else None, accuracy, horizon, spec_path, method))
         path = tables.save(table, out)
         if (path.parent / tables.format.MANIFEST).exists():  # keep a tables directory's manifest current
             from loganalytics.reach.manifest import write_manifest
@@ -74,3 +68,19 @@ def register(app: typer.Typer) -> None:
         extra += ", closed form" if meta.get("method") == "closed-form" else ""
         typer.echo(f"wrote {printable(path)}: {table.concept} on {'x'.join(map(str, table.shape))}, unsafe "
                    f"{100 * float((table.values < 0).mean()):.2f}% of points, {meta['wall_time_s']:.1f} s{extra}")
+
+
+def _command_line(concept, out, grid, params, accuracy, horizon, spec_path, method) -> str:
+    """The build as one reproducible command line, from the parsed options (paths repo-relative where inside it)."""
+    from loganalytics import resources
+
+    words = ["loganalytics", "tables", "build", "--concept", concept, "--grid", grid, "--accuracy", accuracy]
+    for flag, value in (("--params", params), ("--spec", spec_path)):
+        if value is not None:
+            words += [flag, resources.portable(value)]
+    if horizon is not None:
+        words += ["--horizon", f"{horizon:g}"]
+    if method != "hj":
+        words += ["--method", method]
+    words += ["--out", resources.portable(out)]
+    return " ".join(shlex.quote(w) for w in words)

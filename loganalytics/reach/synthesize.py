@@ -235,6 +235,7 @@ def synthesize(
     chart: str = grids.CHART,
     dissipation: str = "local-local",
     heading_bc: str = "constant",
+    build_command: str | None = None,
 ):
     """Solve one concept into a :class:`loganalytics.tables.ValueTable`.
 
@@ -247,6 +248,7 @@ def synthesize(
     of solving the PDE (seconds instead of minutes). ``chart`` ("relative": the last axis is
     ``dv = v_b - v_a``, or "physical"), ``dissipation`` and ``heading_bc`` exist for comparisons:
     a "physical" grid uses :data:`grids.PHYSICAL_DOMAIN` with the preset's node counts.
+    ``build_command``: the command line that made the table, recorded as ``metadata["build_command"]``.
     """
     from loganalytics import __version__
     from loganalytics.tables import ValueTable
@@ -266,7 +268,7 @@ def synthesize(
     elif chart != "relative":
         raise ValueError(f"unknown chart {chart!r}; choose 'relative' or 'physical'")
     if method == "closed-form":
-        return _closed_form_table(concept, spec, lo, hi, shape, label, chart)
+        return _closed_form_table(concept, spec, lo, hi, shape, label, chart, build_command)
     table_params = resolve_params(params) if concept == "hocbf-hj" else None
     game = make_game(concept, spec, table_params, chart)
 
@@ -294,11 +296,13 @@ def synthesize(
     if concept in ("brake", "constant") and check_closed_form:
         metadata["closed_form_check"] = closed_form_check(concept, axes, values, spec, chart)
     metadata["wall_time_s"] = time.perf_counter() - wall
+    if build_command is not None:
+        metadata["build_command"] = build_command
     return ValueTable(concept=concept, axes=axes, values=values, spec=spec.to_dict(), params=table_params,
                       metadata=metadata, chart=chart)
 
 
-def _closed_form_table(concept, spec, lo, hi, shape, label, chart):
+def _closed_form_table(concept, spec, lo, hi, shape, label, chart, build_command=None):
     from loganalytics import __version__
     from loganalytics.reach.closed_form import closed_form_value
     from loganalytics.tables import ValueTable
@@ -308,14 +312,14 @@ def _closed_form_table(concept, spec, lo, hi, shape, label, chart):
     values = closed_form_value(concept, node_states(axes, chart), spec).astype(np.float32).reshape(shape)
     metadata = {
         "method": "closed-form",
-        "solver": "analytic min of l over [0, T]" if concept == "constant"
-                  else "min of l over 2001 uniform times in [0, T] plus both stopping times",
+        "solver": "exact min of l over [0, T], per motion piece in closed form (reach.closed_form)",
         "grid_preset": label,
         "grid": {"lo": lo.tolist(), "hi": hi.tolist(), "shape": list(shape)},
         "chart": chart,
         "tool_version": __version__,
         "host": platform.node(),
         "wall_time_s": time.perf_counter() - wall,
+        **({"build_command": build_command} if build_command is not None else {}),
     }
     return ValueTable(concept=concept, axes=axes, values=values, spec=spec.to_dict(), params=None, metadata=metadata,
                       chart=chart)
