@@ -16,3 +16,12 @@ def ssm_reference(row, length_a: str = "length_a", length_b: str = "length_b"):
     thw = gap / speed if speed > 0.1 and gap > 0 else None
     drac = closing ** 2 / (2 * gap) if closing > 0 and gap > 0 else 0.0
     return ttc, thw, drac
+
+
+def with_sizes(rows, agents, length: str = "length", width: str = "width"):
+    """``rows`` (pairs) joined with both agents' sizes as ``<length>_a, <width>_a, <length>_b, <width>_b``."""
+    sizes = agents.select("log_id", "frame", "agent_id", "length", "width")
+    for side, key in (("a", "ego_id"), ("b", "other_id")):
+        rows = rows.join(sizes.rename({"agent_id": key, "length": f"{length}_{side}", "width": f"{width}_{side}"}),
+                         on=["log_id", "frame", key], how="left")
+    return rows

@@ -9,7 +9,7 @@ import numpy as np
 import polars as pl
 import pytest
 
-from _ssm_reference import ssm_reference
+from _ssm_reference import ssm_reference, with_sizes
 from loganalytics import score
 from loganalytics.reach.closed_form import closed_form_value
 
@@ -65,21 +65,11 @@ def test_states_outside_the_brake_grid_still_get_the_closed_form():
         assert rows[score.inside_column(c)].all()
 
 
-
-
-def _with_sizes(rows: pl.DataFrame, agents: pl.DataFrame) -> pl.DataFrame:
-    sizes = agents.select("log_id", "frame", "agent_id", "length", "width")
-    for side, key in (("a", "ego_id"), ("b", "other_id")):
-        rows = rows.join(sizes.rename({"agent_id": key, "length": f"len_{side}", "width": f"wid_{side}"}),
-                         on=["log_id", "frame", key], how="left")
-    return rows
-
-
 def test_ttc_thw_drac_equal_a_per_row_computation_on_i80_pairs(i80):
     rows, meta, _, agents = i80
     assert {k: meta["units"][k] for k in ("ttc", "thw", "drac", "oversize")} == \
         {"ttc": "s", "thw": "s", "drac": "m/s^2", "oversize": None}
-    got = _with_sizes(rows, agents)
+    got = with_sizes(rows, agents, "len", "wid")
     assert got["len_a"].null_count() == 0
     n_defined = {m: 0 for m in ("ttc", "thw", "drac")}
     for row in got.iter_rows(named=True):
@@ -112,7 +102,7 @@ def test_observed_controls_are_the_ego_s_own_and_the_contender_s_are_its_row_as_
 
 def test_oversize_is_either_vehicle_beyond_what_the_ellipse_covers(i80):
     rows, _, _, agents = i80
-    got = _with_sizes(rows, agents)
+    got = with_sizes(rows, agents, "len", "wid")
     # a = 5.4, b = 2.4 m with a 4.5 x 1.8 m partner: longer than 6.3 m or wider than 3.0 m
     want = (got["len_a"] > 6.3) | (got["wid_a"] > 3.0) | (got["len_b"] > 6.3) | (got["wid_b"] > 3.0)
     assert got["oversize"].null_count() == 0 and (got["oversize"] == want).all()

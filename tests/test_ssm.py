@@ -8,7 +8,7 @@ import numpy as np
 import polars as pl
 import pytest
 
-from _ssm_reference import ssm_reference
+from _ssm_reference import ssm_reference, with_sizes
 from loganalytics import geometry, ssm
 from loganalytics.events import events
 
@@ -23,13 +23,7 @@ def i80_pairs():
 
     agents = io.import_log(I80).frame
     p = pairs.extract_pairs(agents, adjacency="i-80")
-    sizes = agents.select("log_id", "frame", "agent_id", "length", "width")
-    for side, key in (("a", "ego_id"), ("b", "other_id")):
-        p = p.join(sizes.rename({"agent_id": key, "length": f"length_{side}", "width": f"width_{side}"}),
-                   on=["log_id", "frame", key], how="left")
-    return p
-
-
+    return with_sizes(p, agents)
 
 
 def test_measures_equal_a_per_row_computation_on_i80_pairs(i80_pairs):
