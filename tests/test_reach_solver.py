@@ -146,3 +146,45 @@ def test_grid_refinement_does_not_shrink_unsafe_set():
     print(f"unsafe at the coarse nodes: coarse {np.mean(coarse < 0):.4f}, fine {np.mean(fine < 0):.4f}")
     assert np.mean(fine < 0) >= np.mean(coarse < 0)
     assert np.mean((coarse < 0) & (fine >= 0)) < 0.005
+
+
+# --------------------------------------------------------------------------- explicit grid box
+
+BOX = ((-12.0, -4.0, -0.3, 5.0, -0.3, -10.0), (12.0, 4.0, 0.3, 30.0, 0.3, 10.0))  # not the default domain
+
+
+def test_synthesize_solves_on_an_explicit_box():
+    shape = (13, 9, 3, 5, 3, 5)
+    table = reach.synthesize("brake", SPEC, grid=shape, box=BOX, progress=False)
+    np.testing.assert_allclose(table.lo, BOX[0], atol=1e-6)
+    np.testing.assert_allclose(table.hi, BOX[1], atol=1e-6)
+    assert table.shape == shape and table.metadata["grid"]["lo"] == list(BOX[0])
+    assert table.metadata["grid_preset"] == "13,9,3,5,3,5"
+    # The solve is of this box: its nodes against the closed form (independent of the PDE) at the same nodes.
+    exact = reach.closed_form_value("brake", table.node_states(), SPEC)
+    err = np.abs(table.values.reshape(-1) - exact)
+    assert err.mean() < 0.1 and np.mean((table.values.reshape(-1) < 0) == (exact < 0)) > 0.97
+    exact_table = reach.synthesize("brake", SPEC, grid=shape, box=BOX, method="closed-form")
+    np.testing.assert_array_equal(exact_table.values.reshape(-1), exact.astype(np.float32))
+
+
+@pytest.mark.parametrize("box", [((0,) * 6, (1,) * 5), ((0,) * 6, (0,) * 6), ((0,) * 6, (1, 1, 1, 1, 1, np.inf)), 3])
+def test_synthesize_refuses_a_bad_box(box):
+    with pytest.raises(ValueError, match="grid box"):
+        reach.synthesize("brake", SPEC, grid=(3,) * 6, box=box, method="closed-form")
+
+
+def test_oracles_rebuild_on_the_tables_own_box():
+    """The zero-steering oracle of a table on a non-default box solves on that box (before the box hook it
+    could only solve on the default domain and reported itself as not run)."""
+    from loganalytics.reach import verify
+    from loganalytics.tables import ValueTable
+
+    shape = (13, 9, 3, 5, 3, 5)
+    table = ValueTable("wc-hj", grids.axes_of(np.array(BOX[0]), np.array(BOX[1]), shape),
+                       np.zeros(shape, np.float32), SPEC.to_dict(), metadata={"method": "hj", "accuracy": "high"},
+                       chart=grids.CHART)
+    out = verify.verify(table, only=("zero_steering",))["zero_steering"]
+    assert "error" not in out and out["grid"] == list(shape)
+    # The solver's values are compared, not the table's zeros (whose error is the mean |exact value|).
+    assert out["mean_abs_error"] < 0.5 * out["mean_abs_exact"]

@@ -236,18 +236,22 @@ def synthesize(
     dissipation: str = "local-local",
     heading_bc: str = "constant",
     build_command: str | None = None,
+    box: tuple[Sequence[float], Sequence[float]] | None = None,
 ):
     """Solve one concept into a :class:`loganalytics.tables.ValueTable`.
 
     ``grid``: a preset name (:data:`grids.PRESETS`), ``"n1,...,n6"`` or 6 node counts (on the
-    default preset's domain). ``params``: the learned HOCBF parameters for ``"hocbf-hj"`` (a
+    default preset's domain). ``box``: ``(lo (6,), hi (6,))`` bounds of the grid in ``chart``'s
+    coordinates (m, m, rad, m/s, rad, m/s), used instead of the default domain with ``grid``'s node
+    counts (the hook the oracles of :mod:`loganalytics.reach.verify` solve on a table's own box with).
+    ``params``: the learned HOCBF parameters for ``"hocbf-hj"`` (a
     mapping or a JSON path; None reads ``value_tables/hocbf_params.json``); ignored otherwise.
     ``horizon`` overrides ``spec.horizon`` (s). Brake and Constant tables record their error
     against the closed form in ``metadata["closed_form_check"]``. ``method="closed-form"``
     (Brake and Constant only) evaluates the exact open-loop value at the grid nodes instead
     of solving the PDE (seconds instead of minutes). ``chart`` ("relative": the last axis is
     ``dv = v_b - v_a``, or "physical"), ``dissipation`` and ``heading_bc`` exist for comparisons:
-    a "physical" grid uses :data:`grids.PHYSICAL_DOMAIN` with the preset's node counts.
+    a "physical" grid without ``box`` uses :data:`grids.PHYSICAL_DOMAIN` with the preset's node counts.
     ``build_command``: the command line that made the table, recorded as ``metadata["build_command"]``.
     """
     from loganalytics import __version__
@@ -263,10 +267,13 @@ def synthesize(
     if method == "closed-form" and concept not in ("brake", "constant"):
         raise ValueError(f"concept {concept!r} has no closed form; only 'brake' and 'constant' do")
     lo, hi, shape, label = grids.parse_grid(grid)
-    if chart == "physical":
-        lo, hi = (np.array(b, np.float64) for b in grids.PHYSICAL_DOMAIN)
-    elif chart != "relative":
+    if chart not in ("relative", "physical"):
         raise ValueError(f"unknown chart {chart!r}; choose 'relative' or 'physical'")
+    if box is not None:
+        lo, hi = check_box(box)
+        label = ",".join(map(str, shape))  # the node counts only: a preset's name would claim its domain
+    elif chart == "physical":
+        lo, hi = (np.array(b, np.float64) for b in grids.PHYSICAL_DOMAIN)
     if method == "closed-form":
         return _closed_form_table(concept, spec, lo, hi, shape, label, chart, build_command)
     table_params = resolve_params(params) if concept == "hocbf-hj" else None
@@ -300,6 +307,19 @@ def synthesize(
         metadata["build_command"] = build_command
     return ValueTable(concept=concept, axes=axes, values=values, spec=spec.to_dict(), params=table_params,
                       metadata=metadata, chart=chart)
+
+
+def check_box(box) -> tuple[np.ndarray, np.ndarray]:
+    """``(lo (6,), hi (6,))`` float64 of a grid box ``(lo, hi)``; ValueError unless finite with lo < hi per axis."""
+    try:
+        lo, hi = (np.asarray(b, np.float64) for b in box)
+    except (TypeError, ValueError):
+        raise ValueError(f"grid box must be a (lo, hi) pair of 6 numbers each, got {box!r}") from None
+    if lo.shape != (6,) or hi.shape != (6,):
+        raise ValueError(f"grid box needs 6 lower and 6 upper bounds, got shapes {lo.shape} and {hi.shape}")
+    if not (np.isfinite(lo).all() and np.isfinite(hi).all() and (lo < hi).all()):
+        raise ValueError(f"grid box needs finite bounds with lo < hi on every axis, got {lo.tolist()} .. {hi.tolist()}")
+    return lo, hi
 
 
 def _closed_form_table(concept, spec, lo, hi, shape, label, chart, build_command=None):

@@ -196,10 +196,9 @@ def exact_1d_value(dx, dy, v_a, v_b, spec: ConceptSpec, play: str = "game") -> n
 def _build(table, spec: ConceptSpec, shape, progress: bool = False):
     """The table's concept solved again on ``shape`` nodes of the table's domain, with ``spec``.
 
-    Uses :func:`loganalytics.reach.synthesize` with the table's accuracy, method, params and (where
-    tables have one) stored chart. ``synthesize`` takes bare node counts on its default domain, so
-    the result must come back on the table's domain and axes; otherwise this raises ValueError
-    (the oracle then reports itself as not run).
+    Uses :func:`loganalytics.reach.synthesize` with the table's accuracy, method, params, stored chart
+    and box (``synthesize(box=...)``); the result must come back on the table's domain and axes,
+    otherwise this raises ValueError (the oracle then reports itself as not run).
     """
     import inspect
 
@@ -212,7 +211,7 @@ def _build(table, spec: ConceptSpec, shape, progress: bool = False):
         extra["chart"] = table.chart
     built = synthesize(table.concept, spec=spec, grid=tuple(int(n) for n in shape), params=table.params,
                        accuracy=meta.get("accuracy", "high"), progress=progress, check_closed_form=False,
-                       method=method, **extra)
+                       method=method, box=(table.lo, table.hi), **extra)
     if axis_names(built) != axis_names(table) or not (np.allclose(built.lo, table.lo, atol=1e-5)
                                                       and np.allclose(built.hi, table.hi, atol=1e-5)):
         raise ValueError(f"synthesis builds on {axis_names(built)} {built.lo.tolist()} .. {built.hi.tolist()}, not "
