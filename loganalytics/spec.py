@@ -64,6 +64,9 @@ class ConceptSpec:
             if name == "ellipse":
                 if lo <= 0 or hi <= 0:
                     raise ValueError(f"spec field 'ellipse' needs positive semi-axes, got {(lo, hi)}")
+            elif name.startswith("steer_bounds"):
+                if not lo <= hi:  # (0, 0) is legal: a car that cannot steer
+                    raise ValueError(f"spec field {name!r} needs lo <= hi, got {(lo, hi)}")
             elif not lo < hi:
                 raise ValueError(f"spec field {name!r} needs lo < hi, got {(lo, hi)}")
         for name in ("steer_bounds_a", "steer_bounds_b", "accel_bounds_a", "accel_bounds_b"):

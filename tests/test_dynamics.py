@@ -56,5 +56,12 @@ def test_spec_dict_round_trip_and_validation():
         ConceptSpec(accel_bounds_a=(3, -3))
     with pytest.raises(ValueError, match="contain 0"):
         ConceptSpec(accel_bounds_a=(1, 3))
+    with pytest.raises(ValueError, match="lo <= hi"):
+        ConceptSpec(steer_bounds_b=(0.1, -0.1))
+    with pytest.raises(ValueError, match="contain 0"):
+        ConceptSpec(steer_bounds_a=(0.01, 0.01))
+    with pytest.raises(ValueError, match="lo < hi"):
+        ConceptSpec(accel_bounds_b=(0, 0))  # only steering may be a single point
+    assert ConceptSpec(steer_bounds_a=(0, 0), steer_bounds_b=(0, 0)).steer_bounds_b == (0.0, 0.0)
     with pytest.raises(ValueError, match="positive"):
         ConceptSpec(brake_decel=-6)

@@ -188,3 +188,26 @@ def test_oracles_rebuild_on_the_tables_own_box():
     assert "error" not in out and out["grid"] == list(shape)
     # The solver's values are compared, not the table's zeros (whose error is the mean |exact value|).
     assert out["mean_abs_error"] < 0.5 * out["mean_abs_exact"]
+
+
+# --------------------------------------------------------------------------- zero steering
+
+
+@pytest.mark.parametrize("concept", ["wc-hj", "brake"])
+def test_zero_steering_bounds_solve_like_a_vanishing_bound(concept):
+    """Steering bounds (0, 0) are legal and solve like the limit of small bounds (the 1e-9 stand-in used before);
+    at heading 0 without steering the game is 1-D, so the heading-0 nodes match the exact 1-D game's sign."""
+    from loganalytics.reach.verify import exact_1d_value
+
+    shape = (21, 5, 3, 7, 3, 7)
+    zero = SPEC.replace(steer_bounds_a=(0, 0), steer_bounds_b=(0, 0))
+    tiny = SPEC.replace(steer_bounds_a=(-1e-9, 1e-9), steer_bounds_b=(-1e-9, 1e-9))
+    v0, v1 = (reach.synthesize(concept, s, grid=shape, progress=False, check_closed_form=False) for s in (zero, tiny))
+    assert np.isfinite(v0.values).all()
+    assert np.abs(v0.values.astype(np.float64) - v1.values).max() < 1e-4
+    s = v0.node_states()
+    keep = (s[:, 2] == 0) & (s[:, 4] == 0) & (s[:, 5] > 0) & (s[:, 5] < 45) & (s[:, 3] > 0) & (s[:, 3] < 45)
+    play = "game" if concept == "wc-hj" else concept
+    exact = exact_1d_value(s[keep, 0], s[keep, 1], s[keep, 3], s[keep, 5], SPEC, play)
+    far = np.abs(exact) > 0.5
+    assert np.mean((v0.values.reshape(-1)[keep][far] < 0) == (exact[far] < 0)) > 0.97

@@ -7,7 +7,7 @@ and their header (axis names, node counts, bounds, spec, params, metadata), so t
 working when the stored axes change (e.g. a relative-speed axis ``dv = v_b - v_a``).
 
 1. :func:`zero_steering_oracle`: the concept rebuilt with the project's own synthesis on the
-   table's node counts, both cars' steering bounds set to (numerically) zero and the heading axes
+   table's node counts, both cars' steering bounds set to zero and the heading axes
    cut to 3 nodes, against the exact 1-D game at the heading-0 nodes (:func:`exact_1d_value`:
    bang-bang play in closed form, no PDE).
 2. :func:`monotonicity_oracle`: more contender steering can never raise the worst-case value.
@@ -31,9 +31,8 @@ import numpy as np
 
 from loganalytics.spec import ConceptSpec
 
-# Steering bound (|tan delta|) that stands in for "no steering": the spec needs lo < hi. Over a
-# 2 s horizon at 45 m/s it turns a car by < 4e-8 rad, and adds < 2e-8 rad/s of dissipation.
-ZERO_STEER = 1e-9
+# Steering bound (|tan delta|) of the zero-steering oracle: none (the spec allows steer_bounds (0, 0)).
+ZERO_STEER = 0.0
 # --quick solves the zero-steering game on at most this many dy nodes (a subset of the table's): at
 # heading 0 without steering dy is constant along every trajectory and the scheme's dy terms vanish
 # (zero drift and zero dissipation coefficient along dy), so each dy slice is solved on its own.
