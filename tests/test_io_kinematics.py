@@ -230,3 +230,30 @@ def test_the_kernels_smoothed_positions_equal_the_numpy_savitzky_golay():
     ref_x, ref_y = smoothed_positions(group, frame, x, y, Smoothing())
     np.testing.assert_allclose(xs, ref_x, atol=1e-9)
     np.testing.assert_allclose(ys, ref_y, atol=1e-9)
+
+
+def test_shared_segment_walk_matches_the_numpy_segments_and_windows():
+    """The numba kernels' one segment walk (``_segment_end``, ``_window_start``) against the numpy reference's
+    ``segments`` and its window starts, on a gap-heavy sequence with one-sample and shorter-than-window runs."""
+    from loganalytics.io.kinematics import _segment_end, _window_start
+
+    rng = np.random.default_rng(3)
+    n, window = 400, 7
+    group = np.sort(rng.integers(0, 12, n))
+    frame = np.cumsum(rng.choice([1, 1, 1, 1, 2, 5], n))
+    start, end = segments(group, frame)
+    got_start, got_end, got_ws = np.empty(n, np.int64), np.empty(n, np.int64), np.empty(n, np.int64)
+    vehicle = np.append(np.flatnonzero(np.r_[True, group[1:] != group[:-1]]), n)
+    for g0, g1 in zip(vehicle[:-1], vehicle[1:], strict=True):
+        s = g0
+        while s < g1:
+            e = _segment_end(frame, s, g1)
+            got_start[s:e], got_end[s:e] = s, e
+            got_ws[s:e] = [_window_start(i, s, e, window) for i in range(s, e)]
+            s = e
+    np.testing.assert_array_equal(got_start, start)
+    np.testing.assert_array_equal(got_end, end)
+    assert (end - start == 1).any() and ((end - start > 1) & (end - start < window)).any()
+    idx = np.arange(n)
+    want_ws = np.where(end - start >= window, np.clip(idx - window // 2, start, end - window), start)  # as _apply
+    np.testing.assert_array_equal(got_ws, want_ws)

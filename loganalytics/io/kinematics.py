@@ -216,6 +216,40 @@ def _coefficient_tables(window: int, polyorder: int) -> tuple[np.ndarray, np.nda
 
 
 @numba.njit(inline="always")
+def _segment_end(frame, s, g1):
+    """End (exclusive) of the gap-free segment that starts at row ``s`` of a vehicle whose rows end at ``g1``:
+    the first row whose frame does not follow the previous row's by exactly 1."""
+    e = s + 1
+    while e < g1 and frame[e] - frame[e - 1] == 1:
+        e += 1
+    return e
+
+
+@numba.njit(inline="always")
+def _window_start(i, s, e, window):
+    """First row of row ``i``'s Savitzky-Golay window inside segment ``[s, e)``: centred on ``i``, shifted
+    inward near the ends; the segment's start when the segment is shorter than ``window``."""
+    if e - s >= window:
+        return min(max(i - window // 2, s), e - window)
+    return s
+
+
+@numba.njit(inline="always")
+def _hold_heading(heading, valid, g0, g1):
+    """Headings of a vehicle's rows ``[g0, g1)`` that are not ``valid``, in place: the previous valid row's, and
+    before the first valid row that row's (unchanged where no row is valid)."""
+    last = -1
+    for i in range(g0, g1):
+        if valid[i]:
+            if last < 0:
+                for k in range(g0, i):
+                    heading[k] = heading[i]
+            last = i
+        elif last >= 0:
+            heading[i] = heading[last]
+
+
+@numba.njit(inline="always")
 def _chord(xs, ys, i, s, e, min_distance, max_span):
     """``(lo, hi)``: the shortest span around ``i`` inside ``[s, e)`` whose chord is >= ``min_distance``,
     grown one sample per side at a time (one side once the other hits the segment's end); ``(-1, -1)``
@@ -248,7 +282,6 @@ def _displacement_kernel(starts, frame, x, y, c0, window, min_distance, steer_di
     n = x.shape[0]
     xs = np.empty(n)
     ys = np.empty(n)
-    half = window // 2
     heading = np.zeros(n)
     steer = np.zeros(n)
     valid = np.zeros(n, dtype=np.bool_)
@@ -257,17 +290,14 @@ def _displacement_kernel(starts, frame, x, y, c0, window, min_distance, steer_di
         g0, g1 = starts[g], starts[g + 1]
         s = g0
         while s < g1:  # one gap-free segment [s, e)
-            e = s + 1
-            while e < g1 and frame[e] - frame[e - 1] == 1:
-                e += 1
-            length = e - s
-            w = min(length, window)
+            e = _segment_end(frame, s, g1)
+            w = min(e - s, window)
             for i in range(s, e):  # the smoothed positions of the segment (one sample: itself)
                 if w < 2:
                     xs[i] = x[i]
                     ys[i] = y[i]
                     continue
-                ws = min(max(i - half, s), e - window) if length >= window else s
+                ws = _window_start(i, s, e, window)
                 o = i - ws
                 ax = 0.0
                 ay = 0.0
@@ -295,15 +325,7 @@ def _displacement_kernel(starts, frame, x, y, c0, window, min_distance, steer_di
                     st = max_steer if st > 0 else -max_steer
                 steer[i] = st
             s = e
-        last = -1  # hold: the previous valid heading of the vehicle (the first one before it)
-        for i in range(g0, g1):
-            if valid[i]:
-                if last < 0:
-                    for k in range(g0, i):
-                        heading[k] = heading[i]
-                last = i
-            elif last >= 0:
-                heading[i] = heading[last]
+        _hold_heading(heading, valid, g0, g1)
     return heading, steer, clipped.sum(), xs, ys
 
 
@@ -321,7 +343,6 @@ def _fused_kernel():
             accel = np.zeros(n)
             steer = np.zeros(n)
             moving = np.zeros(n, dtype=np.bool_)
-            half = window // 2
             # vehicles (runs of one group) are independent: one parallel task each
             n_groups = 0
             for i in range(n):
@@ -341,19 +362,13 @@ def _fused_kernel():
                 g0, g1 = starts[g], starts[g + 1]
                 s = g0
                 while s < g1:  # one gap-free segment [s, e)
-                    e = s + 1
-                    while e < g1 and frame[e] - frame[e - 1] == 1:
-                        e += 1
-                    length = e - s
+                    e = _segment_end(frame, s, g1)
                     seg_count[g] += 1
-                    if length == 1:
+                    if e - s == 1:
                         single_count[g] += 1
-                    w = min(length, window)
+                    w = min(e - s, window)
                     for i in range(s, e):
-                        if length >= window:
-                            ws = min(max(i - half, s), e - window)
-                        else:
-                            ws = s
+                        ws = _window_start(i, s, e, window)
                         o = i - ws
                         vx = 0.0
                         vy = 0.0
@@ -382,16 +397,7 @@ def _fused_kernel():
                                 st = max_steer if st > 0 else -max_steer
                             steer[i] = st
                     s = e
-                # heading where not moving: from the nearest moving sample of the same vehicle
-                last = -1
-                for i in range(g0, g1):  # forward: the previous moving sample
-                    if moving[i]:
-                        if last < 0:  # before the first moving sample: that sample's heading
-                            for k in range(g0, i):
-                                heading[k] = heading[i]
-                        last = i
-                    elif last >= 0:
-                        heading[i] = heading[last]
+                _hold_heading(heading, moving, g0, g1)  # not moving: from the nearest moving sample
             return (heading, speed, accel, steer, seg_count.sum(), n_groups, single_count.sum(),
                     clip_count.sum())
 
