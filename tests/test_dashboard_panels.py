@@ -90,3 +90,37 @@ def test_bad_options_of_the_new_panels_are_refused(tmp_path, bad):
     path.write_text(json.dumps({"format": "loganalytics.dashboard", "format_version": 1, "panels": [bad]}))
     with pytest.raises(InputError, match="invalid dashboard definition"):
         dashboard.load_definition(path)
+
+
+def test_table_slice_draws_brake_and_constant_from_their_closed_forms_as_scored():
+    """The slice panel's Brake/Constant values are the scorer's (closed form, exact at any state), not the tables'
+    interpolation between nodes; a looked-up concept keeps its table's values."""
+    from loganalytics.reach import synthesize
+    from loganalytics.reach.closed_form import closed_form_value
+    from loganalytics.score.kernel import concept_columns, concept_methods, value_column
+    from loganalytics.score.run import table_record
+    from loganalytics.spec import ConceptSpec
+    from loganalytics.tables import TableSet
+
+    tables = TableSet({c: synthesize(c, grid=(9, 5, 3, 5, 3, 5), method="closed-form", progress=False)
+                       for c in ("brake", "constant")})
+    methods = concept_methods(tables)
+    meta = {"concepts": list(tables), "tables": {c: table_record(t, methods[c]) for c, t in tables.items()}}
+    ctx = dashboard.Context(scored=pl.DataFrame(), meta=meta, tables=tables, percentiles=pl.DataFrame(),
+                            log_confusion=pl.DataFrame(), table_confusion=pl.DataFrame(),
+                            definition=dashboard.load_definition())
+    want = {"theta_a": 0.05, "v_a": 18.0, "theta_b": -0.03, "v_b": 25.0}  # headings between the table's nodes
+    fig = panels.table_slice(ctx, {"resolution": [41, 23], **want})
+    drawn = {trace.name: trace for trace in fig.data}
+    dx, dy = np.asarray(drawn["Brake"].x), np.asarray(drawn["Brake"].y)
+    DX, DY = np.meshgrid(dx, dy, indexing="ij")
+    states = np.column_stack([DX.ravel(), DY.ravel(), *(np.full(DX.size, want[k]) for k in
+                                                        ("theta_a", "v_a", "theta_b", "v_b"))])
+    scored = {s.name: s.to_numpy() for s in concept_columns(np.ascontiguousarray(states.T), tables)}
+    for concept, label in (("brake", "Brake"), ("constant", "Constant")):
+        z = np.asarray(drawn[label].z, dtype=np.float32).T.reshape(-1)
+        np.testing.assert_array_equal(z, scored[value_column(concept)])
+        exact = closed_form_value(concept, states, ConceptSpec()).astype(np.float32)
+        np.testing.assert_array_equal(z, exact)
+        assert np.abs(z - tables[concept].value(states)).max() > 1e-3  # the table differs between its nodes
+    assert "Brake, Constant: closed form, as scored" in fig.layout.title.text

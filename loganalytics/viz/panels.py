@@ -208,8 +208,30 @@ def min_value_over_time(ctx, spec):
     return _axes(fig, spec, "t (s)", "min V")
 
 
+def scored_by_closed_form(ctx) -> dict[str, bool]:
+    """``{concept: True}`` where the scorer evaluated the concept in closed form (Brake, Constant): the method the
+    scored file records per table, else :func:`loganalytics.score.kernel.concept_methods` (files without it)."""
+    from loganalytics.score.kernel import CLOSED_FORM, concept_methods
+
+    recorded = ctx.meta.get("tables", {})
+    return {c: (recorded.get(c, {}).get("method") or concept_methods({c: ctx.tables[c]})[c]) == CLOSED_FORM
+            for c in ctx.concepts}
+
+
+def slice_values(table, states: np.ndarray, closed_form: bool) -> np.ndarray:
+    """(N,) float32 values of ``table``'s concept at physical states (N, 6): its closed form where the scorer uses
+    it (``closed_form``; exact at any state, as scored), else the table's multilinear lookup."""
+    if closed_form:
+        from loganalytics.reach.closed_form import closed_form_value
+        from loganalytics.score.kernel import table_spec
+
+        return closed_form_value(table.concept, states, table_spec(table)).astype(np.float32)
+    return np.asarray(table.value(states), dtype=np.float32)
+
+
 def table_slice(ctx, spec):
-    """Zero level set of each table on the dx-dy plane at fixed headings and speeds (paper Fig. 4a)."""
+    """Zero level set of each concept on the dx-dy plane at fixed headings and speeds (paper Fig. 4a): table lookups,
+    and the closed forms of the concepts the scorer evaluates in closed form (Brake, Constant), as scored."""
     import plotly.graph_objects as go
 
     want = {"theta_a": float(spec.get("theta_a", 0.0)), "v_a": float(spec.get("v_a", 18.0)),
@@ -220,15 +242,16 @@ def table_slice(ctx, spec):
     dy = np.linspace(min(t.lo[1] for t in tabs), max(t.hi[1] for t in tabs), ny)
     DX, DY = np.meshgrid(dx, dy, indexing="ij")
     fig, notes = go.Figure(), []
+    exact = scored_by_closed_form(ctx)
     for c, table in zip(ctx.concepts, tabs, strict=True):
         fixed = []
         for axis, name in ((2, "theta_a"), (3, "v_a"), (4, "theta_b"), (5, "v_b")):
-            value = min(max(want[name], table.lo[axis]), table.hi[axis])
+            value = want[name] if exact[c] else min(max(want[name], table.lo[axis]), table.hi[axis])
             if value != want[name]:
                 notes.append(f"{ctx.style(c)['label']}: {name} {want[name]:g} outside its grid, shown at {value:g}")
             fixed.append(value)
         states = np.column_stack([DX.ravel(), DY.ravel(), *(np.full(DX.size, v) for v in fixed)])
-        values = np.asarray(table.value(states), dtype=np.float32).reshape(DX.shape)  # float32 halves the page
+        values = slice_values(table, states, exact[c]).reshape(DX.shape)  # float32 halves the page
         st = ctx.style(c)
         fig.add_trace(go.Contour(x=dx, y=dy, z=values.T, name=st["label"], showlegend=True, showscale=False,
                                  contours={"start": 0.0, "end": 0.0, "size": 1.0, "coloring": "lines"},
@@ -240,9 +263,11 @@ def table_slice(ctx, spec):
     ang = np.linspace(0, 2 * np.pi, 121)
     fig.add_trace(go.Scatter(x=a * np.cos(ang), y=b * np.sin(ang), mode="lines", name="collision ellipse (target)",
                              line={"color": "#444", "dash": "dot", "width": 1}))
+    closed = ", ".join(ctx.style(c)["label"] for c in ctx.concepts if exact[c])
+    closed = f"; {closed}: closed form, as scored" if closed else ""
     title = spec.get("title", "") + (f"<br><sup>theta_A = {want['theta_a']:g} rad, v_A = {want['v_a']:g} m/s, "
                                      f"theta_B = {want['theta_b']:g} rad, v_B = {want['v_b']:g} m/s; inside a curve: "
-                                     "unsafe" + ("; " + "; ".join(notes) if notes else "") + "</sup>")
+                                     "unsafe" + closed + ("; " + "; ".join(notes) if notes else "") + "</sup>")
     fig.update_layout(title=title)
     fig.update_yaxes(scaleanchor="x", scaleratio=1)
     return _axes(fig, spec, "dx (m)", "dy (m)")
