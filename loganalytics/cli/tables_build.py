@@ -32,6 +32,7 @@ def register(app: typer.Typer) -> None:
         from loganalytics.atomic import check_outputs
         from loganalytics.cli import fail
         from loganalytics.errors import InputError, printable
+        from loganalytics.reach.manifest import refresh_manifest
         from loganalytics.spec import load_spec
 
         if concept not in reach.CONCEPTS:
@@ -59,10 +60,7 @@ def register(app: typer.Typer) -> None:
                                  build_command=_command_line(concept, out, grid, params if concept == "hocbf-hj"
                                                              else None, accuracy, horizon, spec_path, method))
         path = tables.save(table, out)
-        if (path.parent / tables.format.MANIFEST).exists():  # keep a tables directory's manifest current
-            from loganalytics.reach.manifest import write_manifest
-
-            write_manifest(path.parent)
+        refresh_manifest(path.parent)  # keep a tables directory's manifest current
         meta = table.metadata
         extra = f", fallback states {meta['fallback_states']}" if "fallback_states" in meta else ""
         extra += ", closed form" if meta.get("method") == "closed-form" else ""

@@ -101,5 +101,16 @@ def write_manifest(directory: str | Path) -> Path:
     return target
 
 
+def refresh_manifest(directory: str | Path) -> Path | None:
+    """Rewrite ``directory``'s manifest.json (:func:`write_manifest`) if it has one, so that a tables directory's
+    manifest stays current when a table in it is added or replaced (``tables build`` calls this); a directory
+    without a manifest gets none. Returns the manifest written, or None."""
+    from loganalytics.tables.format import MANIFEST
+
+    if not (Path(directory) / MANIFEST).exists():
+        return None
+    return write_manifest(directory)
+
+
 if __name__ == "__main__":  # pragma: no cover
     print(write_manifest(sys.argv[1] if len(sys.argv) > 1 else "value_tables"))
