@@ -250,3 +250,25 @@ def test_play_on_the_exact_1d_table_in_one_lane_never_collides():
         hit, _ = verify.simulate_play(table, s, contender, dt=0.01)
         assert safe.sum() > 500 and not hit[safe].any(), contender
         assert hit[unsafe].mean() > 0.9, contender
+
+
+def test_mirror_pursuit_search_brackets_the_1d_value_on_the_pursuit_slice():
+    """A straight full-acceleration play is among the searched ones and the mirror then stays straight, so the
+    search reaches the 1-D value (the proven lower bound); a faster pursuer that mirrors A's lateral motion
+    holds every searched play to about it."""
+    s = np.array([[-12, 0, 0, 20, 0, 25], [-18, 0, 0, 12, 0, 19], [-16, 0, 0, 10, 0, 20], [-8, 0, 0, 30, 0, 40.0]])
+    lower = verify.exact_1d_value(s[:, 0], s[:, 1], s[:, 3], s[:, 5], SPEC)
+    found = verify.best_response_to_mirror(s, SPEC, segments=2)
+    assert np.all(found >= lower - 2e-3)
+    assert np.all(found <= lower + 0.1)
+    assert (lower < 0).sum() >= 2  # the slice holds states the 1-D game calls unsafe
+
+
+@pytest.mark.parametrize("shift", [0.0, 0.5])
+def test_pursuit_oracle_passes_the_1d_value_and_catches_a_lifted_table(shift):
+    table = _zero_steer_exact_table(shift, shape=(16, 5, 3, 10, 3, 7))
+    out = verify.pursuit_oracle(table, quick=True)
+    assert out["states"] > 50 and out["reference_unsafe_states"] > 10
+    assert out["passed"] is (shift == 0.0)
+    assert out["mean_excess"] <= 1e-3 if shift == 0.0 else out["mean_excess"] > 0.35
+    assert (out["optimistic_share"] > 0.05) is (shift > 0)

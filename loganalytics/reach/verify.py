@@ -13,8 +13,11 @@ working when the stored axes change (e.g. a relative-speed axis ``dv = v_b - v_a
 2. :func:`monotonicity_oracle`: more contender steering can never raise the worst-case value.
 3. :func:`play_oracle`: the ego follows the table's own optimal control from sampled safe highway
    states against pursuing and constant-velocity contenders, integrated in numpy (RK4, vectorized).
-4. :func:`refinement_oracle`: the change of V at the shared nodes of a coarser solve.
-5. :func:`closed_form_oracle`: Brake/Constant tables against their closed forms at the nodes.
+4. :func:`pursuit_oracle`: steering on, the pursuit slice (B behind in A's lane, faster, headings 0):
+   A's straight full-acceleration play bounds V from below by the 1-D value, and a pursuer that
+   mirrors A's lateral motion holds A to about it.
+5. :func:`refinement_oracle`: the change of V at the shared nodes of a coarser solve.
+6. :func:`closed_form_oracle`: Brake/Constant tables against their closed forms at the nodes.
 
 :func:`verify` runs them all (:data:`QUICK` / :data:`FULL` sizes); docs/verify.md has the figures.
 """
@@ -47,6 +50,7 @@ TARGETS = {
     "zero_steering": "mean |error| <= 0.05 and optimistic <= 0.5 % of exactly-unsafe nodes",
     "monotonicity": "<= 0.1 % of nodes rise by > 0.05",
     "play": "collisions from <= 1 % of safe starts",
+    "pursuit": "mean excess over the pursuit reference <= 0.05, optimistic <= 0.5 % of its unsafe states",
     "refinement": "information (no target)",
     "closed_form": "max |error| <= 1e-3",
 }
@@ -513,8 +517,115 @@ def closed_form_oracle(table, seed: int = 0, samples: int = 20000) -> dict[str, 
             "passed": bool(err.max() <= 1e-3)}
 
 
+# -- oracle 4 (pursuit) ------------------------------------------------------------------------------
+# B behind in A's lane, both heading 0, B faster by at least this much (m/s): the pursuit slice.
+PURSUIT_MARGIN = 5.0
+PURSUIT_TRACK_S = 0.1  # s, the mirror pursuer's heading time constant
+PURSUIT_LATERAL_GAIN = 2.0  # 1/s, how fast it closes a lateral offset
+
+
+def mirror_pursuit_control(s, spec: ConceptSpec) -> np.ndarray:
+    """(N, 2) contender control that mirrors the ego laterally: full acceleration, heading steered
+    (time constant :data:`PURSUIT_TRACK_S`) to the one whose lateral speed equals the ego's, corrected
+    toward the ego's lane position at :data:`PURSUIT_LATERAL_GAIN`; saturated at the spec's bounds."""
+    _, dy, th_a, v_a, th_b, v_b = s.T
+    speed = np.maximum(v_b, 0.1)
+    want = np.arcsin(np.clip((v_a * np.sin(th_a) - PURSUIT_LATERAL_GAIN * dy) / speed, -0.99, 0.99))
+    steer = np.clip((want - th_b) * spec.wheelbase / (speed * PURSUIT_TRACK_S), *spec.steer_bounds_b)
+    return np.stack([steer, np.full_like(steer, spec.accel_bounds_b[1])], axis=1)
+
+
+def ego_plays(spec: ConceptSpec) -> np.ndarray:
+    """(9, 2) the ego's controls of the search ``(tan delta, a)``: steer in {lo, 0, hi} x accel in {lo, 0, hi}."""
+    (w_lo, w_hi), (a_lo, a_hi) = spec.steer_bounds_a, spec.accel_bounds_a
+    return np.array([[w, a] for w in (w_lo, 0.0, w_hi) for a in (a_lo, 0.0, a_hi)])
+
+
+def best_response_to_mirror(starts, spec: ConceptSpec, segments: int = 3, dt: float = 0.02) -> np.ndarray:
+    """(N,) the largest ``min_t l`` the ego reaches against :func:`mirror_pursuit_control` from ``starts``
+    (N, 6), searched over every piecewise-constant play of ``segments`` equal pieces on the 9 controls of
+    :func:`ego_plays` (``9 ** segments`` plays per start; RK4, vectorized over starts and plays)."""
+    import itertools
+
+    ctrl = ego_plays(spec)
+    plays = np.array(list(itertools.product(range(len(ctrl)), repeat=segments)))  # (P, segments)
+    starts = np.asarray(starts, np.float64)
+    n, p = starts.shape[0], plays.shape[0]
+    s = np.repeat(starts, p, axis=0)
+    which = np.tile(plays, (n, 1))
+    steps = round(spec.horizon / dt)
+    a_ax, b_ax = spec.ellipse
+    l_min = (s[:, 0] / a_ax) ** 2 + (s[:, 1] / b_ax) ** 2 - 1.0
+    for k in range(steps):
+        u_a = ctrl[which[:, k * segments // steps]]
+        s = _rk4(s, u_a, mirror_pursuit_control(s, spec), dt, spec)
+        l_min = np.minimum(l_min, (s[:, 0] / a_ax) ** 2 + (s[:, 1] / b_ax) ** 2 - 1.0)
+    return l_min.reshape(n, p).max(axis=1)
+
+
+def pursuit_states(table, spec: ConceptSpec) -> np.ndarray:
+    """(N, 6) the pursuit slice on the table's own axes: the dx nodes behind A (not the edge node), dy = 0,
+    headings 0, v_A at the interior v_A nodes, v_B = v_A + 5 and + 10 m/s below the speed limit."""
+    dx = table.axes[0][(table.axes[0] < 0) & (table.axes[0] > table.lo[0] + 1e-9)]
+    v_lo, v_hi = spec.speed_range
+    v_a = table.axes[3][(table.axes[3] > v_lo) & (table.axes[3] < v_hi)]
+    rows = [(x, 0.0, 0.0, va, 0.0, va + gap) for x in dx for va in v_a
+            for gap in (PURSUIT_MARGIN, 2 * PURSUIT_MARGIN) if va + gap < v_hi]
+    return np.array(rows, np.float64).reshape(-1, 6)
+
+
+def pursuit_oracle(table, quick: bool = False) -> dict[str, Any]:
+    """Oracle 4: steering ON, where the answer is known. B behind in A's lane, both heading 0, B faster
+    (equal control bounds). A holds at least the 1-D value (:func:`exact_1d_value`, a proven lower bound)
+    by driving straight at full acceleration: B's forward speed can only fall by steering and a lateral
+    offset only raises l. B, faster and so laterally more agile (lateral acceleration v^2 |tan delta| / L),
+    holds A to about it by mirroring A's lateral motion (:func:`best_response_to_mirror`: the best of A's
+    searched plays against that pursuer). The reference is the larger of the two, generous to the table;
+    a table above it is optimistic in car-following with a faster car behind.
+    """
+    if table.concept not in GAME_CONCEPTS:
+        return {"passed": None, "note": f"{table.concept} has no contender control"}
+    spec = table_spec(table)
+    if (tuple(spec.steer_bounds_a) != tuple(spec.steer_bounds_b)
+            or tuple(spec.accel_bounds_a) != tuple(spec.accel_bounds_b)):
+        return {"passed": None, "note": "the pursuit argument needs equal control bounds for A and B"}
+    start = time.perf_counter()
+    s = pursuit_states(table, spec)
+    if s.shape[0] == 0:
+        return {"passed": None, "note": "the table's axes have no pursuit-slice states"}
+    lower = exact_1d_value(s[:, 0], s[:, 1], s[:, 3], s[:, 5], spec)
+    segments = 2 if quick else 3
+    found = best_response_to_mirror(s, spec, segments=segments)
+    reference = np.maximum(lower, found)
+    got = np.asarray(table.value(s), np.float64)
+    excess = got - reference
+    unsafe = reference < 0
+    optimistic = unsafe & (got >= 0)
+    worst = int(np.argmax(excess))
+    out = {
+        "states": int(s.shape[0]),
+        "segments": segments,
+        "mean_excess": float(excess.mean()),
+        "max_excess": float(excess.max()),
+        "share_excess_gt_0.05": float(np.mean(excess > 0.05)),
+        "mean_found_minus_lower": float((found - lower).mean()),  # how close the search comes to the bound
+        "reference_unsafe_states": int(unsafe.sum()),
+        "optimistic_share": float(optimistic.sum() / max(1, unsafe.sum())),
+        "worst_state": [round(float(x), 4) for x in s[worst]],
+        "worst_table": float(got[worst]),
+        "worst_reference": float(reference[worst]),
+        "seconds": round(time.perf_counter() - start, 1),
+    }
+    if table.concept == "wc-hj":
+        out["passed"] = bool(out["mean_excess"] <= 0.05 and out["optimistic_share"] <= 0.005)
+    else:
+        out["passed"] = None
+        out["note"] = "HOCBF-HJ restricts the contender, so it may lie above; information only"
+    return out
+
+
 # -- all of them ----------------------------------------------------------------------------------
-ORACLES = ("zero_steering", "monotonicity", "play", "refinement", "closed_form")
+ORACLES = ("zero_steering", "monotonicity", "play", "pursuit", "refinement", "closed_form")
 
 
 def verify(table, quick: bool = False, seed: int = 0, progress: bool = False,
@@ -533,6 +644,7 @@ def verify(table, quick: bool = False, seed: int = 0, progress: bool = False,
         "zero_steering": lambda: zero_steering_oracle(table, progress, quick),
         "monotonicity": lambda: monotonicity_oracle(table, sizes, progress),
         "play": lambda: play_oracle(table, sizes, seed),
+        "pursuit": lambda: pursuit_oracle(table, quick),
         "refinement": lambda: refinement_oracle(table, progress),
         "closed_form": lambda: closed_form_oracle(table, seed, sizes.play_samples),
     }
@@ -589,6 +701,11 @@ def _summary_line(name: str, fig: Mapping[str, Any]) -> str:
         if fig.get("colliding_value_median") is not None:
             text += (f"; colliding starts: median V {fig['colliding_value_median']:.2f}, |dy| "
                      f"{fig['colliding_abs_dy_median']:.1f} m, dx {fig['colliding_dx_median']:.1f} m")
+    elif name == "pursuit":
+        text = (f"table above the reference by {fig['mean_excess']:+.3f} on average (max {fig['max_excess']:+.2f}); "
+                f"optimistic {pct(fig['optimistic_share'])} of {fig['reference_unsafe_states']} reference-unsafe of "
+                f"{fig['states']} pursuit-slice states (worst {fig['worst_state']}: table {fig['worst_table']:+.2f}, "
+                f"reference {fig['worst_reference']:+.2f})")
     elif name == "refinement":
         text = (f"coarse {'x'.join(map(str, fig['coarse_grid']))}: mean |dV| {fig['mean_abs_change']:.3f}, max "
                 f"{fig['max_abs_change']:.3f}, sign flips {pct(fig['sign_flip_share'])}")
