@@ -470,54 +470,7 @@ def play_oracle(table, sizes: Sizes = QUICK, seed: int = 0) -> dict[str, Any]:
     return out
 
 
-# -- oracle 4 --------------------------------------------------------------------------------------
-def coarse_shape(shape) -> tuple[int, ...]:
-    """Every other node on each odd axis ((n + 1) / 2, at least 3); even axes keep their count."""
-    return tuple(max(3, (n + 1) // 2) if n % 2 else n for n in shape)
-
-
-def refinement_oracle(table, progress: bool = False) -> dict[str, Any]:
-    """Oracle 4 (cheap): |V_table - V_coarse| at the nodes a coarse solve shares with the table."""
-    if table.metadata.get("method") == "closed-form":
-        return {"passed": None, "note": "closed-form table: exact at any resolution"}
-    shape = coarse_shape(table.shape)
-    start = time.perf_counter()
-    coarse = _build(table, table_spec(table), shape, progress)
-    s = node_states(coarse)
-    diff = table.value(s).astype(np.float64) - coarse.values.reshape(-1)
-    fine_unsafe, coarse_unsafe = table.value(s) < 0, coarse.values.reshape(-1) < 0
-    return {
-        "coarse_grid": list(shape),
-        "mean_abs_change": float(np.abs(diff).mean()),
-        "max_abs_change": float(np.abs(diff).max()),
-        "sign_flip_share": float(np.mean(fine_unsafe != coarse_unsafe)),
-        "seconds": round(time.perf_counter() - start, 1),
-        "passed": None,
-    }
-
-
-# -- oracle 5 --------------------------------------------------------------------------------------
-def closed_form_oracle(table, seed: int = 0, samples: int = 20000) -> dict[str, Any]:
-    """Oracle 5: a Brake/Constant table against its closed form at every node (the target), and at
-    ``samples`` seeded highway states between the nodes (what scoring by lookup would cost; information)."""
-    from loganalytics.reach.closed_form import closed_form_value
-
-    if table.concept not in FIXED_CONCEPTS:
-        return {"passed": None, "note": f"{table.concept} has no closed form"}
-    spec = table_spec(table)
-    s = node_states(table)
-    err = np.abs(table.value(s).astype(np.float64) - closed_form_value(table.concept, s, spec))
-    between = sample_highway_states(samples, table, seed)
-    looked, inside = table.lookup(between)
-    off = np.abs(looked[inside].astype(np.float64) - closed_form_value(table.concept, between[inside], spec))
-    return {"nodes": int(s.shape[0]), "mean_abs_error": float(err.mean()), "max_abs_error": float(err.max()),
-            "between_nodes_states": int(inside.sum()),
-            "between_nodes_mean_abs_error": float(off.mean()) if off.size else 0.0,
-            "between_nodes_max_abs_error": float(off.max()) if off.size else 0.0,
-            "passed": bool(err.max() <= 1e-3)}
-
-
-# -- oracle 4 (pursuit) ------------------------------------------------------------------------------
+# -- oracle 4 ---------------------------------------------------------------------------------------
 # B behind in A's lane, both heading 0, B faster by at least this much (m/s): the pursuit slice.
 PURSUIT_MARGIN = 5.0
 PURSUIT_TRACK_S = 0.1  # s, the mirror pursuer's heading time constant
@@ -623,6 +576,52 @@ def pursuit_oracle(table, quick: bool = False) -> dict[str, Any]:
         out["note"] = "HOCBF-HJ restricts the contender, so it may lie above; information only"
     return out
 
+
+# -- oracle 5 --------------------------------------------------------------------------------------
+def coarse_shape(shape) -> tuple[int, ...]:
+    """Every other node on each odd axis ((n + 1) / 2, at least 3); even axes keep their count."""
+    return tuple(max(3, (n + 1) // 2) if n % 2 else n for n in shape)
+
+
+def refinement_oracle(table, progress: bool = False) -> dict[str, Any]:
+    """Oracle 5 (cheap): |V_table - V_coarse| at the nodes a coarse solve shares with the table."""
+    if table.metadata.get("method") == "closed-form":
+        return {"passed": None, "note": "closed-form table: exact at any resolution"}
+    shape = coarse_shape(table.shape)
+    start = time.perf_counter()
+    coarse = _build(table, table_spec(table), shape, progress)
+    s = node_states(coarse)
+    diff = table.value(s).astype(np.float64) - coarse.values.reshape(-1)
+    fine_unsafe, coarse_unsafe = table.value(s) < 0, coarse.values.reshape(-1) < 0
+    return {
+        "coarse_grid": list(shape),
+        "mean_abs_change": float(np.abs(diff).mean()),
+        "max_abs_change": float(np.abs(diff).max()),
+        "sign_flip_share": float(np.mean(fine_unsafe != coarse_unsafe)),
+        "seconds": round(time.perf_counter() - start, 1),
+        "passed": None,
+    }
+
+
+# -- oracle 6 --------------------------------------------------------------------------------------
+def closed_form_oracle(table, seed: int = 0, samples: int = 20000) -> dict[str, Any]:
+    """Oracle 6: a Brake/Constant table against its closed form at every node (the target), and at
+    ``samples`` seeded highway states between the nodes (what scoring by lookup would cost; information)."""
+    from loganalytics.reach.closed_form import closed_form_value
+
+    if table.concept not in FIXED_CONCEPTS:
+        return {"passed": None, "note": f"{table.concept} has no closed form"}
+    spec = table_spec(table)
+    s = node_states(table)
+    err = np.abs(table.value(s).astype(np.float64) - closed_form_value(table.concept, s, spec))
+    between = sample_highway_states(samples, table, seed)
+    looked, inside = table.lookup(between)
+    off = np.abs(looked[inside].astype(np.float64) - closed_form_value(table.concept, between[inside], spec))
+    return {"nodes": int(s.shape[0]), "mean_abs_error": float(err.mean()), "max_abs_error": float(err.max()),
+            "between_nodes_states": int(inside.sum()),
+            "between_nodes_mean_abs_error": float(off.mean()) if off.size else 0.0,
+            "between_nodes_max_abs_error": float(off.max()) if off.size else 0.0,
+            "passed": bool(err.max() <= 1e-3)}
 
 # -- all of them ----------------------------------------------------------------------------------
 ORACLES = ("zero_steering", "monotonicity", "play", "pursuit", "refinement", "closed_form")
