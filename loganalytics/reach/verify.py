@@ -623,6 +623,7 @@ def closed_form_oracle(table, seed: int = 0, samples: int = 20000) -> dict[str, 
             "between_nodes_max_abs_error": float(off.max()) if off.size else 0.0,
             "passed": bool(err.max() <= 1e-3)}
 
+
 # -- all of them ----------------------------------------------------------------------------------
 ORACLES = ("zero_steering", "monotonicity", "play", "pursuit", "refinement", "closed_form")
 
