@@ -18,9 +18,10 @@ Dissipation. :meth:`PairwiseGame.partial_max_magnitudes` bounds ``|dH/dq_i|`` ov
 gradient box it is given (local-local Lax-Friedrichs, :func:`local_local_lf`): the candidate
 optimal accelerations follow from the signs the box allows for the physical speed gradients
 (the ego takes the bound the sign of ``p_vA`` picks, the contender the one ``p_vB`` picks), so
-where both play the same extreme acceleration the dv axis gets no dissipation. Games whose
-optimal controls are not the box vertices (HOCBF-HJ) use the full-box bound
-(``GRADIENT_AWARE = False``). Everything is rank-polymorphic (``[..., k]`` indexing): one state
+where both play the same extreme acceleration the dv axis gets no dissipation. A game whose
+optimal controls are not picked by those signs overrides the bound (HOCBF-HJ:
+:meth:`loganalytics.reach.hocbf_game.HocbfGame.partial_max_magnitudes`, over its own candidate
+controls) or sets ``GRADIENT_AWARE = False`` (the full control boxes). Everything is rank-polymorphic (``[..., k]`` indexing): one state
 or a whole grid at once.
 
 Dynamics objects are frozen dataclasses of a :class:`~loganalytics.spec.ConceptSpec`

@@ -33,11 +33,12 @@ import dataclasses
 from collections.abc import Mapping
 from typing import Any
 
+import jax
 import jax.numpy as jnp
 
 from loganalytics import hocbf
 from loganalytics.reach import boxes
-from loganalytics.reach.games import PairwiseGame
+from loganalytics.reach.games import PairwiseGame, _accel_box, _candidates_max, _candidates_min
 
 
 def _perp(w):
@@ -196,8 +197,9 @@ class HocbfGame(PairwiseGame):
         value, u_a, u_b, empty = constrained_game(q_a, q_b, box_a, box_b, *self.constraint(state))
         return drift + value, u_a, u_b, empty
 
-    # Its optimal accelerations need not be box vertices: the dissipation uses the full boxes.
-    GRADIENT_AWARE = False
+    # The dissipation bound is gradient-aware too, over the game's own candidate controls
+    # (:meth:`partial_max_magnitudes`), not the WC-HJ sign rule of the base class.
+    GRADIENT_AWARE = True
 
     def physical_controls(self, state, time, grad_value):
         return self.solve_game(state, grad_value)[1:3]
@@ -250,3 +252,113 @@ class HocbfGame(PairwiseGame):
     def fallback(self, state):
         """True where ``U~_B(s)`` is empty (no contender control leaves the ego a reply)."""
         return jnp.max(reply_slack(*boxes.boxes(state, self.spec), *self.constraint(state))[2]) < 0
+
+    def partial_max_magnitudes(self, state, time, value, grad_value_box):
+        """Bound on ``|dH/dq_i|`` (..., 6) over the node's gradient box, at chart state(s) (..., 6 + 12)
+        with :meth:`state_terms` appended (or (..., 6): the terms are then computed here).
+
+        A TRUE upper bound, not an approximation. At a fixed state the Hamiltonian is a min-max of
+        affine functions of ``p``: ``H = p.f + min_k max_j (q_a.u_A^kj + q_b.u_B^k)`` over the vertices
+        ``u_B^k`` of ``U~_B(s)`` (valid candidates of :meth:`state_terms`) and the vertices ``u_A^kj`` of
+        the ego's cut box ``{u_A in U_A : G u_A + r_k >= 0}``, all state-only. So ``H`` is Lipschitz in
+        ``p`` and, almost everywhere, ``dH/dp_i = f_i(s, u_A^kj, u_B^k)`` of an active piece; a bound
+        over the pieces that can be active somewhere in the box bounds ``|dH/dp_i|`` on the box. Pieces
+        are dropped only where another kept piece is never worse for its player anywhere in the box:
+
+        - ego, per contender candidate ``k``: the box corners the signs of ``q_a`` allow over the box
+          (as WC-HJ); if one of them violates the cut ``G u_A + r_k >= 0``, also the cut's chord
+          through the box (an LP with one cut has its optimum at the box optimum or on the cut), whose
+          accelerations span ``[min, max]`` of its two ends;
+        - contender: all valid candidates, except that where ``p_vB > 0`` on the box an upper-accel
+          corner is dropped for the lower-accel corner of the same steering (if valid), provided the
+          ego's best reply there is no worse: ``r`` no smaller, or the ego unconstrained at the upper
+          corner (the reply's value ``Psi(r)`` is nondecreasing in ``r`` and at most the box max); so
+          ``phi(upper) - phi(lower) >= p_vB (a_hi - a_lo) >= 0``. Symmetrically where ``p_vB <= 0``
+          (ties as WC-HJ's).
+
+        Rows: positions the drift (exact); headings ``|v| / L max|w|``; ``v_A`` the largest ``|a_A|``
+        and ``dv`` (relative chart) the largest ``|a_B - a_A|`` over the kept pairs (``v_B``: ``|a_B|``).
+        Where ``U~_B(s)`` is empty the WC-HJ Hamiltonian applies, and so does WC-HJ's bound. In the
+        unconstrained interior (every pair feasible) this IS WC-HJ's bound. Rank-polymorphic; no loops
+        over states (the loops below run over the 6 candidates).
+        """
+        del time, value
+        spec = self.spec
+        if state.shape[-1] < 6 + self.N_STATE_TERMS:
+            flat = state.reshape(-1, state.shape[-1])
+            terms = jax.vmap(lambda x: self.state_terms(self.to_physical(x)[:6]))(flat)
+            state = jnp.concatenate([flat[:, :6], terms], -1).reshape(state.shape[:-1] + (-1,))
+        # columns read one by one (no chart map of the whole (..., 18) array: that would copy it)
+        v_a = state[..., 3]
+        v_b = state[..., 5] + v_a if self.chart == "relative" else state[..., 5]
+        G0, G1 = state[..., 6], state[..., 7]
+        r = [state[..., 8 + k] for k in range(6)]
+        drift = boxes.drift_magnitudes(jnp.stack([state[..., 0], state[..., 1], state[..., 2], v_a, state[..., 4],
+                                                  v_b], -1))
+        lo_a, hi_a = _accel_box(spec.accel_bounds_a, v_a, spec.speed_range)
+        lo_b, hi_b = _accel_box(spec.accel_bounds_b, v_b, spec.speed_range)
+        w_lo, w_hi = spec.steer_bounds_a
+        q_lo, q_hi = grad_value_box.lo, grad_value_box.hi
+        if self.chart == "relative":  # p_vA = q3 - q5 ranges over [q3_lo - q5_hi, q3_hi - q5_lo]
+            pa_lo, pa_hi = q_lo[..., 3] - q_hi[..., 5], q_hi[..., 3] - q_lo[..., 5]
+        else:
+            pa_lo, pa_hi = q_lo[..., 3], q_hi[..., 3]
+        pb_lo, pb_hi = q_lo[..., 5], q_hi[..., 5]
+        # ego: the allowed box corners (q_a0 = p_thA v_A / L has p_thA's sign; v_A = 0 gives q_a0 = 0)
+        k_a = jnp.abs(v_a) / spec.wheelbase
+        w1, w2 = _candidates_max(q_lo[..., 2] * k_a, q_hi[..., 2] * k_a, w_lo, w_hi)
+        a1, a2 = _candidates_max(pa_lo, pa_hi, lo_a, hi_a)
+        # the smallest G.u_A over the allowed corners: the ego is unconstrained at candidate k iff r_k + it >= 0
+        g_min = jnp.minimum(G0 * w1, G0 * w2) + jnp.minimum(G1 * a1, G1 * a2)
+        # the cut G.u_A = -r_k meets the steering edges at accels (-r_k - G0 w) / G1 (G1 = 0: any accel)
+        has_g1 = G1 != 0
+        inv_g1 = 1.0 / jnp.where(has_g1, G1, 1.0)
+        e_lo, e_hi = -G0 * w_lo * inv_g1, -G0 * w_hi * inv_g1
+        free, ca_lo, ca_hi = [], [], []
+        for k in range(6):
+            free.append(r[k] + g_min >= 0)
+            e1, e2 = e_lo - r[k] * inv_g1, e_hi - r[k] * inv_g1
+            ca_lo.append(jnp.where(has_g1, jnp.clip(jnp.minimum(e1, e2), lo_a, hi_a), lo_a))
+            ca_hi.append(jnp.where(has_g1, jnp.clip(jnp.maximum(e1, e2), lo_a, hi_a), hi_a))
+        valid = [~jnp.isnan(r[k]) for k in range(6)]
+        keep = list(valid)
+        # contender corners 0..3 = (lo, lo), (lo, hi), (hi, lo), (hi, hi): pairs (0, 1) and (2, 3) share a steering
+        for low, up in ((0, 1), (2, 3)):
+            no_worse_up = (r[up] >= r[low]) | free[up]  # Psi(r_up) >= Psi(r_low)
+            no_worse_low = (r[low] >= r[up]) | free[low]
+            # ties as WC-HJ's _candidates_min (at p_vB = 0 its minimizer is the upper corner)
+            keep[up] = keep[up] & ~((pb_lo > 0) & valid[low] & no_worse_up)
+            keep[low] = keep[low] & ~((pb_hi <= 0) & valid[up] & no_worse_low)
+        a_b = [lo_b, hi_b, lo_b, hi_b, state[..., 15], state[..., 17]]  # the chord ends' accels (state_terms)
+        rel = 1.0 if self.chart == "relative" else 0.0  # the last row: |a_B - a_A| (relative) or |a_B|
+        mag_a = jnp.maximum(jnp.abs(a1), jnp.abs(a2))
+        last = jnp.zeros_like(v_a)
+        for k in range(6):
+            chord = keep[k] & ~free[k]
+            b = a_b[k]
+            pair = jnp.maximum(jnp.abs(b - rel * a1), jnp.abs(b - rel * a2))
+            on_chord = jnp.maximum(jnp.abs(b - rel * ca_lo[k]), jnp.abs(b - rel * ca_hi[k]))
+            last = jnp.maximum(last, jnp.where(keep[k], pair, 0.0))
+            last = jnp.maximum(last, jnp.where(chord, on_chord, 0.0))
+            mag_a = jnp.maximum(mag_a, jnp.where(chord, jnp.maximum(jnp.abs(ca_lo[k]), jnp.abs(ca_hi[k])), 0.0))
+        # U~_B empty: the WC-HJ Hamiltonian, and its gradient-aware bound
+        empty = ~(valid[0] | valid[1] | valid[2] | valid[3] | valid[4] | valid[5])
+        b1, b2 = _candidates_min(pb_lo, pb_hi, lo_b, hi_b)
+        wc_a = jnp.maximum(jnp.abs(a1), jnp.abs(a2))
+        if self.chart == "relative":
+            wc_last = jnp.maximum(jnp.maximum(jnp.abs(b1 - a1), jnp.abs(b1 - a2)),
+                                  jnp.maximum(jnp.abs(b2 - a1), jnp.abs(b2 - a2)))
+        else:
+            wc_last = jnp.maximum(jnp.abs(b1), jnp.abs(b2))
+        mag_a = jnp.where(empty, wc_a, mag_a)
+        last = jnp.where(empty, wc_last, last)
+        return drift + jnp.stack(
+            [
+                0.0 * v_a, 0.0 * v_a,
+                jnp.abs(v_a) / spec.wheelbase * max(abs(b) for b in spec.steer_bounds_a),
+                mag_a,
+                jnp.abs(v_b) / spec.wheelbase * max(abs(b) for b in spec.steer_bounds_b),
+                last,
+            ],
+            axis=-1,
+        )
