@@ -17,9 +17,11 @@ import numpy as np
 
 # The shipped domain: dx +-20 m (the paper's Table III window), dy +-8 m (two lanes either
 # side), headings +-HEADING_MAX (highway headings stay within +-0.2 rad, traffic-weaving within
-# 0.18; the rest is margin that keeps the heading boundary's extrapolation away from them),
-# v_a 0-45 m/s (the spec's speed range) and dv +-15 m/s (traffic-weaving: |dv| <= 12.3 m/s).
-HEADING_MAX = 0.6
+# 0.18), v_a 0-45 m/s (the spec's speed range) and dv +-15 m/s (traffic-weaving: |dv| <= 12.3 m/s).
+# The heading box is narrow on purpose: the pursuit oracle (docs/verify.md) showed the steering game
+# limited by the heading spacing, not by the box (+-0.6 -> +-0.3 at 9 nodes took WC-HJ's excess on the
+# pursuit slice from +0.35 to -0.06; +-1.2 vs +-0.6 at equal spacing had changed nothing).
+HEADING_MAX = 0.3
 DV_MAX = 15.0
 CHART = "relative"
 _LO = (-20.0, -8.0, -HEADING_MAX, 0.0, -HEADING_MAX, -DV_MAX)
