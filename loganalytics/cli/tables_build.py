@@ -26,6 +26,9 @@ def register(app: typer.Typer) -> None:
         method: str = typer.Option("hj", "--method", help="hj (solve the PDE) | closed-form (brake and constant only: "
                                    "the exact open-loop value at the nodes)."),
         progress: bool = typer.Option(True, "--progress/--no-progress", help="Show a progress bar per time step."),
+        fallback: str = typer.Option("wc", "--fallback", help="hocbf-hj where no contender control leaves the ego "
+                                     "a reply: wc (WC-HJ, the paper's) | least-violation (relax the constraint by "
+                                     "its least violation)."),
     ) -> None:
         """Solve the backward reachable tube of one safety concept and write its value table."""
         from loganalytics import reach, tables
@@ -42,6 +45,10 @@ def register(app: typer.Typer) -> None:
             raise fail(f"--method {method!r}: choose hj or closed-form")
         if method == "closed-form" and concept not in ("brake", "constant"):
             raise fail(f"--method closed-form applies to brake and constant, not {concept}")
+        if fallback not in ("wc", "least-violation"):
+            raise fail(f"--fallback {fallback!r}: choose wc or least-violation")
+        if fallback != "wc" and concept != "hocbf-hj":
+            raise fail(f"--fallback applies to hocbf-hj, not {concept}")
         if horizon is not None and not horizon > 0:
             raise fail(f"--horizon must be positive, got {horizon}")
         try:
@@ -57,7 +64,9 @@ def register(app: typer.Typer) -> None:
         table = reach.synthesize(concept, spec=spec, grid=grid, params=params if concept == "hocbf-hj" else None,
                                  accuracy=accuracy, progress=progress, horizon=horizon, method=method,
                                  build_command=_command_line(concept, out, grid, params if concept == "hocbf-hj"
-                                                             else None, accuracy, horizon, spec_path, method))
+                                                             else None, accuracy, horizon, spec_path, method,
+                                                             fallback),
+                                 fallback=fallback)
         path = tables.save(table, out)
         if (path.parent / tables.format.MANIFEST).exists():  # keep a tables directory's manifest current
             from loganalytics.reach.manifest import write_manifest
@@ -70,7 +79,7 @@ def register(app: typer.Typer) -> None:
                    f"{100 * float((table.values < 0).mean()):.2f}% of points, {meta['wall_time_s']:.1f} s{extra}")
 
 
-def _command_line(concept, out, grid, params, accuracy, horizon, spec_path, method) -> str:
+def _command_line(concept, out, grid, params, accuracy, horizon, spec_path, method, fallback="wc") -> str:
     """The build as one reproducible command line, from the parsed options (paths repo-relative where inside it)."""
     from loganalytics import resources
 
@@ -82,5 +91,7 @@ def _command_line(concept, out, grid, params, accuracy, horizon, spec_path, meth
         words += ["--horizon", f"{horizon:g}"]
     if method != "hj":
         words += ["--method", method]
+    if fallback != "wc":
+        words += ["--fallback", fallback]
     words += ["--out", resources.portable(out)]
     return " ".join(shlex.quote(w) for w in words)

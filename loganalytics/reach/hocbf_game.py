@@ -22,9 +22,18 @@ everything and also returns the optimal controls.
 The game is written on physical states and gradients (:meth:`HocbfGame.physical_hamiltonian`);
 the base class maps the solver's chart onto them (:mod:`loganalytics.reach.games`).
 
-Where ``U~_B(s)`` is empty (``s`` lies outside the learned invariant set) the WC-HJ
-Hamiltonian applies; :func:`fallback_mask` marks those states. Everything is written for
-one state; the solver vmaps over the grid, so there are no Python loops over states.
+Where ``U~_B(s)`` is empty (``s`` lies outside the learned invariant set) the game falls back
+(:meth:`HocbfGame.fallback` marks those states), by ``HocbfGame.fallback_rule``:
+
+- ``"wc"`` (the paper's, shipped): the WC-HJ Hamiltonian applies;
+- ``"least-violation"``: the constraint is relaxed by its least violation
+  ``eps(s) = max(0, -max_{u_A, u_B} (G u_A + H u_B + c))``, i.e. the game is solved with
+  ``c + eps(s)`` (:func:`relaxed_offset`): ``U~_B`` is then the argmax face of ``H u_B`` over
+  ``U_B`` and the ego's replies the argmax face of ``G u_A``, never empty, and ``c + eps`` is
+  continuous in ``s`` where the set empties. Where ``eps = 0`` the game is the paper's.
+
+Everything is written for one state; the solver vmaps over the grid, so there are no Python
+loops over states.
 """
 
 from __future__ import annotations
@@ -136,6 +145,24 @@ def reply_slack(box_a, box_b, G, H, c):
     return g_max, corners, corners @ H + c + g_max
 
 
+FALLBACKS = ("wc", "least-violation")
+
+
+def relaxed_offset(box_a, box_b, G, H, c):
+    """``(c + eps, eps)``: the offset relaxed by the least violation ``eps = max(0, -max (G u_A + H u_B + c))``.
+
+    Where ``eps > 0`` a margin of ``1e-6`` of the terms' scale (float32 rounding) is added, so
+    that the relaxed ``U~_B`` -- the face of ``U_B`` maximizing ``H u_B`` (and, for the ego, of
+    ``U_A`` maximizing ``G u_A``), widened by that margin -- is never empty; where ``eps = 0``
+    ``c`` is returned unchanged (bit-identical to the unrelaxed game).
+    """
+    g_max, _, slack = reply_slack(box_a, box_b, G, H, c)
+    eps = jnp.maximum(0.0, -jnp.max(slack))
+    h_max = jnp.max(slack) - c - g_max
+    margin = 1e-6 * (jnp.abs(c) + jnp.abs(g_max) + jnp.abs(h_max)) + 1e-6
+    return jnp.where(eps > 0, c + eps + margin, c), eps
+
+
 def constrained_game(q_a, q_b, box_a, box_b, G, H, c):
     """Exact ``min_{u_B in U~_B} max_{u_A in U_A(u_B)} q_a.u_A + q_b.u_B`` at one state.
 
@@ -180,13 +207,26 @@ class HocbfGame(PairwiseGame):
     """HOCBF-HJ: the contender-first game restricted by the learned HOCBF constraint."""
 
     params: AlphaParams = AlphaParams("linear", (1.0,), (1.0,))
+    fallback_rule: str = "wc"  # where U~_B(s) is empty: "wc" (the paper's) or "least-violation" (FALLBACKS)
 
-    def constraint(self, state):
-        """``(G (2,), H (2,), c)`` of ``G u_A + H u_B + c >= 0`` at one state (JAX autodiff)."""
+    def __post_init__(self):
+        if self.fallback_rule not in FALLBACKS:
+            raise ValueError(f"unknown fallback {self.fallback_rule!r}; choose one of {FALLBACKS}")
+
+    def learned_constraint(self, state):
+        """``(G (2,), H (2,), c)`` of the learned ``G u_A + H u_B + c >= 0`` at one state (JAX autodiff)."""
         system = hocbf.pairwise_system(self.spec)
         barrier = hocbf.pairwise_barrier(self.spec)
         alphas = hocbf.alphas_from_params(self.params.to_mapping(), degree=2)
         G, H, c, _ = hocbf.constraint_terms(state, barrier, system, alphas)
+        return G, H, c
+
+    def constraint(self, state):
+        """``(G, H, c)`` the game is solved with: the learned constraint, its offset relaxed by the least
+        violation under ``fallback_rule="least-violation"`` (:func:`relaxed_offset`)."""
+        G, H, c = self.learned_constraint(state)
+        if self.fallback_rule == "least-violation":
+            c = relaxed_offset(*boxes.boxes(state, self.spec), G, H, c)[0]
         return G, H, c
 
     def solve_game(self, state, grad_value):
@@ -250,8 +290,9 @@ class HocbfGame(PairwiseGame):
         return drift + jnp.where(jnp.isinf(best), wc, best)
 
     def fallback(self, state):
-        """True where ``U~_B(s)`` is empty (no contender control leaves the ego a reply)."""
-        return jnp.max(reply_slack(*boxes.boxes(state, self.spec), *self.constraint(state))[2]) < 0
+        """True where the learned ``U~_B(s)`` is empty (no contender control leaves the ego a reply): where
+        the WC-HJ Hamiltonian or the least-violation relaxation applies."""
+        return jnp.max(reply_slack(*boxes.boxes(state, self.spec), *self.learned_constraint(state))[2]) < 0
 
     def partial_max_magnitudes(self, state, time, value, grad_value_box):
         """Bound on ``|dH/dq_i|`` (..., 6) over the node's gradient box, at chart state(s) (..., 6 + 12)

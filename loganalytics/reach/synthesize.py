@@ -49,8 +49,10 @@ def resolve_params(params: Mapping[str, Any] | str | Path | None) -> dict[str, A
     return hocbf.validate_params(params, degree=2)
 
 
-def make_game(concept: str, spec: ConceptSpec, params: Mapping[str, Any] | None = None, chart: str = grids.CHART):
-    """The ``hj.Dynamics`` of a concept in ``chart``: WorstCaseGame, HocbfGame or FixedControlGame."""
+def make_game(concept: str, spec: ConceptSpec, params: Mapping[str, Any] | None = None, chart: str = grids.CHART,
+              fallback: str = "wc"):
+    """The ``hj.Dynamics`` of a concept in ``chart``: WorstCaseGame, HocbfGame (``fallback``: its rule where
+    ``U~_B`` is empty, "wc" or "least-violation") or FixedControlGame."""
     from loganalytics.reach.fixed import FixedControlGame
     from loganalytics.reach.games import WorstCaseGame
     from loganalytics.reach.hocbf_game import AlphaParams, HocbfGame
@@ -60,7 +62,7 @@ def make_game(concept: str, spec: ConceptSpec, params: Mapping[str, Any] | None 
     if concept == "hocbf-hj":
         if params is None:
             raise ValueError("concept 'hocbf-hj' needs learned HOCBF parameters")
-        return HocbfGame(spec=spec, chart=chart, params=AlphaParams.from_mapping(params))
+        return HocbfGame(spec=spec, chart=chart, params=AlphaParams.from_mapping(params), fallback_rule=fallback)
     if concept in ("brake", "constant"):
         return FixedControlGame(spec=spec, chart=chart, brake=concept == "brake")
     raise ValueError(f"unknown concept {concept!r}; choose one of {CONCEPTS}")
@@ -236,6 +238,7 @@ def synthesize(
     dissipation: str = "local-local",
     heading_bc: str = "constant",
     build_command: str | None = None,
+    fallback: str = "wc",
 ):
     """Solve one concept into a :class:`loganalytics.tables.ValueTable`.
 
@@ -249,6 +252,8 @@ def synthesize(
     ``dv = v_b - v_a``, or "physical"), ``dissipation`` and ``heading_bc`` exist for comparisons:
     a "physical" grid uses :data:`grids.PHYSICAL_DOMAIN` with the preset's node counts.
     ``build_command``: the command line that made the table, recorded as ``metadata["build_command"]``.
+    ``fallback`` (hocbf-hj): "wc" (the paper's) or "least-violation" where ``U~_B`` is empty, recorded as
+    ``metadata["fallback"]``.
     """
     from loganalytics import __version__
     from loganalytics.tables import ValueTable
@@ -270,7 +275,7 @@ def synthesize(
     if method == "closed-form":
         return _closed_form_table(concept, spec, lo, hi, shape, label, chart, build_command)
     table_params = resolve_params(params) if concept == "hocbf-hj" else None
-    game = make_game(concept, spec, table_params, chart)
+    game = make_game(concept, spec, table_params, chart, fallback)
 
     wall = time.perf_counter()
     with _progress(concept, enabled=progress) as on_step:
@@ -293,6 +298,9 @@ def synthesize(
         n_fb = fallback_count(game, lo, hi, shape)
         metadata["fallback_states"] = n_fb
         metadata["fallback_fraction"] = n_fb / int(np.prod(shape))
+        metadata["fallback"] = {"wc": "wc (WC-HJ Hamiltonian where U~_B is empty)",
+                                "least-violation": "least-violation (constraint relaxed by max(0, -max(G u_A + H u_B"
+                                                   " + c)) where U~_B is empty)"}[fallback]
     if concept in ("brake", "constant") and check_closed_form:
         metadata["closed_form_check"] = closed_form_check(concept, axes, values, spec, chart)
     metadata["wall_time_s"] = time.perf_counter() - wall
