@@ -21,7 +21,7 @@ from loganalytics.reach.games import WorstCaseGame
 from loganalytics.spec import ConceptSpec
 
 SPEC = ConceptSpec()
-PARAMS = reach.synthesize_module.resolve_params(None)  # the shipped learned parameters: their constraint binds on the grid
+PARAMS = reach.synthesize_module.resolve_params(None)  # the shipped parameters: their constraint binds
 LO, HI, _ = grids.grid_preset("default")
 
 

@@ -10,7 +10,8 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from loganalytics import hocbf, reach
+from loganalytics import hocbf, reach, tables
+from loganalytics.cli import main
 from loganalytics.reach import boxes, grids
 from loganalytics.reach.hocbf_game import reply_slack
 from loganalytics.spec import ConceptSpec
@@ -89,7 +90,7 @@ def test_nonempty_states_are_unchanged(states):
     s = jnp.asarray(s[~empty])
     learned = jax.vmap(WC_RULE.constraint)(s)
     relaxed = jax.vmap(RELAXED.constraint)(s)
-    for a, b in zip(learned, relaxed):
+    for a, b in zip(learned, relaxed, strict=True):
         np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
     np.testing.assert_array_equal(np.asarray(jax.vmap(WC_RULE.state_terms)(s)),
                                   np.asarray(jax.vmap(RELAXED.state_terms)(s)))
@@ -98,9 +99,22 @@ def test_nonempty_states_are_unchanged(states):
     assert np.all(np.asarray(eps) == 0.0)
 
 
-def test_fallback_rule_is_validated_and_recorded():
+def test_fallback_rule_is_validated_and_recorded(tmp_path, capsys):
     with pytest.raises(ValueError, match="fallback"):
         reach.make_game("hocbf-hj", SPEC, PARAMS, fallback="nearest")
-    table = reach.synthesize("hocbf-hj", grid=(5, 5, 3, 3, 3, 3), params=PARAMS, accuracy="low", progress=False,
-                             horizon=0.1, fallback="least-violation")
+    out = tmp_path / "t"
+    assert main(["tables", "build", "--concept", "hocbf-hj", "--grid", "5,5,3,3,3,3", "--accuracy", "low",
+                 "--horizon", "0.1", "--fallback", "least-violation", "--no-progress", "--out", str(out)]) == 0
+    table = tables.load(out)
     assert table.metadata["fallback"].startswith("least-violation")
+    assert "--fallback least-violation" in table.metadata["build_command"]
+
+
+@pytest.mark.parametrize("args", [["--concept", "hocbf-hj", "--fallback", "nearest"],
+                                  ["--concept", "wc-hj", "--fallback", "least-violation"]])
+def test_bad_fallback_option_fails_cleanly(tmp_path, capsys, args):
+    out = tmp_path / "o"
+    assert main(["tables", "build", *args, "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("error:") and "--fallback" in err[0]
+    assert not out.exists()

@@ -21,8 +21,8 @@ optimal accelerations follow from the signs the box allows for the physical spee
 where both play the same extreme acceleration the dv axis gets no dissipation. A game whose
 optimal controls are not picked by those signs overrides the bound (HOCBF-HJ:
 :meth:`loganalytics.reach.hocbf_game.HocbfGame.partial_max_magnitudes`, over its own candidate
-controls) or sets ``GRADIENT_AWARE = False`` (the full control boxes). Everything is rank-polymorphic (``[..., k]`` indexing): one state
-or a whole grid at once.
+controls) or sets ``GRADIENT_AWARE = False`` (the full control boxes). Everything is
+rank-polymorphic (``[..., k]`` indexing): one state or a whole grid at once.
 
 Dynamics objects are frozen dataclasses of a :class:`~loganalytics.spec.ConceptSpec`
 (hashable by value), so two games of equal specs share one compiled solver step.
