@@ -351,17 +351,15 @@ class HocbfGame(PairwiseGame):
         a1, a2 = _candidates_max(pa_lo, pa_hi, lo_a, hi_a)
         # the smallest G.u_A over the allowed corners: the ego is unconstrained at candidate k iff r_k + it >= 0
         g_min = jnp.minimum(G0 * w1, G0 * w2) + jnp.minimum(G1 * a1, G1 * a2)
-        # the cut G.u_A = -r_k meets the steering edges at accels (-r_k - G0 w) / G1 (G1 = 0: any accel)
+        # the cut G.u_A = -r_k meets the steering edges at accels (-r_k - G0 w) / G1: its chord through the
+        # box spans those, clipped into [lo_a, hi_a] (G1 = 0: a vertical cut, any accel)
         has_g1 = G1 != 0
-        inv_g1 = 1.0 / jnp.where(has_g1, G1, 1.0)
+        inv_g1 = jnp.where(has_g1, 1.0 / jnp.where(has_g1, G1, 1.0), 0.0)
         e_lo, e_hi = -G0 * w_lo * inv_g1, -G0 * w_hi * inv_g1
-        free, ca_lo, ca_hi = [], [], []
-        for k in range(6):
-            free.append(r[k] + g_min >= 0)
-            e1, e2 = e_lo - r[k] * inv_g1, e_hi - r[k] * inv_g1
-            ca_lo.append(jnp.where(has_g1, jnp.clip(jnp.minimum(e1, e2), lo_a, hi_a), lo_a))
-            ca_hi.append(jnp.where(has_g1, jnp.clip(jnp.maximum(e1, e2), lo_a, hi_a), hi_a))
+        m_lo = jnp.where(has_g1, jnp.minimum(e_lo, e_hi), -jnp.inf)
+        m_hi = jnp.where(has_g1, jnp.maximum(e_lo, e_hi), jnp.inf)
         valid = [~jnp.isnan(r[k]) for k in range(6)]
+        free = [r[k] + g_min >= 0 for k in range(6)]
         keep = list(valid)
         # contender corners 0..3 = (lo, lo), (lo, hi), (hi, lo), (hi, hi): pairs (0, 1) and (2, 3) share a steering
         for low, up in ((0, 1), (2, 3)):
@@ -371,17 +369,20 @@ class HocbfGame(PairwiseGame):
             keep[up] = keep[up] & ~((pb_lo > 0) & valid[low] & no_worse_up)
             keep[low] = keep[low] & ~((pb_hi <= 0) & valid[up] & no_worse_low)
         a_b = [lo_b, hi_b, lo_b, hi_b, state[..., 15], state[..., 17]]  # the chord ends' accels (state_terms)
-        rel = 1.0 if self.chart == "relative" else 0.0  # the last row: |a_B - a_A| (relative) or |a_B|
+        a_min, a_max = jnp.minimum(a1, a2), jnp.maximum(a1, a2)
         mag_a = jnp.maximum(jnp.abs(a1), jnp.abs(a2))
         last = jnp.zeros_like(v_a)
         for k in range(6):
+            # the ego's accels against candidate k span [lo_k, hi_k]: its allowed corners, and the chord if cut
             chord = keep[k] & ~free[k]
+            shift = r[k] * inv_g1
+            lo_k = jnp.where(chord, jnp.minimum(a_min, jnp.clip(m_lo - shift, lo_a, hi_a)), a_min)
+            hi_k = jnp.where(chord, jnp.maximum(a_max, jnp.clip(m_hi - shift, lo_a, hi_a)), a_max)
             b = a_b[k]
-            pair = jnp.maximum(jnp.abs(b - rel * a1), jnp.abs(b - rel * a2))
-            on_chord = jnp.maximum(jnp.abs(b - rel * ca_lo[k]), jnp.abs(b - rel * ca_hi[k]))
-            last = jnp.maximum(last, jnp.where(keep[k], pair, 0.0))
-            last = jnp.maximum(last, jnp.where(chord, on_chord, 0.0))
-            mag_a = jnp.maximum(mag_a, jnp.where(chord, jnp.maximum(jnp.abs(ca_lo[k]), jnp.abs(ca_hi[k])), 0.0))
+            # max |a_B - a_A| over a_A in [lo_k, hi_k] (relative chart), else |a_B|
+            gap = jnp.maximum(b - lo_k, hi_k - b) if self.chart == "relative" else jnp.abs(b)
+            last = jnp.maximum(last, jnp.where(keep[k], gap, 0.0))
+            mag_a = jnp.maximum(mag_a, jnp.where(chord, jnp.maximum(-lo_k, hi_k), 0.0))
         # U~_B empty: the WC-HJ Hamiltonian, and its gradient-aware bound
         empty = ~(valid[0] | valid[1] | valid[2] | valid[3] | valid[4] | valid[5])
         b1, b2 = _candidates_min(pb_lo, pb_hi, lo_b, hi_b)
