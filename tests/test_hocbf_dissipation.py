@@ -49,7 +49,7 @@ def test_bound_covers_sampled_hamiltonian_slopes_where_the_constraint_binds():
     # keep states where the game is constrained: a contender corner excluded, a chord present, or an ego
     # control of the (unsaturated) box violating the cut at some candidate
     corners = np.array([[w, a] for w in SPEC.steer_bounds_a for a in SPEC.accel_bounds_a])
-    ego_cut = (np.nanmin(r, 1) + (G @ corners.T).min(1)) < 0
+    ego_cut = (np.fmin.reduce(r, axis=1) + (G @ corners.T).min(1)) < 0  # NaN (no candidate): False
     binding = (np.isnan(r[:, :4]).any(1) & ~np.isnan(r).all(1)) | ~np.isnan(r[:, 4]) | ego_cut
     s = s[binding]
     assert len(s) > 300
@@ -98,7 +98,8 @@ def small_tables():
 def test_hocbf_table_rarely_falls_below_wc(small_tables):
     """HOCBF-HJ's restricted contender raises V; its restricted ego can lower it, but only rarely (its
     Hamiltonian is below WC-HJ's at ~2% of the nodes at WC-HJ's gradient). Measured: 1.6% of the nodes
-    below WC-HJ - 0.05 (0.3% below - 0.2) with this bound, 10.7% (6.6%) with the old full-box bound."""
+    below WC-HJ - 0.05 (0.3% below - 0.2) with this bound, 10.7% (6.6%) with the old full-box bound
+    (headings +-0.6 rad; on the +-0.3 rad default domain 1.2% (0.2%) against 14.3% (10.3%))."""
     wc, hocbf = small_tables
     assert np.mean(hocbf < wc - 0.05) < 0.04
     assert np.mean(hocbf < wc - 0.2) < 0.02
