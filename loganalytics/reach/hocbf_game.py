@@ -22,9 +22,18 @@ everything and also returns the optimal controls.
 The game is written on physical states and gradients (:meth:`HocbfGame.physical_hamiltonian`);
 the base class maps the solver's chart onto them (:mod:`loganalytics.reach.games`).
 
-Where ``U~_B(s)`` is empty (``s`` lies outside the learned invariant set) the WC-HJ
-Hamiltonian applies; :func:`fallback_mask` marks those states. Everything is written for
-one state; the solver vmaps over the grid, so there are no Python loops over states.
+Where ``U~_B(s)`` is empty (``s`` lies outside the learned invariant set) the game falls back
+(:meth:`HocbfGame.fallback` marks those states), by ``HocbfGame.fallback_rule``:
+
+- ``"wc"`` (the paper's, shipped): the WC-HJ Hamiltonian applies;
+- ``"least-violation"``: the constraint is relaxed by its least violation
+  ``eps(s) = max(0, -max_{u_A, u_B} (G u_A + H u_B + c))``, i.e. the game is solved with
+  ``c + eps(s)`` (:func:`relaxed_offset`): ``U~_B`` is then the argmax face of ``H u_B`` over
+  ``U_B`` and the ego's replies the argmax face of ``G u_A``, never empty, and ``c + eps`` is
+  continuous in ``s`` where the set empties. Where ``eps = 0`` the game is the paper's.
+
+Everything is written for one state; the solver vmaps over the grid, so there are no Python
+loops over states.
 """
 
 from __future__ import annotations
@@ -136,6 +145,24 @@ def reply_slack(box_a, box_b, G, H, c):
     return g_max, corners, corners @ H + c + g_max
 
 
+FALLBACKS = ("wc", "least-violation")
+
+
+def relaxed_offset(box_a, box_b, G, H, c):
+    """``(c + eps, eps)``: the offset relaxed by the least violation ``eps = max(0, -max (G u_A + H u_B + c))``.
+
+    Where ``eps > 0`` a margin of ``1e-6`` of the terms' scale (float32 rounding) is added, so
+    that the relaxed ``U~_B`` -- the face of ``U_B`` maximizing ``H u_B`` (and, for the ego, of
+    ``U_A`` maximizing ``G u_A``), widened by that margin -- is never empty; where ``eps = 0``
+    ``c`` is returned unchanged (bit-identical to the unrelaxed game).
+    """
+    g_max, _, slack = reply_slack(box_a, box_b, G, H, c)
+    eps = jnp.maximum(0.0, -jnp.max(slack))
+    h_max = jnp.max(slack) - c - g_max
+    margin = 1e-6 * (jnp.abs(c) + jnp.abs(g_max) + jnp.abs(h_max)) + 1e-6
+    return jnp.where(eps > 0, c + eps + margin, c), eps
+
+
 def constrained_game(q_a, q_b, box_a, box_b, G, H, c):
     """Exact ``min_{u_B in U~_B} max_{u_A in U_A(u_B)} q_a.u_A + q_b.u_B`` at one state.
 
@@ -180,13 +207,26 @@ class HocbfGame(PairwiseGame):
     """HOCBF-HJ: the contender-first game restricted by the learned HOCBF constraint."""
 
     params: AlphaParams = AlphaParams("linear", (1.0,), (1.0,))
+    fallback_rule: str = "wc"  # where U~_B(s) is empty: "wc" (the paper's) or "least-violation" (FALLBACKS)
 
-    def constraint(self, state):
-        """``(G (2,), H (2,), c)`` of ``G u_A + H u_B + c >= 0`` at one state (JAX autodiff)."""
+    def __post_init__(self):
+        if self.fallback_rule not in FALLBACKS:
+            raise ValueError(f"unknown fallback {self.fallback_rule!r}; choose one of {FALLBACKS}")
+
+    def learned_constraint(self, state):
+        """``(G (2,), H (2,), c)`` of the learned ``G u_A + H u_B + c >= 0`` at one state (JAX autodiff)."""
         system = hocbf.pairwise_system(self.spec)
         barrier = hocbf.pairwise_barrier(self.spec)
         alphas = hocbf.alphas_from_params(self.params.to_mapping(), degree=2)
         G, H, c, _ = hocbf.constraint_terms(state, barrier, system, alphas)
+        return G, H, c
+
+    def constraint(self, state):
+        """``(G, H, c)`` the game is solved with: the learned constraint, its offset relaxed by the least
+        violation under ``fallback_rule="least-violation"`` (:func:`relaxed_offset`)."""
+        G, H, c = self.learned_constraint(state)
+        if self.fallback_rule == "least-violation":
+            c = relaxed_offset(*boxes.boxes(state, self.spec), G, H, c)[0]
         return G, H, c
 
     def solve_game(self, state, grad_value):
@@ -250,8 +290,9 @@ class HocbfGame(PairwiseGame):
         return drift + jnp.where(jnp.isinf(best), wc, best)
 
     def fallback(self, state):
-        """True where ``U~_B(s)`` is empty (no contender control leaves the ego a reply)."""
-        return jnp.max(reply_slack(*boxes.boxes(state, self.spec), *self.constraint(state))[2]) < 0
+        """True where the learned ``U~_B(s)`` is empty (no contender control leaves the ego a reply): where
+        the WC-HJ Hamiltonian or the least-violation relaxation applies."""
+        return jnp.max(reply_slack(*boxes.boxes(state, self.spec), *self.learned_constraint(state))[2]) < 0
 
     def partial_max_magnitudes(self, state, time, value, grad_value_box):
         """Bound on ``|dH/dq_i|`` (..., 6) over the node's gradient box, at chart state(s) (..., 6 + 12)
@@ -310,17 +351,15 @@ class HocbfGame(PairwiseGame):
         a1, a2 = _candidates_max(pa_lo, pa_hi, lo_a, hi_a)
         # the smallest G.u_A over the allowed corners: the ego is unconstrained at candidate k iff r_k + it >= 0
         g_min = jnp.minimum(G0 * w1, G0 * w2) + jnp.minimum(G1 * a1, G1 * a2)
-        # the cut G.u_A = -r_k meets the steering edges at accels (-r_k - G0 w) / G1 (G1 = 0: any accel)
+        # the cut G.u_A = -r_k meets the steering edges at accels (-r_k - G0 w) / G1: its chord through the
+        # box spans those, clipped into [lo_a, hi_a] (G1 = 0: a vertical cut, any accel)
         has_g1 = G1 != 0
-        inv_g1 = 1.0 / jnp.where(has_g1, G1, 1.0)
+        inv_g1 = jnp.where(has_g1, 1.0 / jnp.where(has_g1, G1, 1.0), 0.0)
         e_lo, e_hi = -G0 * w_lo * inv_g1, -G0 * w_hi * inv_g1
-        free, ca_lo, ca_hi = [], [], []
-        for k in range(6):
-            free.append(r[k] + g_min >= 0)
-            e1, e2 = e_lo - r[k] * inv_g1, e_hi - r[k] * inv_g1
-            ca_lo.append(jnp.where(has_g1, jnp.clip(jnp.minimum(e1, e2), lo_a, hi_a), lo_a))
-            ca_hi.append(jnp.where(has_g1, jnp.clip(jnp.maximum(e1, e2), lo_a, hi_a), hi_a))
+        m_lo = jnp.where(has_g1, jnp.minimum(e_lo, e_hi), -jnp.inf)
+        m_hi = jnp.where(has_g1, jnp.maximum(e_lo, e_hi), jnp.inf)
         valid = [~jnp.isnan(r[k]) for k in range(6)]
+        free = [r[k] + g_min >= 0 for k in range(6)]
         keep = list(valid)
         # contender corners 0..3 = (lo, lo), (lo, hi), (hi, lo), (hi, hi): pairs (0, 1) and (2, 3) share a steering
         for low, up in ((0, 1), (2, 3)):
@@ -330,17 +369,20 @@ class HocbfGame(PairwiseGame):
             keep[up] = keep[up] & ~((pb_lo > 0) & valid[low] & no_worse_up)
             keep[low] = keep[low] & ~((pb_hi <= 0) & valid[up] & no_worse_low)
         a_b = [lo_b, hi_b, lo_b, hi_b, state[..., 15], state[..., 17]]  # the chord ends' accels (state_terms)
-        rel = 1.0 if self.chart == "relative" else 0.0  # the last row: |a_B - a_A| (relative) or |a_B|
+        a_min, a_max = jnp.minimum(a1, a2), jnp.maximum(a1, a2)
         mag_a = jnp.maximum(jnp.abs(a1), jnp.abs(a2))
         last = jnp.zeros_like(v_a)
         for k in range(6):
+            # the ego's accels against candidate k span [lo_k, hi_k]: its allowed corners, and the chord if cut
             chord = keep[k] & ~free[k]
+            shift = r[k] * inv_g1
+            lo_k = jnp.where(chord, jnp.minimum(a_min, jnp.clip(m_lo - shift, lo_a, hi_a)), a_min)
+            hi_k = jnp.where(chord, jnp.maximum(a_max, jnp.clip(m_hi - shift, lo_a, hi_a)), a_max)
             b = a_b[k]
-            pair = jnp.maximum(jnp.abs(b - rel * a1), jnp.abs(b - rel * a2))
-            on_chord = jnp.maximum(jnp.abs(b - rel * ca_lo[k]), jnp.abs(b - rel * ca_hi[k]))
-            last = jnp.maximum(last, jnp.where(keep[k], pair, 0.0))
-            last = jnp.maximum(last, jnp.where(chord, on_chord, 0.0))
-            mag_a = jnp.maximum(mag_a, jnp.where(chord, jnp.maximum(jnp.abs(ca_lo[k]), jnp.abs(ca_hi[k])), 0.0))
+            # max |a_B - a_A| over a_A in [lo_k, hi_k] (relative chart), else |a_B|
+            gap = jnp.maximum(b - lo_k, hi_k - b) if self.chart == "relative" else jnp.abs(b)
+            last = jnp.maximum(last, jnp.where(keep[k], gap, 0.0))
+            mag_a = jnp.maximum(mag_a, jnp.where(chord, jnp.maximum(-lo_k, hi_k), 0.0))
         # U~_B empty: the WC-HJ Hamiltonian, and its gradient-aware bound
         empty = ~(valid[0] | valid[1] | valid[2] | valid[3] | valid[4] | valid[5])
         b1, b2 = _candidates_min(pb_lo, pb_hi, lo_b, hi_b)
