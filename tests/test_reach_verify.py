@@ -272,3 +272,20 @@ def test_pursuit_oracle_passes_the_1d_value_and_catches_a_lifted_table(shift):
     assert out["passed"] is (shift == 0.0)
     assert out["mean_excess"] <= 1e-3 if shift == 0.0 else out["mean_excess"] > 0.35
     assert (out["optimistic_share"] > 0.05) is (shift > 0)
+
+
+def test_the_oracles_re_solve_with_the_tables_fallback_rule(monkeypatch):
+    asked = {}
+
+    def fake(concept, **kw):
+        asked.update(kw)
+        raise ValueError("stop here")
+
+    import loganalytics.reach
+
+    monkeypatch.setattr(loganalytics.reach, "synthesize", fake)
+    table = dataclasses.replace(verify.placeholder_table("hocbf-hj", (7, 5, 3, 5, 3, 5)),
+                                metadata={"method": "hj", "accuracy": "low", "fallback": "least-violation"})
+    with pytest.raises(ValueError, match="stop here"):
+        verify._build(table, SPEC, table.shape)
+    assert asked["fallback"] == "least-violation"

@@ -21,6 +21,6 @@ for c in "${concepts[@]}"; do
   tail -n 1 "value_tables/logs/$c.log" >&2
   # the oracles of docs/verify.md, stored in the table's metadata (tables info and manifest.json show them)
   nice -n 10 loganalytics tables verify "value_tables/$c.npz" --write --no-progress > "value_tables/logs/$c.verify.log" 2>&1
-  grep -E '^(zero_steering|monotonicity|play|closed_form) ' "value_tables/logs/$c.verify.log" >&2 || true
+  grep -E '^(zero_steering|monotonicity|play|pursuit|closed_form) ' "value_tables/logs/$c.verify.log" >&2 || true
 done
 python -m loganalytics.reach.manifest value_tables

@@ -199,8 +199,8 @@ def exact_1d_value(dx, dy, v_a, v_b, spec: ConceptSpec, play: str = "game") -> n
 def _build(table, spec: ConceptSpec, shape, progress: bool = False):
     """The table's concept solved again on ``shape`` nodes of the table's domain, with ``spec``.
 
-    Uses :func:`loganalytics.reach.synthesize` with the table's accuracy, method, params, stored chart
-    and box (``synthesize(box=...)``); the result must come back on the table's domain and axes,
+    Uses :func:`loganalytics.reach.synthesize` with the table's accuracy, method, params, HOCBF-HJ fallback
+    rule, stored chart and box (``synthesize(box=...)``); the result must come back on the table's domain and axes,
     otherwise this raises ValueError (the oracle then reports itself as not run).
     """
     import inspect
@@ -212,6 +212,8 @@ def _build(table, spec: ConceptSpec, shape, progress: bool = False):
     extra = {}
     if getattr(table, "chart", None) is not None and "chart" in inspect.signature(synthesize).parameters:
         extra["chart"] = table.chart
+    if table.concept == "hocbf-hj" and "fallback" in meta:  # the rule where U~_B is empty, as the table was built
+        extra["fallback"] = meta["fallback"]
     built = synthesize(table.concept, spec=spec, grid=tuple(int(n) for n in shape), params=table.params,
                        accuracy=meta.get("accuracy", "high"), progress=progress, check_closed_form=False,
                        method=method, box=(table.lo, table.hi), **extra)
