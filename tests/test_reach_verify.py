@@ -289,3 +289,13 @@ def test_the_oracles_re_solve_with_the_tables_fallback_rule(monkeypatch):
     with pytest.raises(ValueError, match="stop here"):
         verify._build(table, SPEC, table.shape)
     assert asked["fallback"] == "least-violation"
+
+
+def test_play_reads_the_policy_at_clamped_headings_beyond_the_heading_box():
+    """Beyond the heading box the table is flat in heading (its solver's constant ghosts), so the play reads the
+    policy at the clipped headings instead of holding the last control as if the state had left the grid."""
+    table = _zero_steer_exact_table(shape=(21, 5, 3, 10, 3, 10))
+    beyond = np.array([[-10.0, 0.0, table.hi[2] + 0.2, 15.0, table.lo[4] - 0.2, 20.0]])
+    _, left = verify.simulate_play(table, beyond, "keep", dt=0.05, horizon=0.05)
+    _, left_held = verify.simulate_play(table, beyond, "keep", dt=0.05, horizon=0.05, clamp_headings=False)
+    assert not left[0] and left_held[0]

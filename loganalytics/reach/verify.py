@@ -409,12 +409,16 @@ def _contender(s, spec, name):
     return pursuer_control(s, spec, None) if params is None else pursuer_control(s, spec, *params)
 
 
-def simulate_play(table, starts: np.ndarray, contender: str, dt: float, horizon: float | None = None):
+def simulate_play(table, starts: np.ndarray, contender: str, dt: float, horizon: float | None = None,
+                  clamp_headings: bool = True):
     """Play the ego on the table's optimal control (``safe_controls(...).best``) from ``starts``.
 
     ``contender``: one of :data:`PURSUERS` (:func:`pursuer_control`) or ``'keep'`` (zero controls). Returns
-    ``(collided (N,) bool, left_grid (N,) bool)``; collision is ``l < 0`` at any step. Outside the
-    grid the ego keeps its last control.
+    ``(collided (N,) bool, left_grid (N,) bool)``; collision is ``l < 0`` at any step. ``clamp_headings``:
+    beyond the table's heading box the policy is read at the headings clipped to the box, which is the
+    table's own extension there (the solver's heading ghosts are constant: V does not change beyond the
+    edge); outside the grid otherwise (dx, dy, speeds; or, without ``clamp_headings``, headings too) the
+    ego keeps its last control and the start counts as having left the grid.
     """
     spec = table_spec(table)
     horizon = spec.horizon if horizon is None else horizon
@@ -424,8 +428,13 @@ def simulate_play(table, starts: np.ndarray, contender: str, dt: float, horizon:
     u_a = np.zeros((n, 2))
     collided = np.zeros(n, bool)
     left = np.zeros(n, bool)
+    heading_lo, heading_hi = np.asarray(table.lo)[[2, 4]], np.asarray(table.hi)[[2, 4]]
     for _ in range(round(horizon / dt)):
-        best = table.safe_controls(s).best
+        looked = s
+        if clamp_headings:
+            looked = s.copy()
+            looked[:, [2, 4]] = np.clip(s[:, [2, 4]], heading_lo, heading_hi)
+        best = table.safe_controls(looked).best
         out = np.isnan(best).any(axis=1)
         left |= out
         u_a = np.where(out[:, None], u_a, best)
