@@ -15,6 +15,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
+from _bounds import sampled_partials_max
 from loganalytics import reach
 from loganalytics.reach import grids
 from loganalytics.reach.games import WorstCaseGame
@@ -62,11 +63,7 @@ def test_bound_covers_sampled_hamiltonian_slopes_where_the_constraint_binds():
     bound_plain = np.asarray(game.partial_max_magnitudes(s[:, :6], 0.0, 0.0, hj.sets.Box(jnp.asarray(lo),
                                                                                           jnp.asarray(hi))))
     np.testing.assert_allclose(bound_plain, bound, rtol=1e-5, atol=1e-4)
-    dh = jax.jit(jax.vmap(jax.grad(lambda q, x: game.hamiltonian(x, 0.0, 0.0, q))))
-    worst = np.zeros_like(bound)
-    for _ in range(40):
-        q = (lo + rng.uniform(size=lo.shape) * (hi - lo)).astype(np.float32)
-        worst = np.maximum(worst, np.abs(np.asarray(dh(q, s))))
+    worst = sampled_partials_max(game, s, lo, hi, rng, draws=40)
     assert np.all(worst <= bound + 1e-4)
 
 

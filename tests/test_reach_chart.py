@@ -7,6 +7,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
+from _bounds import sampled_partials_max
 from loganalytics import reach
 from loganalytics.reach import grids
 from loganalytics.spec import ConceptSpec
@@ -69,11 +70,7 @@ def test_dissipation_bound_covers_the_hamiltonian_slopes_in_the_gradient_box(con
     bound = np.asarray(game.partial_max_magnitudes(jnp.asarray(s), 0.0, 0.0, hj.sets.Box(jnp.asarray(lo),
                                                                                           jnp.asarray(hi))))
     assert bound.shape == s.shape
-    dh = jax.jit(jax.vmap(jax.grad(lambda q, x: game.hamiltonian(x, 0.0, 0.0, q))))
-    worst = np.zeros_like(bound)
-    for _ in range(20):
-        q = (lo + rng.uniform(size=s.shape) * (hi - lo)).astype(np.float32)
-        worst = np.maximum(worst, np.abs(np.asarray(dh(q, s))))
+    worst = sampled_partials_max(game, s, lo, hi, rng, draws=20)
     assert np.all(worst <= bound + 1e-4)
     if concept == "wc-hj":
         # where both pick the same extreme acceleration the dv axis gets no dissipation (the point of the bound)

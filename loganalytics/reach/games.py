@@ -167,12 +167,7 @@ class PairwiseGame(hj.Dynamics):
             b1, b2 = _candidates_min(q_lo[..., 5], q_hi[..., 5], lo_b, hi_b)
         else:
             a1, a2, b1, b2 = lo_a, hi_a, lo_b, hi_b
-        mag_a = jnp.maximum(jnp.abs(a1), jnp.abs(a2))
-        if self.chart == "relative":
-            last = jnp.maximum(jnp.maximum(jnp.abs(b1 - a1), jnp.abs(b1 - a2)),
-                               jnp.maximum(jnp.abs(b2 - a1), jnp.abs(b2 - a2)))
-        else:
-            last = jnp.maximum(jnp.abs(b1), jnp.abs(b2))
+        mag_a, last = speed_rates(a1, a2, b1, b2, self.chart == "relative")
         return drift + jnp.stack(
             [
                 0.0 * v_a, 0.0 * v_a,
@@ -183,6 +178,16 @@ class PairwiseGame(hj.Dynamics):
             ],
             axis=-1,
         )
+
+
+def speed_rates(a1, a2, b1, b2, relative: bool):
+    """``(max |a_A|, max rate of the last axis)`` over candidate accelerations ``a1, a2`` (ego) and ``b1, b2``
+    (contender): the last axis is ``dv`` (rate ``a_B - a_A``) in the relative chart, else ``v_B`` (rate ``a_B``)."""
+    mag_a = jnp.maximum(jnp.abs(a1), jnp.abs(a2))
+    if relative:
+        return mag_a, jnp.maximum(jnp.maximum(jnp.abs(b1 - a1), jnp.abs(b1 - a2)),
+                                  jnp.maximum(jnp.abs(b2 - a1), jnp.abs(b2 - a2)))
+    return mag_a, jnp.maximum(jnp.abs(b1), jnp.abs(b2))
 
 
 def _accel_box(bounds, speed, speed_range):

@@ -47,7 +47,7 @@ import jax.numpy as jnp
 
 from loganalytics import hocbf
 from loganalytics.reach import boxes
-from loganalytics.reach.games import PairwiseGame, _accel_box, _candidates_max, _candidates_min
+from loganalytics.reach.games import PairwiseGame, _accel_box, _candidates_max, _candidates_min, speed_rates
 
 
 def _perp(w):
@@ -386,12 +386,7 @@ class HocbfGame(PairwiseGame):
         # U~_B empty: the WC-HJ Hamiltonian, and its gradient-aware bound
         empty = ~(valid[0] | valid[1] | valid[2] | valid[3] | valid[4] | valid[5])
         b1, b2 = _candidates_min(pb_lo, pb_hi, lo_b, hi_b)
-        wc_a = jnp.maximum(jnp.abs(a1), jnp.abs(a2))
-        if self.chart == "relative":
-            wc_last = jnp.maximum(jnp.maximum(jnp.abs(b1 - a1), jnp.abs(b1 - a2)),
-                                  jnp.maximum(jnp.abs(b2 - a1), jnp.abs(b2 - a2)))
-        else:
-            wc_last = jnp.maximum(jnp.abs(b1), jnp.abs(b2))
+        wc_a, wc_last = speed_rates(a1, a2, b1, b2, self.chart == "relative")
         mag_a = jnp.where(empty, wc_a, mag_a)
         last = jnp.where(empty, wc_last, last)
         return drift + jnp.stack(
