@@ -1,12 +1,12 @@
 """WC-HJ's steering game against the heading spacing (docs/reach.md, "Heading spacing").
 
-    PYTHONPATH=. python benchmarks/heading_spacing.py [--heading 0.6 0.3] [--nodes 9]
+    PYTHONPATH=. python benchmarks/heading_spacing.py [--heading 0.6 0.3] [--nodes 9] [--dy-nodes 13]
 
 For each heading box +-H (``--nodes`` nodes per heading axis) solves WC-HJ on the shipped dx, dy and
-dv spacing with v_A 0-35 m/s and dv -5..15 m/s (31 x 13 x n x 8 x n x 5 nodes; about 8 min each on
-2 cores), then prints one JSON line per box: the pursuit oracle (quick), the values at the issue's
-two example states, play collisions from the 8,000 seeded highway states (v_A 8-25 m/s, dv -3..13
-m/s) the table calls safe, and the smallest value. Deterministic (seed 0).
+dv spacing (``--dy-nodes`` changes the dy one) with v_A 0-35 m/s and dv -5..15 m/s (31 x 13 x n x 8 x n
+x 5 nodes; about 8 min each on 2 cores), then prints one JSON line per box: the pursuit oracle (quick),
+the values at the issue's two example states, play collisions from the 8,000 seeded highway states
+(v_A 8-25 m/s, dv -3..13 m/s) the table calls safe, and the smallest value. Deterministic (seed 0).
 """
 
 from __future__ import annotations
@@ -25,12 +25,12 @@ from loganalytics.tables import ValueTable
 EXAMPLES = np.array([[-12, 0, 0, 20, 0, 25], [-10, 0, 0, 18, 0, 25]], np.float64)
 
 
-def build(heading: float, nodes: int) -> ValueTable:
+def build(heading: float, nodes: int, dy_nodes: int = 13) -> ValueTable:
     synthesize = importlib.import_module("loganalytics.reach.synthesize")
     spec = ConceptSpec()
     lo = np.array([-20.0, -8.0, -heading, 0.0, -heading, -5.0])
     hi = np.array([20.0, 8.0, heading, 35.0, heading, 15.0])
-    shape = (31, 13, nodes, 8, nodes, 5)
+    shape = (31, dy_nodes, nodes, 8, nodes, 5)
     game = synthesize.make_game("wc-hj", spec, None, "relative")
     values, info = synthesize.solve_tube(game, lo, hi, shape, spec.horizon, "high")
     return ValueTable(concept="wc-hj", axes=grids.axes_of(lo, hi, shape), values=values, spec=spec.to_dict(),
@@ -50,14 +50,16 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--heading", type=float, nargs="+", default=[0.6, 0.3], help="heading half-widths, rad")
     ap.add_argument("--nodes", type=int, default=9, help="nodes per heading axis (odd: 0 is a node)")
+    ap.add_argument("--dy-nodes", type=int, default=13, help="nodes on the dy axis (-8 .. 8 m)")
     args = ap.parse_args()
     for heading in args.heading:
         start = time.perf_counter()
-        table = build(heading, args.nodes)
+        table = build(heading, args.nodes, args.dy_nodes)
         pursuit = verify.pursuit_oracle(table, quick=True)
         share, behind, starts = play_share(table)
         print(json.dumps({
             "heading_box": heading, "heading_nodes": args.nodes, "spacing": 2 * heading / (args.nodes - 1),
+            "dy_nodes": args.dy_nodes,
             "pursuit_mean_excess": round(pursuit["mean_excess"], 3),
             "pursuit_max_excess": round(pursuit["max_excess"], 3),
             "pursuit_optimistic_share": round(pursuit["optimistic_share"], 4),
