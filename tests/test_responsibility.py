@@ -172,7 +172,8 @@ def test_an_ego_that_brakes_hard_in_front_of_a_follower_left_the_safe_set():
     ev = _episode_flags(_car_following_log(-6.0, 0.0, v_ego=15.0, v_contender=15.0, gap=15.0))
     assert ev.height == 1
     row = ev.row(0, named=True)
-    assert row["lookback_states"] == 10
+    # the second before the onset (10 states at 10 Hz), or every state before it if the log starts later
+    assert row["lookback_states"] == min(10, row["frame_start"]) > 0
     assert row["ego_left_safe_set"] is True and row["contender_left_learned_set"] is False
 
 
