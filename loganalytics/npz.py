@@ -17,6 +17,8 @@ from loganalytics.errors import InputError
 from loganalytics.inputs import check_input_file
 
 _ENCRYPTED = 0x1  # general-purpose flag bit 0 (APPNOTE 4.4.4)
+# What opening an archive or reading one of its members raises on a corrupt or truncated file.
+CONTAINER_ERRORS = (zipfile.BadZipFile, zlib.error, NotImplementedError, EOFError, ValueError, OSError)
 
 
 def check_members(path: str | Path, max_member_bytes: int, what: str) -> None:
@@ -41,7 +43,7 @@ def open_npz(path: str | Path, max_member_bytes: int, what: str) -> np.lib.npyio
     try:
         check_members(path, max_member_bytes, what)
         return np.load(path, allow_pickle=False)
-    except (zipfile.BadZipFile, zlib.error, NotImplementedError, EOFError, ValueError, OSError) as exc:
+    except CONTAINER_ERRORS as exc:
         text = " ".join(str(exc).split())
         raise InputError(path, f"{what}: not a readable .npz file ({type(exc).__name__}"
                                f"{': ' + text if text else ''})") from None

@@ -28,8 +28,6 @@ accel and steer from :func:`_fill_low_speed` (heading held, steer 0), counted in
 from __future__ import annotations
 
 import math
-import zipfile
-import zlib
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -40,7 +38,7 @@ import numpy as np
 from loganalytics.digest import content_sha256
 from loganalytics.errors import InputError
 from loganalytics.inputs import check_input_file, check_text_lines
-from loganalytics.npz import open_npz
+from loganalytics.npz import CONTAINER_ERRORS, open_npz
 
 STATE_NAMES = ("x", "y", "xd", "yd", "xdd", "ydd")
 CSV_COLUMNS = ("trial", "step", "t") + tuple(f"{n}{car}" for car in (1, 2) for n in STATE_NAMES)
@@ -231,7 +229,7 @@ def read_npz(path: str | Path) -> list[Trial]:
         raise
     except ValueError as exc:  # object arrays need pickle: refused
         raise InputError(path, f"unreadable NPZ ({' '.join(str(exc).split())})") from None
-    except (OSError, EOFError, KeyError, zipfile.BadZipFile, zlib.error, NotImplementedError) as exc:  # corrupt zip
+    except (KeyError, *CONTAINER_ERRORS) as exc:  # corrupt zip (ValueError, pickle's, is caught above)
         raise InputError(path, f"not a readable NPZ archive ({exc.__class__.__name__}: "
                                f"{' '.join(str(exc).split())})") from None
     n = len(names)

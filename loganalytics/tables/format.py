@@ -24,8 +24,6 @@ from __future__ import annotations
 import json
 import math
 import os
-import zipfile
-import zlib
 from pathlib import Path
 from typing import Any
 
@@ -33,7 +31,7 @@ import numpy as np
 
 from loganalytics.atomic import atomic_path
 from loganalytics.errors import InputError, check_format_version
-from loganalytics.npz import open_npz
+from loganalytics.npz import CONTAINER_ERRORS, open_npz
 from loganalytics.tables.table import CHARTS, NDIM, ValueTable
 
 FORMAT_NAME = "loganalytics.value_table"
@@ -170,8 +168,7 @@ def _parse_header(path: Path, npz) -> dict[str, Any]:
         if raw.dtype != np.uint8 or raw.ndim != 1:
             raise ValueError(f"header array has dtype {raw.dtype} and {raw.ndim} dims, expected 1-D uint8")
         header = json.loads(raw.tobytes().decode("utf-8"))
-    except (zipfile.BadZipFile, zlib.error, NotImplementedError, EOFError, OSError, ValueError,
-            UnicodeDecodeError) as exc:
+    except (*CONTAINER_ERRORS, UnicodeDecodeError) as exc:
         raise InputError(path, f"not a value table: unreadable header ({_reason(exc)})") from None
     if not isinstance(header, dict) or header.get("format") != FORMAT_NAME:
         got = header.get("format") if isinstance(header, dict) else None
@@ -214,7 +211,7 @@ def _stored_array_header(path: Path, npz, name: str) -> tuple[tuple[int, ...], n
             version = np.lib.format.read_magic(member)
             read = np.lib.format.read_array_header_1_0 if version == (1, 0) else np.lib.format.read_array_header_2_0
             shape, _, dtype = read(member)
-    except (KeyError, zipfile.BadZipFile, zlib.error, NotImplementedError, EOFError, OSError, ValueError) as exc:
+    except (KeyError, *CONTAINER_ERRORS) as exc:
         raise InputError(path, f"value table is truncated or corrupt ({_reason(exc)})") from None
     return tuple(shape), dtype
 
@@ -231,13 +228,8 @@ def _load_file(path: Path) -> ValueTable:
             raise InputError(path, f"values have shape {stored_shape}, the header's axes need {shape}")
         try:
             values = npz["values"]
-        except (zipfile.BadZipFile, zlib.error, NotImplementedError, EOFError, OSError, ValueError) as exc:
+        except CONTAINER_ERRORS as exc:
             raise InputError(path, f"value table is truncated or corrupt ({_reason(exc)})") from None
-    shape = tuple(a.size for a in axes)
-    if values.dtype != np.float32:
-        raise InputError(path, f"values have dtype {values.dtype}, expected float32")
-    if values.shape != shape:
-        raise InputError(path, f"values have shape {values.shape}, the header's axes need {shape}")
     try:
         table = ValueTable(
             concept=header.get("concept"),
