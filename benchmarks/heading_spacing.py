@@ -12,29 +12,23 @@ the values at the issue's two example states, play collisions from the 8,000 see
 from __future__ import annotations
 
 import argparse
-import importlib
 import json
 import time
 
 import numpy as np
 
-from loganalytics.reach import grids, verify
-from loganalytics.spec import ConceptSpec
+from loganalytics import reach
+from loganalytics.reach import verify
 from loganalytics.tables import ValueTable
 
 EXAMPLES = np.array([[-12, 0, 0, 20, 0, 25], [-10, 0, 0, 18, 0, 25]], np.float64)
 
 
 def build(heading: float, nodes: int, dy_nodes: int = 13) -> ValueTable:
-    synthesize = importlib.import_module("loganalytics.reach.synthesize")
-    spec = ConceptSpec()
-    lo = np.array([-20.0, -8.0, -heading, 0.0, -heading, -5.0])
-    hi = np.array([20.0, 8.0, heading, 35.0, heading, 15.0])
-    shape = (31, dy_nodes, nodes, 8, nodes, 5)
-    game = synthesize.make_game("wc-hj", spec, None, "relative")
-    values, info = synthesize.solve_tube(game, lo, hi, shape, spec.horizon, "high")
-    return ValueTable(concept="wc-hj", axes=grids.axes_of(lo, hi, shape), values=values, spec=spec.to_dict(),
-                      params=None, metadata={"method": "hj", "accuracy": "high", **info}, chart="relative")
+    """WC-HJ on the reduced box: the shipped spacing but for the heading axes (and ``dy_nodes``)."""
+    lo = (-20.0, -8.0, -heading, 0.0, -heading, -5.0)
+    hi = (20.0, 8.0, heading, 35.0, heading, 15.0)
+    return reach.synthesize("wc-hj", grid=(31, dy_nodes, nodes, 8, nodes, 5), box=(lo, hi), progress=False)
 
 
 def play_share(table: ValueTable) -> tuple[float, float, int]:
