@@ -158,13 +158,9 @@ class PairwiseGame(hj.Dynamics):
         lo_a, hi_a = _accel_box(spec.accel_bounds_a, v_a, spec.speed_range)
         lo_b, hi_b = _accel_box(spec.accel_bounds_b, v_b, spec.speed_range)
         if self.GRADIENT_AWARE:
-            q_lo, q_hi = grad_value_box.lo, grad_value_box.hi
-            if self.chart == "relative":  # p_vA = q3 - q5 ranges over [q3_lo - q5_hi, q3_hi - q5_lo]
-                pa_lo, pa_hi = q_lo[..., 3] - q_hi[..., 5], q_hi[..., 3] - q_lo[..., 5]
-            else:
-                pa_lo, pa_hi = q_lo[..., 3], q_hi[..., 3]
+            (pa_lo, pa_hi), (pb_lo, pb_hi) = speed_gradient_ranges(grad_value_box, self.chart == "relative")
             a1, a2 = _candidates_max(pa_lo, pa_hi, lo_a, hi_a)
-            b1, b2 = _candidates_min(q_lo[..., 5], q_hi[..., 5], lo_b, hi_b)
+            b1, b2 = _candidates_min(pb_lo, pb_hi, lo_b, hi_b)
         else:
             a1, a2, b1, b2 = lo_a, hi_a, lo_b, hi_b
         mag_a, last = speed_rates(a1, a2, b1, b2, self.chart == "relative")
@@ -178,6 +174,17 @@ class PairwiseGame(hj.Dynamics):
             ],
             axis=-1,
         )
+
+
+def speed_gradient_ranges(grad_value_box, relative: bool):
+    """``((p_vA lo, hi), (p_vB lo, hi))``: the physical speed gradients' ranges over a chart gradient box
+    (relative chart: ``p_vA = q3 - q5`` ranges over ``[q3_lo - q5_hi, q3_hi - q5_lo]``, ``p_vB = q5``)."""
+    q_lo, q_hi = grad_value_box.lo, grad_value_box.hi
+    if relative:
+        p_a = (q_lo[..., 3] - q_hi[..., 5], q_hi[..., 3] - q_lo[..., 5])
+    else:
+        p_a = (q_lo[..., 3], q_hi[..., 3])
+    return p_a, (q_lo[..., 5], q_hi[..., 5])
 
 
 def speed_rates(a1, a2, b1, b2, relative: bool):

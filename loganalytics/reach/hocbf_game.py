@@ -47,7 +47,15 @@ import jax.numpy as jnp
 
 from loganalytics import hocbf
 from loganalytics.reach import boxes
-from loganalytics.reach.games import PairwiseGame, _accel_box, _candidates_max, _candidates_min, speed_rates
+from loganalytics.reach.games import (
+    PairwiseGame,
+    _accel_box,
+    _candidates_max,
+    _candidates_min,
+    _mag,
+    speed_gradient_ranges,
+    speed_rates,
+)
 
 
 def _perp(w):
@@ -340,11 +348,7 @@ class HocbfGame(PairwiseGame):
         lo_b, hi_b = _accel_box(spec.accel_bounds_b, v_b, spec.speed_range)
         w_lo, w_hi = spec.steer_bounds_a
         q_lo, q_hi = grad_value_box.lo, grad_value_box.hi
-        if self.chart == "relative":  # p_vA = q3 - q5 ranges over [q3_lo - q5_hi, q3_hi - q5_lo]
-            pa_lo, pa_hi = q_lo[..., 3] - q_hi[..., 5], q_hi[..., 3] - q_lo[..., 5]
-        else:
-            pa_lo, pa_hi = q_lo[..., 3], q_hi[..., 3]
-        pb_lo, pb_hi = q_lo[..., 5], q_hi[..., 5]
+        (pa_lo, pa_hi), (pb_lo, pb_hi) = speed_gradient_ranges(grad_value_box, self.chart == "relative")
         # ego: the allowed box corners (q_a0 = p_thA v_A / L has p_thA's sign; v_A = 0 gives q_a0 = 0)
         k_a = jnp.abs(v_a) / spec.wheelbase
         w1, w2 = _candidates_max(q_lo[..., 2] * k_a, q_hi[..., 2] * k_a, w_lo, w_hi)
@@ -392,9 +396,9 @@ class HocbfGame(PairwiseGame):
         return drift + jnp.stack(
             [
                 0.0 * v_a, 0.0 * v_a,
-                jnp.abs(v_a) / spec.wheelbase * max(abs(b) for b in spec.steer_bounds_a),
+                jnp.abs(v_a) / spec.wheelbase * _mag(spec.steer_bounds_a),
                 mag_a,
-                jnp.abs(v_b) / spec.wheelbase * max(abs(b) for b in spec.steer_bounds_b),
+                jnp.abs(v_b) / spec.wheelbase * _mag(spec.steer_bounds_b),
                 last,
             ],
             axis=-1,
