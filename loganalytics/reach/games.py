@@ -164,16 +164,14 @@ class PairwiseGame(hj.Dynamics):
         else:
             a1, a2, b1, b2 = lo_a, hi_a, lo_b, hi_b
         mag_a, last = speed_rates(a1, a2, b1, b2, self.chart == "relative")
-        return drift + jnp.stack(
-            [
-                0.0 * v_a, 0.0 * v_a,
-                jnp.abs(v_a) / spec.wheelbase * _mag(spec.steer_bounds_a),
-                mag_a,
-                jnp.abs(v_b) / spec.wheelbase * _mag(spec.steer_bounds_b),
-                last,
-            ],
-            axis=-1,
-        )
+        return drift + coefficient_rows(v_a, v_b, mag_a, last, spec)
+
+
+def coefficient_rows(v_a, v_b, mag_a, last, spec: ConceptSpec):
+    """(..., 6) the dissipation rows beyond the drift: none on dx, dy; ``|v| / L max|w|`` on the headings;
+    ``mag_a`` on v_A and ``last`` on the last axis (from :func:`speed_rates`)."""
+    return jnp.stack([0.0 * v_a, 0.0 * v_a, jnp.abs(v_a) / spec.wheelbase * _mag(spec.steer_bounds_a), mag_a,
+                      jnp.abs(v_b) / spec.wheelbase * _mag(spec.steer_bounds_b), last], axis=-1)
 
 
 def speed_gradient_ranges(grad_value_box, relative: bool):

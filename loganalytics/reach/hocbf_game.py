@@ -52,7 +52,7 @@ from loganalytics.reach.games import (
     _accel_box,
     _candidates_max,
     _candidates_min,
-    _mag,
+    coefficient_rows,
     speed_gradient_ranges,
     speed_rates,
 )
@@ -393,13 +393,4 @@ class HocbfGame(PairwiseGame):
         wc_a, wc_last = speed_rates(a1, a2, b1, b2, self.chart == "relative")
         mag_a = jnp.where(empty, wc_a, mag_a)
         last = jnp.where(empty, wc_last, last)
-        return drift + jnp.stack(
-            [
-                0.0 * v_a, 0.0 * v_a,
-                jnp.abs(v_a) / spec.wheelbase * _mag(spec.steer_bounds_a),
-                mag_a,
-                jnp.abs(v_b) / spec.wheelbase * _mag(spec.steer_bounds_b),
-                last,
-            ],
-            axis=-1,
-        )
+        return drift + coefficient_rows(v_a, v_b, mag_a, last, spec)
